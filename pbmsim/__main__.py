@@ -1,0 +1,3 @@
+from pbmsim.cli import main
+
+main()

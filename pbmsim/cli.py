@@ -1,0 +1,187 @@
+"""The ``pbmsim`` command line. User mistakes become one message each and an exit code:
+
+====  =====================================================================
+0     success
+1     a comparison found a difference (replay --verify, diff, check)
+2     bad input: scene, log file or command line (nothing was written)
+3     the simulation failed (e.g. a non-finite state); the log is kept, marked failed
+130   interrupted by Ctrl-C; the log is kept, marked interrupted
+143   terminated by SIGTERM; the log is kept, marked interrupted
+====  =====================================================================
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from pbmsim.errors import CommandError, Position, SimulationFailure, Terminated, UserError
+
+app = typer.Typer(
+    add_completion=True,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Simulate Witkin & Baraff particle systems from YAML scene files and log them to MCAP.",
+)
+
+
+def _fail(error: UserError) -> None:
+    for problem in error.problems:
+        typer.echo(str(problem), err=True)
+    raise typer.Exit(error.exit_code)
+
+
+@app.command()
+def run(
+    scene: Path = typer.Argument(..., help="The scene file (YAML)."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Log file; default `<scene name>.mcap` here."),
+    solver: Optional[str] = typer.Option(None, "--solver", help="Override solver.method."),
+    dt: Optional[float] = typer.Option(None, "--dt", help="Override solver.dt [s]."),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Override duration [s]."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing log."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary."),
+) -> None:
+    """Simulate SCENE and write an MCAP log.
+
+    Example: pbmsim run scenes/hanging_cloth.yaml -o cloth.mcap --solver rk4 --dt 0.001
+    """
+    from pbmsim.engine.build import build
+    from pbmsim.log.run_log import LogSink, default_command, run_end_metadata, run_metadata
+    from pbmsim.log.writer import LogWriter
+    from pbmsim.runner import RunSettings, run as run_scene
+    from pbmsim.scene.load import load_scene
+    from pbmsim.solvers import SOLVERS
+
+    try:
+        if solver is not None and solver not in SOLVERS:
+            from pbmsim.scene.messages import did_you_mean
+
+            raise CommandError.at(
+                Position("--solver"),
+                f"unknown solver '{solver}'{did_you_mean(solver, SOLVERS)}; choose one of: {', '.join(SOLVERS)}",
+            )
+        for flag, value in (("--dt", dt), ("--duration", duration)):
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise CommandError.at(Position(flag), f"{flag} must be a positive number of seconds; got {value}")
+        built = build(load_scene(scene))
+        settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration)
+        path = output if output is not None else Path.cwd() / f"{built.scene.spec.name}.mcap"
+        if path.exists() and path.resolve() == scene.resolve():
+            raise CommandError.at(Position(str(path)), "the output would overwrite the scene file itself; choose another -o")
+        writer = LogWriter(path, force=force)
+    except UserError as error:
+        _fail(error)
+    try:
+        writer.start(
+            run=run_metadata(built, settings, command=default_command()),
+            scene_name=built.scene.path.name,
+            scene_bytes=built.scene.source,
+        )
+        sinks = [LogSink(writer, built.system)]
+        with _progress(settings.duration, enabled=not quiet) as on_progress:
+            result = run_scene(built, settings, sinks=sinks, on_progress=on_progress)
+    except SimulationFailure as failure:
+        writer.finish(run_end_metadata(failure.result))
+        typer.echo(f"{scene}: simulation failed: {failure.reason}; the log {path} is kept, marked failed", err=True)
+        raise typer.Exit(3)
+    except (KeyboardInterrupt, Terminated) as stop:
+        if hasattr(stop, "result"):
+            writer.finish(run_end_metadata(stop.result))
+            typer.echo(f"{scene}: interrupted; the log {path} is kept, marked interrupted", err=True)
+        else:
+            writer.abort()
+        raise typer.Exit(143 if isinstance(stop, Terminated) else 130)
+    except UserError as error:
+        writer.abort()
+        _fail(error)
+    except BaseException:
+        writer.abort()
+        raise
+    try:
+        final = writer.finish(run_end_metadata(result))
+    except UserError as error:
+        _fail(error)
+    if not quiet:
+        typer.echo(
+            f"wrote {final}: {result.frames} frames, {result.steps} steps of {settings.method}, "
+            f"{result.nfev} derivative evaluations, {result.wall_seconds:.3f} s"
+        )
+
+
+@app.command()
+def validate(scenes: list[Path] = typer.Argument(..., help="Scene files to check.")) -> None:
+    """Check scenes without running them; print every problem as file:line:col: message.
+
+    Example: pbmsim validate scenes/*.yaml
+    """
+    from pbmsim.engine.build import build
+    from pbmsim.scene.load import load_scene
+
+    problems = []
+    for path in scenes:
+        try:
+            build(load_scene(path))
+        except UserError as error:
+            problems.extend(error.problems)
+    if problems:
+        _fail(UserError(problems))
+    typer.echo(f"{len(scenes)} scene{'s' if len(scenes) != 1 else ''} valid")
+
+
+@app.command()
+def schema(
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write to this file instead of stdout."),
+) -> None:
+    """Print the scene format's JSON Schema (draft-07).
+
+    Example: pbmsim schema -o schemas/scene.schema.json
+    """
+    from pbmsim.scene.schema import schema_text
+
+    text = schema_text()
+    if output is None:
+        typer.echo(text, nl=False)
+    else:
+        output.write_text(text, encoding="utf-8")
+
+
+class _progress:
+    """A rich progress bar on a terminal; nothing otherwise (rich is imported only then)."""
+
+    def __init__(self, duration: float, *, enabled: bool):
+        self.duration = duration
+        self.enabled = enabled and sys.stderr.isatty()
+        self.bar = None
+
+    def __enter__(self):
+        if not self.enabled:
+            return None
+        from rich.progress import Progress
+
+        self.bar = Progress(transient=True)
+        self.bar.start()
+        task = self.bar.add_task("simulating", total=self.duration)
+        return lambda t: self.bar.update(task, completed=t)
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.stop()
+
+
+def _terminate(signum, frame):
+    raise Terminated()
+
+
+def main() -> None:
+    signal.signal(signal.SIGTERM, _terminate)
+    try:
+        app()
+    except UserError as error:  # raised outside a command's own handling
+        for problem in error.problems:
+            print(problem, file=sys.stderr)
+        sys.exit(error.exit_code)

@@ -1,0 +1,221 @@
+"""Build a validated scene into a ``ParticleSystem``: only what the scene uses, checked as a whole.
+
+The pydantic spec checks each value on its own; here the checks that need the whole scene are
+made, each reported at its position: vector lengths against ``dim``, unique names, selectors that
+name real particles ("did you mean"), springs between distinct particles, nails without
+velocity, expressions. All problems are collected and raised together.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pbmsim.errors import Position, Problem, SceneError
+from pbmsim.scene.load import Scene
+from pbmsim.scene.selectors import Group, Names, SelectorError, resolve, resolve_one
+from pbmsim.scene import spec as S
+
+#: Bound that keeps a hostile scene from exhausting memory or time.
+MAX_PARTICLES = 2_000_000
+
+
+@dataclass
+class BuiltScene:
+    """A scene ready to run: the system plus the names that map rows to particles."""
+
+    scene: Scene
+    system: "ParticleSystem"  # noqa: F821 (imported lazily below)
+    names: Names
+    spring_count: int
+
+
+class _Builder:
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.spec = scene.spec
+        self.d = self.spec.dim
+        self.problems: list[Problem] = []
+        self.names: list[str] = []
+        self.index: dict[str, int] = {}
+        self.groups: dict[str, Group] = {}
+        self.declared: dict[str, tuple] = {}
+        self.x: list[np.ndarray] = []
+        self.v: list[np.ndarray] = []
+        self.mass: list[np.ndarray] = []
+        self.fixed: list[np.ndarray] = []
+        self.springs: list[tuple] = []  # (a, b, ks, kd, rest or None) arrays
+
+    # -- helpers -------------------------------------------------------------------------------
+
+    def at(self, *path) -> Position:
+        return self.scene.position(*path)
+
+    def problem(self, path: tuple, message: str) -> None:
+        self.problems.append(Problem(self.at(*path), message))
+
+    def vector(self, value, path: tuple) -> np.ndarray | None:
+        if value is None:
+            return None
+        if len(value) != self.d:
+            self.problem(path, f"'{path[-1]}' must have {self.d} components (the scene's dim); got {len(value)}")
+            return np.zeros(self.d)
+        return np.array(value, dtype=np.float64)
+
+    def declare(self, name: str, path: tuple) -> bool:
+        if name in self.declared:
+            first = self.at(*self.declared[name])
+            self.problem(path, f"the name '{name}' is already used (line {first.line}); names must be unique")
+            return False
+        self.declared[name] = path
+        return True
+
+    def select(self, selection, path: tuple, names: Names) -> np.ndarray:
+        items = [selection] if isinstance(selection, str) else list(selection)
+        picked = []
+        for k, text in enumerate(items):
+            where = path if isinstance(selection, str) else path + (k,)
+            try:
+                picked.append(resolve(text, names))
+            except SelectorError as exc:
+                self.problem(where, str(exc))
+        return np.unique(np.concatenate(picked)) if picked else np.zeros(0, np.int64)
+
+    def one(self, text: str, path: tuple, names: Names) -> int | None:
+        try:
+            return resolve_one(text, names)
+        except SelectorError as exc:
+            self.problem(path, str(exc))
+            return None
+
+    # -- particles and generators --------------------------------------------------------------
+
+    def add_particles(self) -> None:
+        total = len(self.spec.particles) + sum(
+            g.n if isinstance(g, S.ChainSpec) else g.nx * g.ny for g in self.spec.generators
+        )
+        if total > MAX_PARTICLES:
+            raise SceneError.at(self.at("generators"), f"the scene makes {total:,} particles; the limit is {MAX_PARTICLES:,}")
+        default_mass = self.spec.defaults.mass
+        for i, p in enumerate(self.spec.particles):
+            path = ("particles", i)
+            self.declare(p.name, path + ("name",))
+            x = self.vector(p.x, path + ("x",))
+            v = self.vector(p.v, path + ("v",))
+            if v is None:
+                v = np.zeros(self.d)
+            if p.fixed and np.any(v != 0):
+                self.problem(path + ("v",), f"'{p.name}' is fixed (a nail) and cannot have a velocity; remove 'v' or 'fixed'")
+            self.index[p.name] = len(self.names)
+            self.names.append(p.name)
+            self.x.append(x[None, :])
+            self.v.append(v[None, :])
+            self.mass.append(np.array([p.mass or default_mass]))
+            self.fixed.append(np.array([p.fixed]))
+        for i, g in enumerate(self.spec.generators):
+            path = ("generators", i)
+            self.declare(g.name, path + ("name",))
+            start = len(self.names)
+            if isinstance(g, S.ChainSpec):
+                self.add_chain(g, path, start)
+            else:
+                self.add_grid(g, path, start)
+
+    def _group(self, name: str, shape: tuple[int, ...], x: np.ndarray, mass: float, labels) -> None:
+        start = len(self.names)
+        self.groups[name] = Group(start, shape)
+        for offset, label in enumerate(labels):
+            self.index[label] = start + offset
+        self.names.extend(labels)
+        count = x.shape[0]
+        self.x.append(x)
+        self.v.append(np.zeros_like(x))
+        self.mass.append(np.full(count, mass))
+        self.fixed.append(np.zeros(count, bool))
+
+    def add_chain(self, g: S.ChainSpec, path: tuple, start: int) -> None:
+        a = self.vector(g.start, path + ("start",))
+        b = self.vector(g.end, path + ("end",))
+        s = np.linspace(0.0, 1.0, g.n)[:, None]
+        x = a + s * (b - a)
+        self._group(g.name, (g.n,), x, g.mass or self.spec.defaults.mass, [f"{g.name}[{i}]" for i in range(g.n)])
+        idx = np.arange(start, start + g.n)
+        self.spring_set(idx[:-1], idx[1:], g.ks, g.kd, g.rest)
+
+    def add_grid(self, g: S.GridSpec, path: tuple, start: int) -> None:
+        o = self.vector(g.origin, path + ("origin",))
+        ui = self.vector(g.along_i, path + ("along_i",))
+        uj = self.vector(g.along_j, path + ("along_j",))
+        si = np.linspace(0.0, 1.0, g.nx)[:, None, None]
+        sj = np.linspace(0.0, 1.0, g.ny)[None, :, None]
+        x = (o + si * ui + sj * uj).reshape(-1, self.d)
+        labels = [f"{g.name}[{i},{j}]" for i in range(g.nx) for j in range(g.ny)]
+        self._group(g.name, (g.nx, g.ny), x, g.mass or self.spec.defaults.mass, labels)
+        grid = start + np.arange(g.nx * g.ny).reshape(g.nx, g.ny)
+        pairs = {
+            "structural": [(grid[:-1, :], grid[1:, :]), (grid[:, :-1], grid[:, 1:])],
+            "shear": [(grid[:-1, :-1], grid[1:, 1:]), (grid[1:, :-1], grid[:-1, 1:])],
+            "bend": [(grid[:-2, :], grid[2:, :]), (grid[:, :-2], grid[:, 2:])],
+        }
+        for family, choice in (("structural", g.structural), ("shear", g.shear), ("bend", g.bend)):
+            if choice is False:
+                continue
+            params = choice if isinstance(choice, S.SpringParamsSpec) else S.SpringParamsSpec()
+            a = np.concatenate([p[0].ravel() for p in pairs[family]])
+            b = np.concatenate([p[1].ravel() for p in pairs[family]])
+            self.spring_set(a, b, params.ks, params.kd, None)
+
+    def spring_set(self, a, b, ks, kd, rest) -> None:
+        defaults = self.spec.defaults.spring
+        count = len(a)
+        self.springs.append((
+            np.asarray(a, np.int64),
+            np.asarray(b, np.int64),
+            np.full(count, defaults.ks if ks is None else ks),
+            np.full(count, defaults.kd if kd is None else kd),
+            None if rest is None else np.full(count, rest),
+        ))
+
+    def apply_pins(self, names: Names, fixed: np.ndarray) -> None:
+        for i, g in enumerate(self.spec.generators):
+            members = np.arange(self.groups[g.name].start, self.groups[g.name].start + self.groups[g.name].size)
+            for k, text in enumerate(g.pin):
+                picked = self.select(text, ("generators", i, "pin", k), names)
+                outside = np.setdiff1d(picked, members)
+                if outside.size:
+                    self.problem(("generators", i, "pin", k), f"'{text}' is not a member of '{g.name}'; pin its own particles, e.g. {g.name}[0]")
+                fixed[picked] = True
+
+
+def build(scene: Scene) -> BuiltScene:
+    """Build ``scene`` into a system ready for a solver; raise SceneError with every problem."""
+    from pbmsim.engine.forces_build import build_forces
+    from pbmsim.engine.system import ParticleSystem
+
+    b = _Builder(scene)
+    if not scene.spec.particles and not scene.spec.generators:
+        raise SceneError.at(scene.position(), "the scene has no particles; add `particles:` or `generators:`")
+    b.add_particles()
+    names = Names(index=b.index, groups=b.groups)
+    x = np.concatenate(b.x) if b.x else np.zeros((0, b.d))
+    v = np.concatenate(b.v)
+    mass = np.concatenate(b.mass)
+    fixed = np.concatenate(b.fixed)
+    b.apply_pins(names, fixed)
+    forces, spring_count = build_forces(b, names, x, mass, fixed)
+    for i, wall in enumerate(scene.spec.walls):
+        b.vector(wall.point, ("walls", i, "point"))
+        normal = b.vector(wall.normal, ("walls", i, "normal"))
+        if normal is not None and not np.any(normal):
+            b.problem(("walls", i, "normal"), "the wall normal is zero; give a direction such as [0, 1, 0]")
+        b.select(wall.applies_to, ("walls", i, "applies_to"), names)
+    if b.problems:
+        raise SceneError(b.problems)
+    if scene.spec.walls:
+        raise SceneError.at(
+            scene.position("walls"),
+            "walls (collisions) are not supported yet in this version of pbmsim; remove `walls:` to run the scene",
+        )
+    system = ParticleSystem(names=b.names, x=x, v=v, mass=mass, fixed=fixed, forces=forces)
+    return BuiltScene(scene=scene, system=system, names=names, spring_count=spring_count)

@@ -1,0 +1,44 @@
+"""The force-object contract (the notes' "apply_fun", vectorized).
+
+One object per force *type* present in a scene holds index and parameter arrays for all its
+instances and adds their forces into the accumulator in one call. A force type the scene does not
+use is never built.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+
+class Force(Protocol):
+    #: The scene's name for this force type, used in messages ("spring", "field:vortex" …).
+    kind: str
+    #: True when the force reads velocities (solvers and stability advice want to know).
+    velocity_dependent: bool
+
+    def add_forces(self, t: float, x: np.ndarray, v: np.ndarray, f: np.ndarray) -> None:
+        """Add this type's forces [N] into ``f`` (n, d), given positions ``x`` [m] and velocities
+        ``v`` [m/s] of shape (n, d) at time ``t`` [s]."""
+
+    def potential_energy(self, t: float, x: np.ndarray) -> float:
+        """Potential energy [J] of the conservative part, or 0.0 for a non-conservative force."""
+
+
+def scatter_add(f: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
+    """f[index[k]] += values[k] for repeated indices, per component.
+
+    1-D ``np.bincount`` per component was measured fastest among numpy scatters (2-D
+    ``np.add.at`` is several times slower)."""
+    n = f.shape[0]
+    for k in range(f.shape[1]):
+        f[:, k] += np.bincount(index, weights=values[:, k], minlength=n)
+
+
+def row_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Σ_k a[:, k]·b[:, k] for (m, d) arrays; per-column products beat ``einsum`` on (m, 3) here."""
+    out = a[:, 0] * b[:, 0]
+    for k in range(1, a.shape[1]):
+        out += a[:, k] * b[:, k]
+    return out

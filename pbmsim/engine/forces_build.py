@@ -1,0 +1,156 @@
+"""Build the scene's force objects: one per force type present, none for a type not used."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pbmsim.engine.forces import fields as F
+from pbmsim.errors import Position, Problem
+from pbmsim.scene import spec as S
+from pbmsim.scene.selectors import Names
+
+#: Bound that keeps a hostile scene from exhausting memory.
+MAX_SPRINGS = 8_000_000
+STANDARD_GRAVITY = 9.81  # [m/s²], along −y when a gravity entry gives no g
+
+
+def _vector_or(b, value, path, default):
+    vec = b.vector(value, path)
+    return default if vec is None else vec
+
+
+def build_forces(b, names: Names, x: np.ndarray, mass: np.ndarray, fixed: np.ndarray):
+    """Return (force objects, spring count); problems are recorded on the builder ``b``."""
+    n, d = x.shape
+    weight = None
+    drag = None
+    fields: dict[str, list] = {}
+    spring_sets = list(b.springs)
+    used_names: dict[str, tuple] = {}
+    for i, force in enumerate(b.spec.forces):
+        path = ("forces", i)
+        if force.name is not None:
+            if force.name in used_names:
+                first = b.at(*used_names[force.name])
+                b.problem(path + ("name",), f"the force name '{force.name}' is already used (line {first.line}); names must be unique")
+            used_names[force.name] = path + ("name",)
+        if isinstance(force, S.SpringSpec):
+            _spring(b, force, path, names, x, spring_sets)
+            continue
+        index = b.select(force.applies_to, path + ("applies_to",), names)
+        if isinstance(force, S.GravitySpec):
+            g = np.zeros(d)
+            g[1] = -STANDARD_GRAVITY
+            g = _vector_or(b, force.g, path + ("g",), g)
+            weight = np.zeros((n, d)) if weight is None else weight
+            weight[index] += mass[index, None] * g
+        elif isinstance(force, S.DragSpec):
+            drag = np.zeros(n) if drag is None else drag
+            drag[index] += force.k
+        else:
+            entry = _field(b, force, path, index, n, mass)
+            if entry is not None:
+                fields.setdefault(force.kind, []).append(entry)
+    objects = []
+    if weight is not None:
+        from pbmsim.engine.forces.gravity import Gravity
+
+        objects.append(Gravity(weight, ~fixed))
+    if drag is not None:
+        from pbmsim.engine.forces.drag import Drag
+
+        objects.append(Drag(drag))
+    spring_count = sum(len(s[0]) for s in spring_sets)
+    if spring_count > MAX_SPRINGS:
+        b.problem(("generators",), f"the scene makes {spring_count:,} springs; the limit is {MAX_SPRINGS:,}")
+    elif spring_count:
+        objects.append(_springs(spring_sets, x))
+    for kind, entries in fields.items():
+        objects.append(F.Fields(kind, entries))
+    return objects, spring_count
+
+
+def _spring(b, force: S.SpringSpec, path, names, x, spring_sets) -> None:
+    a = b.one(force.a, path + ("a",), names)
+    c = b.one(force.b, path + ("b",), names)
+    if a is None or c is None:
+        return
+    if a == c:
+        b.problem(path + ("b",), f"a spring joins '{force.a}' to itself; give two different particles")
+        return
+    b.spring_set([a], [c], force.ks, force.kd, force.rest)
+    spring_sets.append(b.springs.pop())
+
+
+def _springs(spring_sets, x):
+    from pbmsim.engine.forces.spring import Springs
+
+    a = np.concatenate([s[0] for s in spring_sets])
+    c = np.concatenate([s[1] for s in spring_sets])
+    ks = np.concatenate([s[2] for s in spring_sets])
+    kd = np.concatenate([s[3] for s in spring_sets])
+    # A spring without a rest length rests at its initial length.
+    rest = np.concatenate(
+        [np.linalg.norm(x[s[0]] - x[s[1]], axis=1) if s[4] is None else s[4] for s in spring_sets]
+    )
+    extent = float(np.linalg.norm(x.max(axis=0) - x.min(axis=0))) if len(x) else 0.0
+    return Springs(a, c, ks, kd, rest, length_epsilon=1e-12 * (extent or 1.0))
+
+
+def _field(b, force, path, index, n, mass):
+    everyone = len(index) == n
+    sel = None if everyone else index
+    m = mass if everyone else mass[index]
+    vec = lambda key: b.vector(getattr(force, key), path + (key,))  # noqa: E731
+    velocity = False
+    if isinstance(force, S.UniformFieldSpec):
+        law = F.uniform(vec("force"))
+    elif isinstance(force, S.RadialFieldSpec):
+        law = F.radial(vec("center"), force.strength, force.falloff, force.core)
+    elif isinstance(force, S.VortexFieldSpec):
+        axis = np.array([0.0, 0.0, 1.0])
+        if force.axis is not None:
+            if b.d == 2:
+                b.problem(path + ("axis",), "'axis' is not allowed in 2-D: a 2-D vortex always turns about +z; remove it")
+            else:
+                axis = vec("axis")
+                if not np.any(axis):
+                    b.problem(path + ("axis",), "the vortex axis is zero; give a direction such as [0, 0, 1]")
+                    return None
+                axis = axis / np.linalg.norm(axis)
+        law = F.vortex(vec("center"), axis, force.strength, force.falloff, force.core)
+    elif isinstance(force, S.WindFieldSpec):
+        law = F.wind(vec("amplitude"), force.omega, force.phase)
+    else:
+        components, velocity = _expressions(b, force, path)
+        if components is None:
+            return None
+        law = F.expression(components, b.d)
+    return F.FieldEntry(law=law, index=sel, mass=m, mass_scaled=force.mass_scaled, velocity_dependent=velocity)
+
+
+def _expressions(b, force: S.ExpressionFieldSpec, path):
+    from pbmsim.expressions import ExpressionError, compile_expression
+
+    axes = "xyz"[: b.d]
+    variables = [*axes, *("v" + a for a in axes), "t", "m"]
+    if b.d == 2 and force.fz is not None:
+        b.problem(path + ("fz",), "'fz' is not allowed in a 2-D scene; remove it or set dim: 3")
+        return None, False
+    sources = [("fx", force.fx), ("fy", force.fy)] + ([("fz", force.fz or "0")] if b.d == 3 else [])
+    compiled, ok = [], True
+    for key, source in sources:
+        try:
+            compiled.append(compile_expression(source, variables=variables, params=force.params))
+        except ExpressionError as exc:
+            ok = False
+            where = b.at(*path, key) if (*path, key) in b.scene.document.values else b.at(*path)
+            if (*path, key) in b.scene.document.values:
+                offset = b.scene.document.quoted.get((*path, key), 0) + exc.offset
+                where = Position(where.file, where.line, where.col + offset)
+            b.problems.append(Problem(where, f"in '{key}': {exc.message}"))
+    if not ok:
+        return None, False
+    return compiled, any(c.depends_on_velocity for c in compiled)
+
+

@@ -1,0 +1,130 @@
+"""The particle system, with exactly the interface the course notes give a solver.
+
+1. ``dim`` — the length of the phase-space state, 2·n·d for n particles in d dimensions.
+2. ``get_state()`` / ``set_state(y)`` — the state as one flat float64 vector laid out as
+   ``[x (n×d, row-major), v (n×d, row-major)]``: all positions [m], then all velocities [m/s].
+   (The notes interleave x1 v1 x2 v2 …; two blocks let numpy view x and v without copying.)
+3. ``derivative(t, y)`` — clear the force accumulator, let every force object add in, gather
+   ``[v, f/m]``. Nailed particles have inverse mass 0 and so get zero acceleration.
+
+A documented extension for solvers that split x and v (symplectic Euler, Verlet):
+``acceleration(t, y)`` returns only the f/m half, and ``split(y)`` gives (x, v) views.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pbmsim.engine.forces.base import Force
+
+
+class ParticleSystem:
+    def __init__(
+        self,
+        *,
+        names: list[str],
+        x: np.ndarray,
+        v: np.ndarray,
+        mass: np.ndarray,
+        fixed: np.ndarray,
+        forces: list[Force],
+    ):
+        n, d = x.shape
+        self.n_particles, self.space_dim = n, d
+        self.particle_names = list(names)
+        #: Masses [kg]; the inverse is 0 for nailed particles (infinite mass).
+        self.particle_mass = np.asarray(mass, np.float64)
+        self.particle_fixed = np.asarray(fixed, bool)
+        self.particle_inv_mass = np.where(self.particle_fixed, 0.0, 1.0 / self.particle_mass)
+        self._inv_mass_column = self.particle_inv_mass[:, None]
+        self.forces = list(forces)
+        self.velocity_dependent = any(f.velocity_dependent for f in self.forces)
+        #: The force accumulator [N], reused by every evaluation.
+        self.particle_f = np.zeros((n, d))
+        self._state = np.concatenate([np.asarray(x, np.float64).ravel(), np.asarray(v, np.float64).ravel()])
+        self.time = 0.0
+
+    # -- the solver interface ------------------------------------------------------------------
+
+    @property
+    def dim(self) -> int:
+        return self._state.size
+
+    def get_state(self) -> np.ndarray:
+        return self._state.copy()
+
+    def set_state(self, y: np.ndarray, t: float | None = None) -> None:
+        self._state[:] = y
+        if t is not None:
+            self.time = t
+
+    def split(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Views (x, v) of shape (n, d) into the flat state ``y``."""
+        half = y.size // 2
+        return y[:half].reshape(self.n_particles, self.space_dim), y[half:].reshape(
+            self.n_particles, self.space_dim
+        )
+
+    def accumulate(self, t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Clear the accumulator and let every force object add in; returns the accumulator."""
+        f = self.particle_f
+        f.fill(0.0)
+        for force in self.forces:
+            force.add_forces(t, x, v, f)
+        return f
+
+    def acceleration(self, t: float, y: np.ndarray) -> np.ndarray:
+        """f/m as a flat (n·d) array [m/s²], zero for nailed particles."""
+        x, v = self.split(y)
+        return (self.accumulate(t, x, v) * self._inv_mass_column).ravel()
+
+    def derivative(self, t: float, y: np.ndarray) -> np.ndarray:
+        """dy/dt = [v, f/m] at time ``t`` [s] for the state ``y``."""
+        half = y.size // 2
+        out = np.empty_like(y)
+        out[:half] = y[half:]
+        out[half:] = self.acceleration(t, y)
+        return out
+
+    # -- bookkeeping ---------------------------------------------------------------------------
+
+    def energies(self, t: float, y: np.ndarray) -> dict[str, float]:
+        """Kinetic, gravitational and spring potential and total energy [J]; momentum [kg·m/s]."""
+        x, v = self.split(y)
+        free = ~self.particle_fixed
+        m = self.particle_mass[free]
+        kinetic = 0.5 * float(np.sum(m[:, None] * v[free] ** 2))
+        potential = {"gravity": 0.0, "spring": 0.0}
+        for force in self.forces:
+            if force.kind in potential:
+                potential[force.kind] += force.potential_energy(t, x)
+        momentum = (m[:, None] * v[free]).sum(axis=0)
+        return {
+            "kinetic": kinetic,
+            "potential_gravity": potential["gravity"],
+            "potential_spring": potential["spring"],
+            "total": kinetic + potential["gravity"] + potential["spring"],
+            "momentum": [float(p) for p in momentum],
+        }
+
+    def blame(self, t: float, y_last: np.ndarray, y_bad: np.ndarray) -> tuple[int, str]:
+        """After a non-finite state ``y_bad``: its first bad particle and the force type to blame.
+
+        Evaluates each force type alone at ``y_last`` (the last finite state, time ``t``) and names
+        the first whose contribution to that particle is non-finite, or else the largest there."""
+        xb, vb = self.split(y_bad)
+        bad = ~np.isfinite(xb).all(axis=1) | ~np.isfinite(vb).all(axis=1)
+        particle = int(np.argmax(bad)) if bad.any() else 0
+        x, v = self.split(y_last)
+        worst, worst_size = "none", -1.0
+        for force in self.forces:
+            f = np.zeros_like(self.particle_f)
+            with np.errstate(all="ignore"):
+                force.add_forces(t, x, v, f)
+            row = f[particle]
+            if not np.isfinite(row).all():
+                return particle, force.kind
+            size = float(np.abs(row).max()) if row.size else 0.0
+            if size > worst_size:
+                worst, worst_size = force.kind, size
+        return particle, worst

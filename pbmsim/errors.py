@@ -1,0 +1,82 @@
+"""Error types that carry where the user's mistake is.
+
+Every mistake a user can make (in a scene, on the command line, in a log file) is raised as one of
+these and printed by the CLI as ``file:line:col: what is wrong; what to do`` — never as a
+traceback. Internal bugs are ordinary exceptions and are allowed to show a traceback.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+
+@dataclass(frozen=True, order=True)
+class Position:
+    """A place in a text file; ``line`` and ``col`` are 1-based, as editors show them."""
+
+    file: str
+    line: int = 0
+    col: int = 0
+
+    def __str__(self) -> str:
+        if self.line <= 0:
+            return self.file
+        return f"{self.file}:{self.line}:{self.col}"
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One user mistake: where it is and what to do about it."""
+
+    position: Position
+    message: str
+
+    def __str__(self) -> str:
+        return f"{self.position}: {self.message}"
+
+
+class UserError(Exception):
+    """Base of every error caused by user input; the CLI prints it and exits with ``exit_code``."""
+
+    exit_code = 2
+
+    def __init__(self, problems: list[Problem]):
+        self.problems = sorted(problems, key=lambda p: (p.position, p.message))
+        super().__init__("\n".join(str(p) for p in self.problems))
+
+    @classmethod
+    def at(cls, position: Position, message: str) -> "UserError":
+        return cls([Problem(position, message)])
+
+
+class SceneError(UserError):
+    """A scene file that cannot be read, validated or built (exit code 2)."""
+
+
+class LogError(UserError):
+    """A log file that is not a readable pbmsim log (exit code 2)."""
+
+
+class CommandError(UserError):
+    """A command-line mistake that the argument parser could not catch (exit code 2)."""
+
+
+@dataclass
+class SimulationFailure(Exception):
+    """The simulation itself failed (e.g. a non-finite state); the log is kept, marked failed."""
+
+    reason: str
+    time: float = float("nan")
+    details: dict = field(default_factory=dict)
+
+    exit_code = 3
+
+    def __str__(self) -> str:
+        return self.reason
+
+
+class Terminated(BaseException):
+    """SIGTERM arrived. Like KeyboardInterrupt it unwinds the run, so the log is finalized
+    (marked interrupted) before the process exits with 143."""
+
+    exit_code = 143

@@ -1,0 +1,86 @@
+"""What a run records about itself: the ``pbmsim.run`` and ``pbmsim.run_end`` metadata, and the
+sink that writes frames of a run into an MCAP log."""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import sys
+from importlib import metadata
+
+from pbmsim.log.writer import LogWriter
+
+#: Version of the log layout, so readers can refuse logs they do not understand.
+LOG_FORMAT = "pbmsim-log/1"
+
+
+def _version(package: str) -> str:
+    try:
+        return metadata.version(package)
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def run_metadata(built, settings, *, command: list[str]) -> dict[str, str]:
+    """Everything needed to reproduce the run (the scene bytes travel as an attachment)."""
+    import numpy
+
+    system = built.system
+    groups = {name: {"start": g.start, "shape": list(g.shape)} for name, g in built.names.groups.items()}
+    return {
+        "format": LOG_FORMAT,
+        "pbmsim": _version("pbmsim"),
+        "python": platform.python_version(),
+        "numpy": numpy.__version__,
+        "mcap": _version("mcap"),
+        "platform": platform.platform(),
+        "command": " ".join(command),
+        "scene_name": built.scene.spec.name,
+        "scene_file": built.scene.path.name,
+        "scene_sha256": built.scene.sha256,
+        "dim": str(system.space_dim),
+        "particles": str(system.n_particles),
+        "springs": str(built.spring_count),
+        "particle_names": json.dumps(system.particle_names, separators=(",", ":")),
+        "groups": json.dumps(groups, separators=(",", ":")),
+        "fixed": json.dumps([int(i) for i in system.particle_fixed.nonzero()[0]], separators=(",", ":")),
+        "solver": settings.method,
+        "dt": repr(settings.dt),
+        "output_interval": repr(settings.interval),
+        "duration": repr(settings.duration),
+    }
+
+
+def run_end_metadata(result) -> dict[str, str]:
+    """How the run ended. ``wall_seconds`` is the one field that differs between identical runs;
+    with SOURCE_DATE_EPOCH set (the reproducible-builds convention) it is written as 0 so the
+    whole file is byte-identical."""
+    wall = 0.0 if "SOURCE_DATE_EPOCH" in os.environ else result.wall_seconds
+    return {
+        "status": result.status,
+        "reason": result.reason,
+        "steps": str(result.steps),
+        "nfev": str(result.nfev),
+        "frames": str(result.frames),
+        "t_end": repr(float(result.t_end)),
+        "wall_seconds": f"{wall:.6f}",
+    }
+
+
+class LogSink:
+    """Writes each frame's state (and diagnostics) into a ``LogWriter``."""
+
+    def __init__(self, writer: LogWriter, system):
+        self.writer = writer
+        self.system = system
+
+    def frame(self, t, step, y, diagnostics):
+        x, v = self.system.split(y)
+        self.writer.write_state(t, step, 0, x, v)
+        if diagnostics is not None:
+            self.writer.write_diagnostics(t, diagnostics)
+
+
+def default_command() -> list[str]:
+    return ["pbmsim", *sys.argv[1:]]

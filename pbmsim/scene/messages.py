@@ -1,0 +1,240 @@
+"""Turn pydantic's validation errors into plain-word problems at YAML positions.
+
+pydantic reports a ``loc`` such as ``('forces', 2, 'spring', 'ks')``: the ``'spring'`` segment is
+the discriminator's tag, not a key of the file, and a union adds a segment per branch
+(``'bool'``, ``'SpringParamsSpec'``). We walk the loc along the data the user wrote, keep the
+segments that are really there, and word the message for a person ("did you mean", allowed values).
+"""
+
+from __future__ import annotations
+
+import difflib
+import types
+import typing
+from typing import Any, Literal, Union
+
+from pydantic import BaseModel, ValidationError
+
+from pbmsim.errors import Problem
+from pbmsim.scene.loader import LoadedDocument
+
+
+def did_you_mean(word: str, choices: typing.Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` or an empty string."""
+    match = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=0.6)
+    return f" (did you mean '{match[0]}'?)" if match else ""
+
+
+def _unwrap(annotation: Any) -> Any:
+    while typing.get_origin(annotation) is typing.Annotated:
+        annotation = typing.get_args(annotation)[0]
+    return annotation
+
+
+def _members(annotation: Any) -> list[Any]:
+    annotation = _unwrap(annotation)
+    if typing.get_origin(annotation) in (Union, types.UnionType):
+        out: list[Any] = []
+        for arg in typing.get_args(annotation):
+            out.extend(_members(arg))
+        return out
+    return [annotation]
+
+
+def _model_for(annotation: Any, data: Any) -> type[BaseModel] | None:
+    """The model that validates ``data`` under ``annotation`` (choosing a union member by tag)."""
+    models = [m for m in _members(annotation) if isinstance(m, type) and issubclass(m, BaseModel)]
+    if len(models) == 1:
+        return models[0]
+    for model in models:
+        for tag in ("type", "kind"):
+            field = model.model_fields.get(tag)
+            if field and isinstance(data, dict) and data.get(tag) in typing.get_args(field.annotation):
+                if tag == "type" and "kind" in data and model.model_fields.get("kind") is not None:
+                    if data.get("kind") not in typing.get_args(model.model_fields["kind"].annotation):
+                        continue
+                return model
+    return None
+
+
+def _item_annotation(annotation: Any) -> Any:
+    for member in _members(annotation):
+        if typing.get_origin(member) is list:
+            return typing.get_args(member)[0]
+        if typing.get_origin(member) is dict:
+            return typing.get_args(member)[1]
+    return None
+
+
+class _Walk:
+    """Follows a pydantic loc through the user's data and the spec's types together.
+
+    After the walk, ``path`` holds the segments that exist in the file, ``field`` the last field
+    name met, ``model`` the model that owns ``field`` and ``annotation`` the field's type."""
+
+    def __init__(self, root: type[BaseModel], data: Any, loc: tuple):
+        self.path: list[Any] = []
+        self.owner: type[BaseModel] | None = root
+        self.annotation: Any = root
+        self.field: str | int | None = None
+        self.union_path: tuple | None = None
+        node, current = data, root
+        for segment in loc:
+            fields = current.model_fields if current is not None else {}
+            if isinstance(segment, int) and isinstance(node, list) and 0 <= segment < len(node):
+                self.path.append(segment)
+                node = node[segment]
+                self.annotation = _item_annotation(self.annotation)
+                current = _model_for(self.annotation, node)
+            elif isinstance(segment, str) and isinstance(node, dict) and segment in node:
+                self.path.append(segment)
+                self.owner, self.field = current, segment
+                self.annotation = fields[segment].annotation if segment in fields else _item_annotation(self.annotation)
+                node = node[segment]
+                current = _model_for(self.annotation, node)
+            elif isinstance(segment, str) and isinstance(node, dict) and (
+                node.get("type") == segment or node.get("kind") == segment
+            ):
+                continue  # a discriminator's tag: pydantic's, not the file's
+            elif isinstance(segment, str) and segment in fields:
+                self.owner, self.field = current, segment  # a missing field
+                self.annotation = fields[segment].annotation
+                break
+            elif isinstance(segment, str) and len(_members(self.annotation)) > 1 and self.union_path is None:
+                self.union_path = tuple(self.path)  # a union branch name such as 'bool' or 'list[str]'
+            else:
+                self.owner, self.field = current, segment
+                break
+        self.model = current
+
+
+def _literal_choices(annotation: Any) -> list[str]:
+    for member in _members(annotation):
+        if typing.get_origin(member) is Literal:
+            return [repr(v) if not isinstance(v, str) else v for v in typing.get_args(member)]
+    return []
+
+
+def _describe(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if value is None:
+        return "null (empty)"
+    if isinstance(value, dict):
+        return "a mapping"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    if isinstance(value, str):
+        return f"the text '{value[:40]}'"
+    return repr(value)
+
+
+_EXPECTED = {
+    "float_type": "a number",
+    "float_parsing": "a number",
+    "int_type": "a whole number",
+    "int_from_float": "a whole number",
+    "string_type": "text",
+    "bool_type": "true or false",
+    "list_type": "a list",
+    "dict_type": "a mapping",
+    "model_type": "a mapping",
+    "model_attributes_type": "a mapping",
+}
+
+
+def _word(error: dict, walk: _Walk, field_label: str) -> str:
+    kind = error["type"]
+    ctx = error.get("ctx") or {}
+    given = error.get("input")
+    if kind == "missing":
+        return f"missing required field '{walk.field}'; add it"
+    if kind == "extra_forbidden":
+        allowed = sorted(walk.owner.model_fields) if walk.owner else []
+        hint = did_you_mean(walk.field, allowed)
+        listing = f" (allowed: {', '.join(allowed)})" if allowed else ""
+        return f"unknown field '{walk.field}'{hint}{listing}"
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        tag = ctx.get("discriminator", "'type'").strip("'")
+        expected = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",")]
+        if kind == "union_tag_not_found":
+            return f"missing '{tag}'; give one of: {', '.join(expected)}"
+        got = ctx.get("tag")
+        return f"unknown {tag} '{got}'{did_you_mean(got, expected)}; give one of: {', '.join(expected)}"
+    if kind == "literal_error":
+        choices = _literal_choices(walk.annotation) or [ctx.get("expected", "")]
+        hint = did_you_mean(given, choices) if isinstance(given, str) else ""
+        return f"{field_label} must be one of {', '.join(choices)}; got {_describe(given)}{hint}"
+    if kind in _EXPECTED:
+        return f"{field_label} must be {_EXPECTED[kind]}; got {_describe(given)}"
+    if kind == "finite_number":
+        return f"{field_label} must be a finite number; got {given!r}"
+    bounds = {
+        "greater_than": ("greater than", "gt"),
+        "greater_than_equal": ("at least", "ge"),
+        "less_than": ("less than", "lt"),
+        "less_than_equal": ("at most", "le"),
+    }
+    if kind in bounds:
+        words, key = bounds[kind]
+        return f"{field_label} must be {words} {ctx.get(key):g}; got {_describe(given)}"
+    if kind in ("too_short", "too_long"):
+        if isinstance(given, list) and walk.annotation is not None:
+            lo, hi = ctx.get("min_length"), ctx.get("max_length")
+            if kind == "too_long" and ctx.get("max_length") == 3:
+                return f"{field_label} must have 2 or 3 components (`dim` of them); got {len(given)}"
+            if kind == "too_short" and ctx.get("min_length") == 2 and len(given) < 2:
+                return f"{field_label} must have 2 or 3 components (`dim` of them); got {len(given)}"
+            return f"{field_label} has {len(given)} items; expected between {lo} and {hi}"
+        return f"{field_label} is too {'short' if kind == 'too_short' else 'long'}: {error['msg']}"
+    if kind == "string_pattern_mismatch":
+        return (
+            f"'{given}' is not a valid name: start with a letter or '_', then letters, digits, "
+            "'_' or '-' (at most 64 characters)"
+        )
+    if kind == "string_too_long":
+        return f"{field_label} is too long: at most {ctx.get('max_length')} characters"
+    return f"{field_label}: {error['msg']}"
+
+
+def problems_from_validation(
+    exc: ValidationError, doc: LoadedDocument, root: type[BaseModel]
+) -> list[Problem]:
+    """One plain-word problem per distinct mistake, placed where it is in the YAML."""
+    problems: dict[tuple, Problem] = {}
+    unions: dict[tuple, list[tuple[_Walk, dict]]] = {}
+    for error in exc.errors(include_url=False):
+        walk = _Walk(root, doc.data, tuple(error["loc"]))
+        if walk.union_path is not None:
+            unions.setdefault(walk.union_path, []).append((walk, error))
+            continue
+        problems[(tuple(walk.path), error["type"], str(walk.field))] = _problem(error, walk, doc)
+    for union_path, branches in unions.items():
+        # One union, one message: a branch that looked inside the value (the mapping form's `ks`)
+        # says more than "expected a boolean" from the branch that did not fit at all.
+        inner = [(w, e) for w, e in branches if len(w.path) > len(union_path)]
+        if inner:
+            for walk, error in inner:
+                problems[(tuple(walk.path), error["type"], str(walk.field))] = _problem(error, walk, doc)
+        else:
+            walk = branches[0][0]
+            label = f"'{walk.field}'" if isinstance(walk.field, str) else "this value"
+            problems[(union_path, "union")] = Problem(
+                doc.position(union_path), f"{label} has the wrong form; {_union_form(walk)}"
+            )
+    return list(problems.values())
+
+
+def _problem(error: dict, walk: _Walk, doc: LoadedDocument) -> Problem:
+    label = f"'{walk.field}'" if isinstance(walk.field, str) else "this value"
+    position = doc.position(tuple(walk.path), key=error["type"] == "extra_forbidden")
+    return Problem(position, _word(error, walk, label))
+
+
+def _union_form(walk: _Walk) -> str:
+    names = {str(m) for m in _members(walk.annotation)}
+    if any("SpringParamsSpec" in n for n in names):
+        return "give true, false, or a mapping with ks and kd"
+    if any("list" in n for n in names):
+        return "give a selector such as `rope[0]` or a list of selectors"
+    return "check the scene format reference"

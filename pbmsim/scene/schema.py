@@ -1,0 +1,37 @@
+"""The scene format's JSON Schema (draft-07), generated from the pydantic models.
+
+pydantic writes 2020-12 style ``$defs``; draft-07 tools (and the YAML language server) expect
+``definitions``, so references are moved there. ``schemas/scene.schema.json`` is this output."""
+
+from __future__ import annotations
+
+import json
+
+from pbmsim.scene.spec import SceneSpec
+
+SCHEMA_ID = "https://pbmsim.dev/schemas/scene.schema.json"
+DRAFT_07 = "http://json-schema.org/draft-07/schema#"
+
+
+def _to_draft07(node):
+    if isinstance(node, dict):
+        out = {}
+        for key, value in node.items():
+            if key == "$ref" and isinstance(value, str):
+                value = value.replace("#/$defs/", "#/definitions/")
+            if key == "discriminator":
+                continue  # an OpenAPI keyword, not JSON Schema; the `const` tags carry the same
+            out["definitions" if key == "$defs" else key] = _to_draft07(value)
+        return out
+    if isinstance(node, list):
+        return [_to_draft07(item) for item in node]
+    return node
+
+
+def scene_schema() -> dict:
+    schema = _to_draft07(SceneSpec.model_json_schema(mode="validation"))
+    return {"$schema": DRAFT_07, "$id": SCHEMA_ID, **schema}
+
+
+def schema_text() -> str:
+    return json.dumps(scene_schema(), indent=2, ensure_ascii=False) + "\n"

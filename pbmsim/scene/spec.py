@@ -1,0 +1,327 @@
+"""The scene format, version 1: pydantic models that are the single source of truth.
+
+``schemas/scene.schema.json`` is generated from these models (``pbmsim schema``) and a test fails
+when the committed copy is stale. Every model forbids unknown keys and is strict (no silent
+conversion of strings to numbers). Units are SI and are stated in every description.
+
+Checks that need the whole scene (vector lengths against ``dim``, names, selectors, expressions)
+are done when the scene is built, where positions are still known: see ``pbmsim.engine.build``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Vector = Annotated[
+    list[Finite],
+    Field(min_length=2, max_length=3, description="A vector with exactly `dim` components."),
+]
+Name = Annotated[
+    str,
+    Field(
+        pattern=r"^[A-Za-z_][A-Za-z0-9_\-]{0,63}$",
+        description="A name: a letter or '_' then letters, digits, '_' or '-' (at most 64).",
+    ),
+]
+Selector = Annotated[
+    str,
+    Field(
+        max_length=200,
+        description=(
+            "Particles by name: `bob` (a particle), `rope` or `rope[*]` (a whole group), `rope[0]`, "
+            "`rope[-1]`, `rope[2:5]` (chain members), `cloth[3,4]`, `cloth[0,*]`, `cloth[*,-1]` "
+            "(grid members), or `*` (every particle)."
+        ),
+    ),
+]
+Selection = Union[Selector, list[Selector]]
+
+
+class Spec(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# Run settings
+
+
+class SolverSpec(Spec):
+    """How to integrate the equations of motion."""
+
+    method: Literal["euler", "midpoint", "rk4", "symplectic_euler", "verlet"] = Field(
+        "symplectic_euler",
+        description=(
+            "Fixed-step method: `euler` (forward, order 1), `midpoint` (RK2, order 2), `rk4` "
+            "(classic Runge-Kutta, order 4), `symplectic_euler` (semi-implicit, order 1, bounded "
+            "energy), `verlet` (velocity Verlet, order 2, bounded energy)."
+        ),
+    )
+    dt: Positive = Field(description="Step size [s]. The last step before a frame is shortened to land on it.")
+
+
+class OutputSpec(Spec):
+    """What the log records."""
+
+    interval: Positive = Field(
+        0.01,
+        description=(
+            "Time between state frames [s], independent of `dt`. Frames are written at k*interval "
+            "for every k with k*interval < duration, and at `duration`."
+        ),
+    )
+    diagnostics: bool = Field(True, description="Write energies and momentum with every frame.")
+
+
+class SpringDefaultsSpec(Spec):
+    ks: NonNegative = Field(100.0, description="Default spring stiffness [N/m].")
+    kd: NonNegative = Field(0.0, description="Default spring damping [N*s/m].")
+
+
+class DefaultsSpec(Spec):
+    """Values used wherever a particle or spring does not give its own."""
+
+    mass: Positive = Field(1.0, description="Default particle mass [kg].")
+    spring: SpringDefaultsSpec = Field(default_factory=SpringDefaultsSpec)
+
+
+# ----------------------------------------------------------------------------------------------
+# Particles and generators
+
+
+class ParticleSpec(Spec):
+    """One Newtonian particle: position, velocity, mass (the notes' x, v, m)."""
+
+    name: Name
+    x: Vector = Field(description="Initial position [m].")
+    v: Vector | None = Field(None, description="Initial velocity [m/s]; zero when omitted.")
+    mass: Positive | None = Field(None, description="Mass [kg]; `defaults.mass` when omitted.")
+    fixed: bool = Field(False, description="A nail: infinite mass, never moves (its velocity must be zero).")
+
+
+class SpringParamsSpec(Spec):
+    ks: NonNegative | None = Field(None, description="Stiffness [N/m]; `defaults.spring.ks` when omitted.")
+    kd: NonNegative | None = Field(None, description="Damping [N*s/m]; `defaults.spring.kd` when omitted.")
+
+
+SpringChoice = Annotated[
+    Union[bool, SpringParamsSpec],
+    Field(description="`true` (default stiffness and damping), `false` (none), or `{ks, kd}`."),
+]
+
+
+class ChainSpec(Spec):
+    """`n` particles evenly spaced from `start` to `end`, consecutive ones joined by springs.
+
+    Members are named `NAME[0]` … `NAME[n-1]`."""
+
+    type: Literal["chain"]
+    name: Name
+    n: int = Field(ge=2, description="Number of particles.")
+    start: Vector = Field(description="Position of the first particle [m].")
+    end: Vector = Field(description="Position of the last particle [m].")
+    mass: Positive | None = Field(None, description="Mass of each particle [kg].")
+    ks: NonNegative | None = Field(None, description="Spring stiffness [N/m].")
+    kd: NonNegative | None = Field(None, description="Spring damping [N*s/m].")
+    rest: NonNegative | None = Field(
+        None, description="Rest length of each spring [m]; the initial spacing when omitted."
+    )
+    pin: list[Selector] = Field(
+        default_factory=list, description="Members to nail, e.g. `NAME[0]`, `NAME[-1]`."
+    )
+
+
+class GridSpec(Spec):
+    """A cloth of nx x ny particles spanning a parallelogram, joined by springs.
+
+    Particle `NAME[i,j]` sits at origin + i/(nx-1)*along_i + j/(ny-1)*along_j. Structural springs
+    join direct neighbours, shear springs diagonal neighbours, bend springs every second particle
+    along i and j. Rest lengths are the initial distances."""
+
+    type: Literal["grid"]
+    name: Name
+    nx: int = Field(ge=2, description="Particles along i.")
+    ny: int = Field(ge=2, description="Particles along j.")
+    origin: Vector = Field(description="Position of `NAME[0,0]` [m].")
+    along_i: Vector = Field(description="Vector from `NAME[0,0]` to `NAME[nx-1,0]` [m].")
+    along_j: Vector = Field(description="Vector from `NAME[0,0]` to `NAME[0,ny-1]` [m].")
+    mass: Positive | None = Field(None, description="Mass of each particle [kg].")
+    structural: SpringChoice = True
+    shear: SpringChoice = False
+    bend: SpringChoice = False
+    pin: list[Selector] = Field(
+        default_factory=list, description="Members to nail, e.g. `NAME[0,-1]`, `NAME[*,-1]`."
+    )
+
+
+GeneratorSpec = Annotated[Union[ChainSpec, GridSpec], Field(discriminator="type")]
+
+
+# ----------------------------------------------------------------------------------------------
+# Forces
+
+
+class ForceBase(Spec):
+    name: Name | None = Field(None, description="Optional name of this force (unique among forces).")
+
+
+class TargetedForce(ForceBase):
+    applies_to: Selection = Field("*", description="The particles this force acts on (default: all).")
+
+
+class GravitySpec(TargetedForce):
+    """Constant gravity, f = m g."""
+
+    type: Literal["gravity"]
+    g: Vector | None = Field(
+        None, description="Acceleration of gravity [m/s^2]; 9.81 along -y when omitted."
+    )
+
+
+class DragSpec(TargetedForce):
+    """Viscous drag, f = -k v."""
+
+    type: Literal["drag"]
+    k: NonNegative = Field(description="Drag coefficient [N*s/m].")
+
+
+class SpringSpec(ForceBase):
+    """A damped spring between two particles (the notes' law).
+
+    f_a = -[ks(|dx| - r) + kd (dv.dx)/|dx|] dx/|dx|, f_b = -f_a with dx = x_a - x_b. A spring with
+    rest length 0 uses the linear form f_a = -ks dx - kd dv, its exact limit."""
+
+    type: Literal["spring"]
+    a: Selector = Field(description="First end: exactly one particle.")
+    b: Selector = Field(description="Second end: exactly one particle.")
+    ks: NonNegative | None = Field(None, description="Stiffness [N/m]; `defaults.spring.ks` when omitted.")
+    kd: NonNegative | None = Field(None, description="Damping [N*s/m]; `defaults.spring.kd` when omitted.")
+    rest: NonNegative | None = Field(
+        None, description="Rest length [m]; the initial distance when omitted."
+    )
+
+
+class FieldBase(TargetedForce):
+    type: Literal["field"]
+    mass_scaled: bool = Field(
+        False,
+        description="Multiply the field by each particle's mass (the field is then an acceleration [m/s^2]).",
+    )
+
+
+class UniformFieldSpec(FieldBase):
+    """A constant force, f = F."""
+
+    kind: Literal["uniform"]
+    force: Vector = Field(description="The force [N] (an acceleration [m/s^2] when mass_scaled).")
+
+
+class RadialFieldSpec(FieldBase):
+    """A central field, f = strength * d / (|d|^2 + core^2)^((falloff+1)/2) with d = x - center.
+
+    strength > 0 repels, < 0 attracts; falloff 2 is an inverse-square law."""
+
+    kind: Literal["radial"]
+    center: Vector = Field(description="Centre of the field [m].")
+    strength: Finite = Field(description="Strength [N*m^falloff]; negative attracts.")
+    falloff: Finite = Field(
+        2.0, description="Exponent of the distance law (dimensionless): 2 inverse-square, -1 linear (a harmonic trap)."
+    )
+    core: NonNegative = Field(0.0, description="Softening radius [m] that keeps the field finite at the centre.")
+
+
+class VortexFieldSpec(FieldBase):
+    """A swirl around an axis, f = strength * (axis x d) / (|d_perp|^2 + core^2)^(falloff/2).
+
+    d is x - center and d_perp its part normal to the axis. falloff 0 turns like a rigid body, 1
+    gives a constant tangential force, 2 a free (1/r) vortex."""
+
+    kind: Literal["vortex"]
+    center: Vector = Field(description="A point on the axis [m].")
+    axis: Vector | None = Field(
+        None, description="Axis direction (normalized here); +z when omitted; not allowed in 2-D (always +z)."
+    )
+    strength: Finite = Field(description="Strength [N*m^(falloff-1)]; positive turns counter-clockwise about the axis.")
+    falloff: NonNegative = Field(1.0, description="Exponent of the distance law (dimensionless).")
+    core: NonNegative = Field(0.0, description="Softening radius [m].")
+
+
+class WindFieldSpec(FieldBase):
+    """A sinusoidal wind, f = amplitude * sin(omega t + phase)."""
+
+    kind: Literal["wind"]
+    amplitude: Vector = Field(description="Amplitude F0 [N].")
+    omega: Finite = Field(description="Angular frequency [rad/s].")
+    phase: Finite = Field(0.0, description="Phase [rad].")
+
+
+class ExpressionFieldSpec(FieldBase):
+    """A force given by expressions over x, y, z, vx, vy, vz [m, m/s], t [s], m [kg] and params.
+
+    Allowed: numbers, + - * / % **, comparisons, and/or/not, `a if c else b`, and the functions
+    sin cos tan arcsin arccos arctan arctan2 sinh cosh tanh exp log log10 log2 sqrt abs floor ceil
+    sign hypot minimum maximum where clip. `**` takes a number or a param (|p| <= 64) as exponent."""
+
+    kind: Literal["expression"]
+    fx: str = Field("0", max_length=500, description="Force along x [N].")
+    fy: str = Field("0", max_length=500, description="Force along y [N].")
+    fz: str | None = Field(None, max_length=500, description="Force along z [N] (3-D only).")
+    params: dict[Name, Finite] = Field(
+        default_factory=dict, description="Named constants the expressions may use."
+    )
+
+
+FieldSpec = Annotated[
+    Union[UniformFieldSpec, RadialFieldSpec, VortexFieldSpec, WindFieldSpec, ExpressionFieldSpec],
+    Field(discriminator="kind"),
+]
+ForceSpec = Annotated[Union[GravitySpec, DragSpec, SpringSpec, FieldSpec], Field(discriminator="type")]
+
+
+# ----------------------------------------------------------------------------------------------
+# Walls
+
+
+class WallSpec(Spec):
+    """A plane wall (a half-space): the point P and the normal N pointing into the free side."""
+
+    name: Name | None = Field(None, description="Optional name of this wall.")
+    point: Vector = Field(description="A point on the plane [m].")
+    normal: Vector = Field(description="Normal pointing to the free side; normalized here; not zero.")
+    restitution: Annotated[float, Field(ge=0, le=1)] = Field(
+        1.0, description="Coefficient of restitution k_r (dimensionless, 0 to 1)."
+    )
+    friction: NonNegative = Field(0.0, description="Coulomb friction coefficient mu (dimensionless).")
+    applies_to: Selection = Field("*", description="The particles this wall stops (default: all).")
+
+
+# ----------------------------------------------------------------------------------------------
+# The scene
+
+
+class SceneSpec(Spec):
+    """A pbmsim scene: particles, the forces between them, and how to run it."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        strict=True,
+        title="pbmsim scene",
+        json_schema_extra={"additionalProperties": False},
+    )
+
+    version: Literal[1] = Field(description="Scene format version; must be 1.")
+    name: Name = Field(description="Scene name; the default log is `<name>.mcap`.")
+    description: str = Field("", max_length=10_000, description="Free text.")
+    dim: Literal[2, 3] = Field(3, description="Number of spatial dimensions.")
+    duration: Positive = Field(description="Simulated time [s].")
+    solver: SolverSpec
+    output: OutputSpec = Field(default_factory=OutputSpec)
+    defaults: DefaultsSpec = Field(default_factory=DefaultsSpec)
+    particles: list[ParticleSpec] = Field(default_factory=list)
+    generators: list[GeneratorSpec] = Field(default_factory=list)
+    forces: list[ForceSpec] = Field(default_factory=list)
+    walls: list[WallSpec] = Field(default_factory=list)

@@ -1,0 +1,54 @@
+"""The contract between a solver and a particle system (the notes' solver interface).
+
+A fixed-step solver
+
+1. is built with a system offering ``dim``, ``get_state``, ``set_state`` and
+   ``derivative(t, y) → dy/dt`` (see ``pbmsim.engine.system``), and nothing else of it — except
+   the documented x/v split (``split``, ``acceleration``) that symplectic methods use;
+2. advances a state with ``step(t, y, h) → y_new`` (a new array; ``y`` is not modified) from time
+   ``t`` [s] by ``h`` [s];
+3. counts every derivative evaluation in ``nfev`` (as scipy's ``OdeSolver`` does), whichever
+   system method it went through;
+4. keeps no state across steps that a discontinuity could invalidate, except through ``reset()``,
+   which the run loop calls after anything changes the state from outside.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+
+class FixedStepSolver:
+    name: ClassVar[str]
+    #: Nominal order of accuracy (the observed order is tested against it).
+    order: ClassVar[int]
+
+    def __init__(self, system):
+        self.system = system
+        self.nfev = 0
+        self.steps = 0
+
+    def fun(self, t: float, y: np.ndarray) -> np.ndarray:
+        """dy/dt = [v, f/m], counted."""
+        self.nfev += 1
+        return self.system.derivative(t, y)
+
+    def acceleration(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Only the f/m half of the derivative, counted as one evaluation."""
+        self.nfev += 1
+        return self.system.acceleration(t, y)
+
+    def step(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
+        self.steps += 1
+        return self._step_impl(t, y, h)
+
+    def _step_impl(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Forget anything carried from the previous step (the state was changed from outside)."""
+
+    def stats(self) -> dict[str, int]:
+        return {"steps": self.steps, "nfev": self.nfev}

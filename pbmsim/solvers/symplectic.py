@@ -1,0 +1,60 @@
+"""Kick–drift methods that use the x/v split of the state: symplectic Euler and velocity Verlet.
+
+Both keep linear and angular momentum to round-off for central pair forces and keep the energy of
+an undamped system bounded (HARD_CASES S3, S7).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pbmsim.solvers.base import FixedStepSolver
+
+
+class SymplecticEuler(FixedStepSolver):
+    """v⁺ = v + h a(t, x, v);  x⁺ = x + h v⁺  (semi-implicit Euler, order 1)."""
+
+    name, order = "symplectic_euler", 1
+
+    def _step_impl(self, t, y, h):
+        half = y.size // 2
+        out = np.empty_like(y)
+        out[half:] = y[half:] + h * self.acceleration(t, y)
+        out[:half] = y[:half] + h * out[half:]
+        return out
+
+
+class VelocityVerlet(FixedStepSolver):
+    """Velocity Verlet (order 2), correct with velocity-dependent forces.
+
+    v½ = v + ½h a(t, x, v);  x⁺ = x + h v½;  v⁺ = v½ + ½h a(t+h, x⁺, ṽ) with the predictor
+    ṽ = v½ + ½h a(t, x, v). When no force reads velocities, ṽ does not matter and a(t+h, x⁺) is
+    reused as the next step's first kick (one evaluation per step); otherwise two are needed.
+    The predictor error is O(h²) in a velocity that is multiplied by h, so the order stays 2."""
+
+    name, order = "verlet", 2
+
+    def __init__(self, system):
+        super().__init__(system)
+        self._reuse: tuple[float, np.ndarray, np.ndarray] | None = None
+
+    def reset(self):
+        self._reuse = None
+
+    def _step_impl(self, t, y, h):
+        half = y.size // 2
+        cached = self._reuse
+        # Reuse only when handed back exactly the array this method returned (the run loop does).
+        if cached is not None and cached[1] is y and cached[0] == t:
+            a0 = cached[2]
+        else:
+            a0 = self.acceleration(t, y)
+        out = np.empty_like(y)
+        v_half = y[half:] + 0.5 * h * a0
+        out[:half] = y[:half] + h * v_half
+        out[half:] = v_half + 0.5 * h * a0  # the predictor ṽ = v + h a0
+        a1 = self.acceleration(t + h, out)
+        out[half:] = v_half + 0.5 * h * a1
+        velocity_free = not self.system.velocity_dependent
+        self._reuse = (t + h, out, a1) if velocity_free else None
+        return out
