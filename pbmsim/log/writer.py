@@ -1,0 +1,368 @@
+"""Writes one simulation run to an MCAP log, the layout that :mod:`pbmsim.log.reader` reads.
+
+Layout (profile ``pbmsim``):
+
+- metadata ``pbmsim.run`` and the scene file as an attachment (``application/yaml``), both
+  written and flushed before any message, so that they survive a crash;
+- ``/pbmsim/state``: one CDR ``pbmsim/msg/State`` message per output frame (see
+  :mod:`pbmsim.log.cdr`), bit-exact positions [m] and velocities [m/s];
+- ``/pbmsim/diagnostics``: one JSON ``pbmsim.Diagnostics`` message per frame;
+- ``/pbmsim/events``: JSON ``pbmsim.Event`` messages, the timeline as it happened;
+- metadata ``pbmsim.run_end`` when the run ends.
+
+Every message has ``log_time = publish_time = round(t * 1e9)``: simulated time in integer
+nanoseconds, never wall-clock time, and ``sequence`` counts the messages of its channel from 0.
+"""
+
+from __future__ import annotations
+
+import errno
+import json
+import math
+import os
+import time
+from contextlib import contextmanager, suppress
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
+from typing import Any, BinaryIO, Iterator
+
+import numpy as np
+from mcap.writer import CompressionType, Writer
+
+from pbmsim.errors import LogError, Position
+from pbmsim.log.cdr import STATE_SCHEMA, STATE_SCHEMA_NAME, encode_state
+
+PROFILE = "pbmsim"
+RUN_METADATA = "pbmsim.run"
+RUN_END_METADATA = "pbmsim.run_end"
+SCENE_MEDIA_TYPE = "application/yaml"
+STATE_TOPIC = "/pbmsim/state"
+DIAGNOSTICS_TOPIC = "/pbmsim/diagnostics"
+EVENTS_TOPIC = "/pbmsim/events"
+DIAGNOSTICS_SCHEMA_NAME = "pbmsim.Diagnostics"
+EVENT_SCHEMA_NAME = "pbmsim.Event"
+
+_TIME = {"type": "number", "description": "simulated time [s]"}
+DIAGNOSTICS_SCHEMA = {
+    "title": DIAGNOSTICS_SCHEMA_NAME,
+    "description": "Diagnostics of one state frame (energies, momentum, solver statistics); "
+    "non-finite numbers are written as null.",
+    "type": "object",
+    "properties": {"t": _TIME},
+    "additionalProperties": True,
+}
+EVENT_SCHEMA = {
+    "title": EVENT_SCHEMA_NAME,
+    "description": "Something that happened during the run (a collision, a created particle, ...).",
+    "type": "object",
+    "properties": {"t": _TIME, "kind": {"type": "string"}},
+    "required": ["t", "kind"],
+    "additionalProperties": True,
+}
+
+_DISK_FULL = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)}
+
+
+def partial_path(path: Path) -> Path:
+    """Where a log is written until it is finished: ``<path>.partial``."""
+    return path.with_name(path.name + ".partial")
+
+
+def _open_exclusive(path: Path) -> BinaryIO:
+    """Create ``path``, failing if it exists (tests replace this to simulate a full disk)."""
+    return open(path, "xb")
+
+
+def _pbmsim_version() -> str:
+    try:
+        return version("pbmsim")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+class LogWriter:
+    """Writes to ``<final>.partial`` and renames to ``final`` on finish, so a finished log is never
+    half-written.
+
+    Call :meth:`start` once, then the ``write_*`` methods, then :meth:`finish` (or :meth:`abort`).
+    Every ``flush_seconds`` of wall time the open chunk is closed and handed to the OS, so a killed
+    process loses at most that much; wall time decides only *when* chunks end, never what is in
+    them. Files are byte-identical for identical calls as long as the flushes fall at the same
+    calls: always with ``flush_seconds=math.inf`` (chunks end by size only) or ``0`` (one chunk per
+    message). Used as a context manager, leaving the block without :meth:`finish` keeps what was
+    written as a partial log (as a crash would), or removes it if no message was written.
+
+    With ``force``, a stale ``.partial`` is removed at once, but an existing log at ``path`` is
+    replaced only when :meth:`finish` renames the new one over it.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        force: bool = False,
+        chunk_size: int = 1 << 20,
+        flush_seconds: float = 2.0,
+    ):
+        self.path = Path(path)
+        self.partial = partial_path(self.path)
+        self._force = force
+        self._flush_seconds = flush_seconds
+        self._check_destination()
+        try:
+            if force:
+                self.partial.unlink(missing_ok=True)
+            self._file = _open_exclusive(self.partial)
+        except FileExistsError:
+            raise self._error(
+                f"{self.partial} was created by another run just now; "
+                "wait for it to finish or write to another file"
+            ) from None
+        except OSError as exc:
+            raise self._error(f"cannot create {self.partial}: {exc.strerror}; check the directory") from exc
+        # Data-section CRCs let the reader detect a flipped byte anywhere, not only inside chunks.
+        self._mcap = Writer(
+            self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_data_crcs=True
+        )
+        self._state = "open"  # -> started -> finished | aborted | failed | left
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[str, int] = {}
+        self._messages = 0
+        self._last_flush = time.monotonic()
+
+    # -- public API -----------------------------------------------------------------------------
+
+    def start(self, *, run: dict[str, str], scene_name: str, scene_bytes: bytes) -> None:
+        """Write the header, ``pbmsim.run`` metadata and the scene attachment, and flush them."""
+        self._require("open", "start")
+        run = _str_dict("run", run)
+        with self._io("starting the log"):
+            m = self._mcap
+            m.start(profile=PROFILE, library=f"pbmsim {_pbmsim_version()}")
+            m.add_metadata(RUN_METADATA, run)
+            # Times 0: the bytes must not depend on when the scene file was made or read.
+            m.add_attachment(0, 0, scene_name, SCENE_MEDIA_TYPE, bytes(scene_bytes))
+            state = m.register_schema(STATE_SCHEMA_NAME, "ros2msg", STATE_SCHEMA.encode())
+            diagnostics = m.register_schema(DIAGNOSTICS_SCHEMA_NAME, "jsonschema", _json(DIAGNOSTICS_SCHEMA))
+            event = m.register_schema(EVENT_SCHEMA_NAME, "jsonschema", _json(EVENT_SCHEMA))
+            for topic, encoding, schema in (
+                (STATE_TOPIC, "cdr", state),
+                (DIAGNOSTICS_TOPIC, "json", diagnostics),
+                (EVENTS_TOPIC, "json", event),
+            ):
+                self._channels[topic] = m.register_channel(topic, encoding, schema)
+                self._sequence[topic] = 0
+            self._flush()
+        self._state = "started"
+
+    def write_state(self, t: float, step: int, layout: int, x: np.ndarray, v: np.ndarray) -> None:
+        """Write one frame at simulated time ``t`` [s]: positions ``x`` [m] and velocities ``v``
+        [m/s], float64 arrays of the same shape (n, d), stored flat row-major and bit-exact."""
+        x = np.asarray(x, dtype=np.float64)
+        v = np.asarray(v, dtype=np.float64)
+        if x.shape != v.shape:
+            raise ValueError(f"positions {x.shape} and velocities {v.shape} must have the same shape")
+        _check_uint("step", step, 64)
+        _check_uint("layout", layout, 32)
+        self._add(STATE_TOPIC, t, encode_state(t, step, layout, x, v))
+
+    def write_diagnostics(self, t: float, values: dict[str, Any]) -> None:
+        """Write the diagnostics of the frame at ``t`` [s]: numbers, lists or nested dicts (numpy
+        scalars and arrays are fine); NaN and inf become null, since JSON cannot hold them."""
+        self._add(DIAGNOSTICS_TOPIC, t, _json(_with_time(t, values, "diagnostics")))
+
+    def write_event(self, t: float, event: dict[str, Any]) -> None:
+        """Write an event at ``t`` [s]; ``event`` needs a string ``kind``; ``t`` is added to it."""
+        if not isinstance(event.get("kind"), str) or not event["kind"]:
+            raise ValueError(f"an event needs a non-empty string 'kind', got {event!r}")
+        self._add(EVENTS_TOPIC, t, _json(_with_time(t, event, "event")))
+
+    def finish(self, run_end: dict[str, str]) -> Path:
+        """Write ``pbmsim.run_end`` and the summary, fsync, rename the partial file to the final
+        path and return it. If the final path appeared meanwhile (and not ``force``) raise
+        :class:`LogError` and keep the complete log at the partial path."""
+        self._require("started", "finish")
+        run_end = _str_dict("run_end", run_end)
+        with self._io("finishing the log"):
+            self._mcap.add_metadata(RUN_END_METADATA, run_end)
+            self._mcap.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            self._file.close()
+        self._state = "failed"  # until the rename has worked; abort() must not delete a whole log
+        self._publish()
+        self._state = "finished"
+        return self.path
+
+    def abort(self) -> None:
+        """Close and delete the partial file. Does nothing once the log was finished (even if the
+        rename failed: a complete log is never deleted)."""
+        if self._state in ("open", "started", "left"):
+            self._close_quietly()
+            with suppress(FileNotFoundError):
+                self.partial.unlink()
+            self._state = "aborted"
+
+    def __enter__(self) -> "LogWriter":
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        if self._state not in ("open", "started"):
+            return
+        if self._messages == 0:
+            self.abort()
+            return
+        # Keep the frames: close the open chunk so the partial log reads like a killed run's.
+        with suppress(OSError):
+            self._mcap.flush()
+        self._close_quietly()
+        self._state = "left"
+
+    # -- internals ------------------------------------------------------------------------------
+
+    def _error(self, message: str) -> LogError:
+        return LogError.at(Position(str(self.path)), message)
+
+    def _check_destination(self) -> None:
+        path, parent = self.path, self.path.parent
+        if path.is_dir():
+            raise self._error("is a directory; give a file name for the log, e.g. run.mcap")
+        if not parent.is_dir():
+            raise self._error(f"the directory {parent} does not exist; create it first")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise self._error(f"the directory {parent} is not writable; choose another place")
+        if self._force:
+            return
+        if path.exists():
+            raise self._error("the log already exists; pass --force to overwrite it")
+        if self.partial.exists():
+            raise self._error(
+                f"a partial log from an interrupted run exists at {self.partial}; "
+                "pass --force to replace it, or recover it with `pbmsim replay`"
+            )
+
+    def _require(self, state: str, action: str) -> None:
+        if self._state != state:
+            raise RuntimeError(f"LogWriter.{action}() called when the writer is {self._state}")
+
+    @contextmanager
+    def _io(self, doing: str) -> Iterator[None]:
+        """Turn an OSError into a LogError; on a full disk remove the partial file too."""
+        try:
+            yield
+        except OSError as exc:
+            self._state = "failed"
+            self._close_quietly()
+            reason = exc.strerror or str(exc)
+            if exc.errno in _DISK_FULL:
+                with suppress(OSError):
+                    self.partial.unlink()
+                raise self._error(
+                    f"disk full while {doing} ({reason}); the partial log was removed; "
+                    "free some space or write elsewhere, then run again"
+                ) from exc
+            raise self._error(
+                f"cannot write the log while {doing} ({reason}); what was written so far is in "
+                f"{self.partial}; fix the cause and run again"
+            ) from exc
+
+    def _add(self, topic: str, t: float, data: bytes | bytearray) -> None:
+        self._require("started", "write")
+        ns = _time_ns(t)
+        with self._io(f"writing {topic}"):
+            self._mcap.add_message(self._channels[topic], ns, data, ns, self._sequence[topic])
+            if time.monotonic() - self._last_flush >= self._flush_seconds:
+                self._flush()
+        # MCAP sequence numbers are uint32: wrap rather than fail after 4 billion messages.
+        self._sequence[topic] = (self._sequence[topic] + 1) % (1 << 32)
+        self._messages += 1
+
+    def _flush(self) -> None:
+        if hasattr(self._mcap, "flush"):  # mcap >= 1.6: also closes the open chunk
+            self._mcap.flush()
+        else:  # older mcap: only the chunks already closed reach the OS
+            self._file.flush()
+        self._last_flush = time.monotonic()
+
+    def _publish(self) -> None:
+        where = f"the complete log is kept at {self.partial}"
+        try:
+            if self._force:
+                os.replace(self.partial, self.path)
+            else:
+                self._link_without_overwriting()
+        except FileExistsError:
+            raise self._error(
+                f"the log appeared while this run was writing; {where}; move it, "
+                "or run again with --force"
+            ) from None
+        except OSError as exc:
+            raise self._error(f"cannot rename the log ({exc.strerror}); {where}") from exc
+        with suppress(OSError):  # make the rename itself durable
+            fd = os.open(self.path.parent, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+
+    def _link_without_overwriting(self) -> None:
+        # A hard link fails if the target exists, atomically; os.replace would overwrite it.
+        try:
+            os.link(self.partial, self.path)
+        except FileExistsError:
+            raise
+        except OSError:  # a filesystem without hard links: check, then rename
+            if self.path.exists():
+                raise FileExistsError(str(self.path)) from None
+            os.replace(self.partial, self.path)
+        else:
+            os.unlink(self.partial)
+
+    def _close_quietly(self) -> None:
+        # After ENOSPC the buffered writer may fail again while closing: that is already reported.
+        with suppress(OSError):
+            self._file.close()
+
+
+def _time_ns(t: float) -> int:
+    t = float(t)
+    if not math.isfinite(t) or t < 0 or round(t * 1e9) >= 1 << 64:
+        raise ValueError(f"simulated time must be finite, >= 0 and < 584 years [s], got {t!r}")
+    return round(t * 1e9)
+
+
+def _check_uint(name: str, value: int, bits: int) -> None:
+    if not isinstance(value, (int, np.integer)) or not 0 <= value < 1 << bits:
+        raise ValueError(f"{name} must be an integer in [0, 2**{bits}), got {value!r}")
+
+
+def _str_dict(name: str, d: dict[str, str]) -> dict[str, str]:
+    if not all(isinstance(k, str) and isinstance(v, str) for k, v in d.items()):
+        raise TypeError(f"{name} metadata must map str to str, got {d!r}")
+    return dict(d)
+
+
+def _with_time(t: float, values: dict[str, Any], what: str) -> dict[str, Any]:
+    if "t" in values and values["t"] != t:
+        raise ValueError(f"{what} has 't'={values['t']!r} but is written at t={t!r}")
+    return {"t": float(t), **{k: v for k, v in values.items() if k != "t"}}
+
+
+def _plain(value: Any) -> Any:
+    """A JSON-ready copy: non-finite floats -> None, numpy scalars/arrays -> Python numbers/lists."""
+    if isinstance(value, float):  # also np.float64
+        return value if math.isfinite(value) else None
+    if value is None or isinstance(value, (bool, int, str)):
+        return value
+    if isinstance(value, (np.generic, np.ndarray)):
+        return _plain(value.tolist())
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    raise TypeError(f"cannot write {type(value).__name__} {value!r} to a JSON log channel")
+
+
+def _json(value: Any) -> bytes:
+    # allow_nan=False double-checks that _plain left no NaN (which would not be valid JSON).
+    return json.dumps(_plain(value), separators=(",", ":"), allow_nan=False).encode()

@@ -1,0 +1,466 @@
+"""Writing and reading pbmsim logs: round trips, file handling, damage of every kind, interop."""
+
+import errno
+import io
+import json
+import math
+import os
+import random
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
+
+import pbmsim.log.writer as writer_module
+from pbmsim.errors import LogError
+from pbmsim.log import LogWriter, read_log
+from pbmsim.log.cdr import STATE_SCHEMA
+
+REPO = Path(__file__).resolve().parents[2]
+INTEROP = Path(__file__).resolve().parent / "interop"
+RUN = {"pbmsim": "0.1.0", "command": "pbmsim run scene.yaml", "dt": "0.001"}
+RUN_END = {"status": "ok", "steps": "40", "wall_seconds": "1.5", "reason": ""}
+SCENE = b"# a scene\nparticles:\n  - {x: [0, 0], v: [1, 0]}\n"
+NAN_PAYLOAD = np.frombuffer(struct.pack("<Q", 0x7FF8_0000_0BAD_F00D), dtype="<f8")[0]
+
+
+def bits(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a, dtype="<f8").tobytes()
+
+
+def frame(i: int, n: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """Positions and velocities (n, 2) of frame i, with awkward values sprinkled in."""
+    x = np.arange(2 * n, dtype=np.float64).reshape(n, 2) * (i + 1) / 7
+    v = -x / 3
+    x[0] = [NAN_PAYLOAD, -0.0]
+    v[0] = [np.inf, -np.inf]
+    return x, v
+
+
+def write_log(path: Path, frames: int = 40, **kwargs) -> Path:
+    """Write a typical log: one state and one diagnostics message per frame, a few events."""
+    kwargs.setdefault("flush_seconds", math.inf)  # chunk boundaries by size only: deterministic
+    w = LogWriter(path, **kwargs)
+    w.start(run=RUN, scene_name="scene.yaml", scene_bytes=SCENE)
+    for i in range(frames):
+        t = i * 0.01
+        w.write_state(t, 10 * i, i // 20, *frame(i))
+        w.write_diagnostics(t, {"kinetic_energy": 0.5 * i, "residual": math.nan if i == 3 else 1e-12})
+        if i % 10 == 0:
+            w.write_event(t, {"kind": "collision", "a": i, "b": i + 1})
+    return w.finish(RUN_END)
+
+
+def assert_frames_are_prefix(log, count: int | None = None) -> None:
+    if count is not None:
+        assert len(log.frames) == count
+    for i, f in enumerate(log.frames):
+        x, v = frame(i)
+        assert (f.t, f.step, f.layout) == (i * 0.01, 10 * i, i // 20)
+        assert bits(f.x) == bits(x) and bits(f.v) == bits(v)
+
+
+# -- round trips -----------------------------------------------------------------------------
+
+
+def test_a_finished_log_round_trips_metadata_scene_frames_diagnostics_and_events(tmp_path):
+    log = read_log(write_log(tmp_path / "run.mcap"))
+    assert (log.run, log.run_end, log.status) == (RUN, RUN_END, "ok")
+    assert (log.scene_name, log.scene_bytes) == ("scene.yaml", SCENE)
+    assert not log.truncated and log.truncated_after is None
+    assert_frames_are_prefix(log, 40)
+    assert [d["t"] for d in log.diagnostics] == [f.t for f in log.frames]
+    assert log.diagnostics[2] == {"t": 0.02, "kinetic_energy": 1.0, "residual": 1e-12}
+    assert log.events == [{"t": i * 0.01, "kind": "collision", "a": i, "b": i + 1} for i in (0, 10, 20, 30)]
+
+
+def test_state_frames_round_trip_bit_exactly_including_nan_and_negative_zero(tmp_path):
+    log = read_log(write_log(tmp_path / "run.mcap", frames=3))
+    first = log.frames[0]
+    assert struct.pack("<d", first.x[0]) == struct.pack("<d", NAN_PAYLOAD)
+    assert struct.pack("<d", first.x[1]) == struct.pack("<d", -0.0)
+    assert first.v[0] == np.inf and first.v[1] == -np.inf
+    assert first.x.shape == (32,)  # flat row-major (n, d)
+
+
+def test_non_finite_diagnostics_are_written_as_null_and_numpy_values_as_numbers(tmp_path):
+    w = LogWriter(tmp_path / "run.mcap")
+    w.start(run=RUN, scene_name="s.yaml", scene_bytes=SCENE)
+    w.write_state(0.0, 0, 0, np.zeros(2), np.zeros(2))
+    w.write_diagnostics(
+        0.0,
+        {"e": math.inf, "p": np.float64("nan"), "n": np.int64(3), "m": np.array([1.0, -np.inf])},
+    )
+    log = read_log(w.finish(RUN_END))
+    assert log.diagnostics == [{"t": 0.0, "e": None, "p": None, "n": 3, "m": [1.0, None]}]
+
+
+def test_messages_carry_simulated_time_in_nanoseconds_and_per_channel_sequence_numbers(tmp_path):
+    path = write_log(tmp_path / "run.mcap", frames=25)
+    with open(path, "rb") as f:
+        seen: dict[str, list] = {}
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            seen.setdefault(channel.topic, []).append(message)
+    state = seen["/pbmsim/state"]
+    assert [m.sequence for m in state] == list(range(25))
+    assert [m.log_time for m in state] == [round(i * 0.01 * 1e9) for i in range(25)]
+    assert all(m.publish_time == m.log_time for m in state)
+    assert [m.sequence for m in seen["/pbmsim/events"]] == [0, 1, 2]
+    assert [m.sequence for m in seen["/pbmsim/diagnostics"]] == list(range(25))
+
+
+def test_the_file_uses_the_documented_profile_schemas_encodings_and_attachment(tmp_path):
+    path = write_log(tmp_path / "run.mcap", frames=2)
+    with open(path, "rb") as f:
+        reader = make_reader(f, validate_crcs=True)
+        header, summary = reader.get_header(), reader.get_summary()
+        attachment = next(reader.iter_attachments())
+    assert header.profile == "pbmsim" and header.library.startswith("pbmsim ")
+    channels = {c.topic: (c.message_encoding, summary.schemas[c.schema_id]) for c in summary.channels.values()}
+    encoding, schema = channels["/pbmsim/state"]
+    assert (encoding, schema.name, schema.encoding) == ("cdr", "pbmsim/msg/State", "ros2msg")
+    assert schema.data.decode() == STATE_SCHEMA == "float64 t\nuint64 step\nuint32 layout\nfloat64[] x\nfloat64[] v\n"
+    for topic, name in (("/pbmsim/diagnostics", "pbmsim.Diagnostics"), ("/pbmsim/events", "pbmsim.Event")):
+        encoding, schema = channels[topic]
+        assert (encoding, schema.name, schema.encoding) == ("json", name, "jsonschema")
+        assert json.loads(schema.data)["type"] == "object"
+    assert (attachment.media_type, attachment.create_time, attachment.log_time) == ("application/yaml", 0, 0)
+
+
+def test_identical_calls_give_byte_identical_files(tmp_path):
+    for flush_seconds in (math.inf, 0.0):
+        a = write_log(tmp_path / f"a{flush_seconds}.mcap", flush_seconds=flush_seconds, chunk_size=4096)
+        b = write_log(tmp_path / f"b{flush_seconds}.mcap", flush_seconds=flush_seconds, chunk_size=4096)
+        assert a.read_bytes() == b.read_bytes()
+
+
+def test_a_log_with_no_frames_reads_back_empty(tmp_path):
+    w = LogWriter(tmp_path / "run.mcap")
+    w.start(run=RUN, scene_name="s.yaml", scene_bytes=b"")
+    log = read_log(w.finish({"status": "failed", "reason": "bad scene"}))
+    assert (log.frames, log.diagnostics, log.events, log.status) == ([], [], [], "failed")
+
+
+def test_bad_arguments_are_programming_errors_not_log_errors(tmp_path):
+    w = LogWriter(tmp_path / "run.mcap")
+    with pytest.raises(RuntimeError):
+        w.write_state(0.0, 0, 0, np.zeros(2), np.zeros(2))  # before start()
+    w.start(run=RUN, scene_name="s.yaml", scene_bytes=SCENE)
+    with pytest.raises(ValueError):
+        w.write_state(0.0, 0, 0, np.zeros(2), np.zeros(3))
+    with pytest.raises(ValueError):
+        w.write_state(-1.0, 0, 0, np.zeros(2), np.zeros(2))
+    with pytest.raises(ValueError):
+        w.write_event(0.0, {"a": 1})  # no kind
+    with pytest.raises(TypeError):
+        w.finish({"steps": 3})
+    w.abort()
+
+
+# -- file handling ---------------------------------------------------------------------------
+
+
+def test_an_existing_log_is_refused_without_force(tmp_path):
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"precious")
+    with pytest.raises(LogError, match="exists; pass --force to overwrite it"):
+        LogWriter(path)
+    assert path.read_bytes() == b"precious"
+    assert not (tmp_path / "run.mcap.partial").exists()
+
+
+def test_an_existing_partial_log_is_refused_without_force(tmp_path):
+    (tmp_path / "run.mcap.partial").write_bytes(b"from a killed run")
+    with pytest.raises(LogError, match="partial log from an interrupted run.*--force.*pbmsim replay"):
+        LogWriter(tmp_path / "run.mcap")
+    assert (tmp_path / "run.mcap.partial").read_bytes() == b"from a killed run"
+
+
+def test_force_replaces_an_existing_log_and_partial(tmp_path):
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"old")
+    (tmp_path / "run.mcap.partial").write_bytes(b"older")
+    write_log(path, frames=2, force=True)
+    assert read_log(path).status == "ok"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
+
+
+def test_the_log_is_written_to_a_partial_file_and_renamed_on_finish(tmp_path):
+    path = tmp_path / "run.mcap"
+    w = LogWriter(path)
+    w.start(run=RUN, scene_name="s.yaml", scene_bytes=SCENE)
+    w.write_state(0.0, 0, 0, np.zeros(2), np.zeros(2))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap.partial"]
+    assert w.finish(RUN_END) == path
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.mcap"]
+
+
+def test_finish_keeps_the_complete_partial_when_the_final_path_appeared_meanwhile(tmp_path):
+    path = tmp_path / "run.mcap"
+    w = LogWriter(path)
+    w.start(run=RUN, scene_name="s.yaml", scene_bytes=SCENE)
+    path.write_bytes(b"someone else's")
+    with pytest.raises(LogError, match="appeared while this run was writing"):
+        w.finish(RUN_END)
+    w.abort()  # must not delete a complete log
+    assert path.read_bytes() == b"someone else's"
+    assert read_log(tmp_path / "run.mcap.partial").status == "ok"
+
+
+def test_abort_removes_the_partial_file(tmp_path):
+    w = LogWriter(tmp_path / "run.mcap")
+    w.start(run=RUN, scene_name="s.yaml", scene_bytes=SCENE)
+    w.write_state(0.0, 0, 0, np.zeros(2), np.zeros(2))
+    w.abort()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_leaving_a_with_block_without_finish_keeps_written_frames_as_a_truncated_log(tmp_path):
+    with pytest.raises(KeyboardInterrupt):
+        with LogWriter(tmp_path / "run.mcap") as w:
+            w.start(run=RUN, scene_name="s.yaml", scene_bytes=SCENE)
+            w.write_state(0.5, 1, 0, np.ones(2), np.ones(2))
+            raise KeyboardInterrupt
+    log = read_log(tmp_path / "run.mcap.partial")
+    assert (log.truncated, log.status, log.truncated_after, len(log.frames)) == (True, "truncated", 0.5, 1)
+    with pytest.raises(KeyboardInterrupt):
+        with LogWriter(tmp_path / "empty.mcap") as w:
+            raise KeyboardInterrupt
+    assert not (tmp_path / "empty.mcap.partial").exists()
+
+
+@pytest.mark.parametrize("where", ["directory", "missing-parent"])
+def test_a_directory_or_a_missing_parent_directory_is_refused(tmp_path, where):
+    path = tmp_path if where == "directory" else tmp_path / "no" / "run.mcap"
+    with pytest.raises(LogError, match="directory"):
+        LogWriter(path)
+
+
+def test_a_parent_directory_without_write_permission_is_refused(tmp_path, monkeypatch):
+    monkeypatch.setattr(os, "access", lambda path, mode: False)  # root may write anywhere
+    with pytest.raises(LogError, match="not writable"):
+        LogWriter(tmp_path / "run.mcap")
+
+
+class FullDisk(io.BufferedWriter):
+    """A file on a disk that fills up after ``room`` bytes (or fails with another errno)."""
+
+    def __init__(self, path: Path, room: int, code: int = errno.ENOSPC):
+        super().__init__(io.FileIO(path, "xb"))
+        self.room, self.code = room, code
+
+    def write(self, data) -> int:
+        if len(data) > self.room:
+            raise OSError(self.code, os.strerror(self.code))
+        self.room -= len(data)
+        return super().write(data)
+
+
+@pytest.mark.parametrize("room", [0, 200, 5000])
+def test_a_full_disk_becomes_a_log_error_and_removes_the_partial(tmp_path, monkeypatch, room):
+    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, room))
+    with pytest.raises(LogError, match="disk full.*partial log was removed"):
+        write_log(tmp_path / "run.mcap", frames=40, flush_seconds=0.0)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, monkeypatch):
+    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, 5000, errno.EIO))
+    with pytest.raises(LogError, match="cannot write the log.*run.mcap.partial"):
+        write_log(tmp_path / "run.mcap", flush_seconds=0.0)
+    assert [p.name for p in tmp_path.iterdir()] == ["run.mcap.partial"]
+
+
+def test_a_killed_run_leaves_a_partial_log_with_every_flushed_frame(tmp_path):
+    path = tmp_path / "run.mcap"
+    script = (
+        "import os, signal, sys, numpy as np\n"
+        "from pathlib import Path\n"
+        "from pbmsim.log.writer import LogWriter\n"
+        "w = LogWriter(Path(sys.argv[1]), flush_seconds=0)\n"
+        "w.start(run={'scene': 'k'}, scene_name='k.yaml', scene_bytes=b'k: 1\\n')\n"
+        "for i in range(5):\n"
+        "    w.write_state(i * 0.5, i, 0, np.full(4, float(i)), np.zeros(4))\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    done = subprocess.run([sys.executable, "-c", script, str(path)], env=env, capture_output=True, timeout=60)
+    assert done.returncode == -signal.SIGKILL, done.stderr.decode()
+    log = read_log(tmp_path / "run.mcap.partial")
+    assert (log.truncated, log.status, log.run_end, log.run) == (True, "truncated", None, {"scene": "k"})
+    assert [f.x.tolist() for f in log.frames] == [[float(i)] * 4 for i in range(5)]
+    assert (log.truncated_after, log.scene_bytes) == (2.0, b"k: 1\n")
+
+
+# -- damaged and foreign files -----------------------------------------------------------------
+
+
+def chunk_ends(path: Path) -> list[tuple[int, int]]:
+    """(byte where each chunk record ends, its last log time [ns]) from the summary."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return [(c.chunk_start_offset + c.chunk_length, c.message_end_time) for c in summary.chunk_indexes]
+
+
+def test_a_log_cut_at_any_offset_reads_as_truncated_with_every_complete_chunk_or_raises_log_error(tmp_path):
+    path = write_log(tmp_path / "run.mcap", chunk_size=2048)
+    data = path.read_bytes()
+    ends = chunk_ends(path)
+    assert len(ends) > 5
+    rng = random.Random(0)
+    offsets = {0, 1, 7, 8, 9, len(data) - 1} | {rng.randrange(len(data)) for _ in range(50)}
+    offsets |= {end + d for end, _ in ends for d in (-1, 0, 1)}
+    cut = tmp_path / "cut.mcap"
+    readable = 0
+    for offset in sorted(offsets):
+        cut.write_bytes(data[:offset])
+        try:
+            log = read_log(cut)
+        except LogError:
+            continue
+        readable += 1
+        assert log.truncated and log.run == RUN and log.scene_bytes == SCENE
+        # Only the open (not yet complete) chunk may be lost.
+        last = max((t for end, t in ends if end <= offset), default=-1)
+        assert_frames_are_prefix(log, sum(1 for i in range(40) if round(i * 0.01 * 1e9) <= last))
+    assert readable > len(offsets) // 2
+
+
+class _no_other_exception:
+    """Lets a read succeed or raise LogError; any other exception fails the test."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, value, tb):
+        return kind is None or issubclass(kind, LogError)
+
+
+def test_flipped_bytes_anywhere_give_a_log_error_or_the_unchanged_frames(tmp_path):
+    path = write_log(tmp_path / "run.mcap", chunk_size=2048)
+    data = path.read_bytes()
+    rng = random.Random(1)
+    bad = tmp_path / "bad.mcap"
+    errors = 0
+    for offset in sorted({rng.randrange(len(data)) for _ in range(300)} | set(range(len(data) - 40, len(data)))):
+        flipped = bytearray(data)
+        flipped[offset] ^= 1 << rng.randrange(8)
+        bad.write_bytes(flipped)
+        with _no_other_exception():
+            read_log(bad, validate_crcs=False)  # unchecked: may read wrong values, never crash
+        try:
+            log = read_log(bad)
+        except LogError:
+            errors += 1
+            continue
+        # A flip the CRCs cannot see may only hit bytes that carry no data (e.g. the final magic).
+        assert log.run == RUN and log.scene_bytes == SCENE
+        assert_frames_are_prefix(log, 40)
+    assert errors > 250
+
+
+def test_a_flip_inside_chunk_data_is_detected_by_the_crc(tmp_path):
+    path = write_log(tmp_path / "run.mcap", chunk_size=2048)
+    with open(path, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[2]
+    data = bytearray(path.read_bytes())
+    data[chunk.chunk_start_offset + chunk.chunk_length - 100] ^= 0x10  # inside the compressed data
+    path.write_bytes(data)
+    with pytest.raises(LogError, match="corrupt"):
+        read_log(path)
+
+
+def test_a_truncated_log_damaged_in_a_chunk_keeps_the_frames_before_the_damage(tmp_path):
+    path = write_log(tmp_path / "run.mcap", chunk_size=2048)
+    ends = chunk_ends(path)
+    data = bytearray(path.read_bytes()[: ends[-2][0]])  # as if killed: no footer, no last chunk
+    data[ends[3][0] - 100] ^= 0x01  # inside the fourth chunk's compressed data
+    path.write_bytes(data)
+    log = read_log(path)
+    assert log.truncated and log.status == "truncated"
+    assert_frames_are_prefix(log, sum(1 for i in range(40) if round(i * 0.01 * 1e9) <= ends[2][1]))
+
+
+def test_a_damaged_scene_attachment_is_detected_in_complete_and_truncated_logs(tmp_path):
+    path = write_log(tmp_path / "run.mcap")
+    data = bytearray(path.read_bytes())
+    data[data.index(SCENE) + 5] ^= 0x20  # the attachment's CRC is not checked by the mcap package
+    path.write_bytes(data)
+    with pytest.raises(LogError, match="CRC mismatch in attachment 'scene.yaml'"):
+        read_log(path)
+    path.write_bytes(data[: len(data) // 2])
+    with pytest.raises(LogError, match="before the scene attachment.*CRC mismatch in attachment"):
+        read_log(path)
+
+
+def foreign_mcap(path: Path, *, metadata: bool, topic: str = "/camera", schema: str = "sensor_msgs/msg/Image") -> Path:
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="ros2", library="another tool 1.0")
+        if metadata:
+            w.add_metadata("pbmsim.run", {"a": "b"})
+            w.add_attachment(0, 0, "scene.yaml", "application/yaml", b"")
+        channel = w.register_channel(topic, "cdr", w.register_schema(schema, "ros2msg", b"uint8 a"))
+        w.add_message(channel, 0, b"\x00\x01\x00\x00\x07", 0)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda p: p.write_bytes(b"PK\x03\x04zip archive"), r"not an MCAP file \(it starts with b'PK\\x03\\x04"),
+        (lambda p: p.write_bytes(b""), "empty"),
+        (lambda p: p.mkdir(), "is a directory"),
+        (lambda p: None, "no such file"),
+        (lambda p: foreign_mcap(p, metadata=False), "another tool.*no pbmsim.run metadata"),
+        (lambda p: foreign_mcap(p, metadata=True), "another tool: no /pbmsim/state channel"),
+        (
+            lambda p: foreign_mcap(p, metadata=True, topic="/pbmsim/state"),
+            "another tool.*sensor_msgs/msg/Image",
+        ),
+        (lambda p: p.write_bytes(b"\x89MCAP0\r\n"), "nothing to recover"),
+    ],
+    ids=["zip", "empty", "directory", "missing", "no-metadata", "no-state-channel", "wrong-schema", "magic-only"],
+)
+def test_files_that_are_not_pbmsim_logs_give_a_log_error_that_says_why(tmp_path, make, message):
+    path = tmp_path / "x.mcap"
+    make(path)
+    with pytest.raises(LogError, match=message) as info:
+        read_log(path)
+    assert str(path) in str(info.value)
+
+
+# -- interop -----------------------------------------------------------------------------------
+
+
+def test_the_typescript_mcap_reader_opens_the_log_with_crc_checks(tmp_path):
+    if not (shutil.which("node") and shutil.which("npm")):
+        pytest.skip("node and npm are not installed")
+    if not (INTEROP / "node_modules" / "@mcap" / "core").is_dir():
+        install = subprocess.run(
+            ["npm", "ci", "--prefix", str(INTEROP), "--no-audit", "--no-fund"],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        if install.returncode != 0:
+            pytest.skip(f"npm could not install @mcap/core (no registry?): {install.stderr[-500:]}")
+    path = write_log(tmp_path / "run.mcap", chunk_size=4096)
+    done = subprocess.run(
+        ["node", str(INTEROP / "read_mcap.mjs"), str(path)], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout) == {
+        "profile": "pbmsim",
+        "messages": {"/pbmsim/state": 40, "/pbmsim/diagnostics": 40, "/pbmsim/events": 4},
+        "metadata": ["pbmsim.run", "pbmsim.run_end"],
+        "attachments": ["scene.yaml"],
+    }
