@@ -2,6 +2,17 @@
 what the scene needs) → chosen solver → MCAP log → replay, diff, golden checks.
 
 The particle-system design of Witkin & Baraff's SIGGRAPH course notes *Physically Based Modeling*.
+The public API (``load``, ``loads``, ``simulate``) is imported on first use so that ``pbmsim``
+itself imports nothing heavy.
 """
 
 __version__ = "0.1.0"
+__all__ = ["load", "loads", "simulate"]
+
+
+def __getattr__(name):
+    if name in __all__:
+        from pbmsim import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'pbmsim' has no attribute {name!r}")

@@ -13,6 +13,7 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import sys
 from pathlib import Path
@@ -73,7 +74,10 @@ def run(
         path = output if output is not None else Path.cwd() / f"{built.scene.spec.name}.mcap"
         if path.exists() and path.resolve() == scene.resolve():
             raise CommandError.at(Position(str(path)), "the output would overwrite the scene file itself; choose another -o")
-        writer = LogWriter(path, force=force)
+        # Flushing by wall time bounds what a kill loses but makes chunk boundaries timing-
+        # dependent; under SOURCE_DATE_EPOCH (reproducible output) chunks end by size only.
+        reproducible = "SOURCE_DATE_EPOCH" in os.environ
+        writer = LogWriter(path, force=force, flush_seconds=math.inf if reproducible else 2.0)
     except UserError as error:
         _fail(error)
     try:

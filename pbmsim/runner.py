@@ -118,6 +118,10 @@ def run(
         return RunResult(status, solver.steps, solver.nfev, frames, time.perf_counter() - started, t, reason, y)
 
     times = frame_times(settings.duration, settings.interval)
+    # Overflow and 0/0 are detected explicitly after each step and reported with a name, so
+    # numpy's warnings would only repeat it less clearly.
+    errstate = np.errstate(all="ignore")
+    errstate.__enter__()
     try:
         emit(0.0)
         for target in times[1:]:
@@ -139,6 +143,8 @@ def run(
         system.set_state(y, t)
         exc.result = result("interrupted", f"interrupted at t = {t:.6g} s")
         raise
+    finally:
+        errstate.__exit__(None, None, None)
     system.set_state(y, t)
     return result("ok")
 

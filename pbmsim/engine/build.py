@@ -208,7 +208,7 @@ def build(scene: Scene) -> BuiltScene:
         b.vector(wall.point, ("walls", i, "point"))
         normal = b.vector(wall.normal, ("walls", i, "normal"))
         if normal is not None and not np.any(normal):
-            b.problem(("walls", i, "normal"), "the wall normal is zero; give a direction such as [0, 1, 0]")
+            b.problem(("walls", i, "normal"), f"the wall normal is zero; give a direction such as {[0, 1, 0][: b.d]}")
         b.select(wall.applies_to, ("walls", i, "applies_to"), names)
     if b.problems:
         raise SceneError(b.problems)

@@ -37,6 +37,7 @@ class ParticleSystem:
         self.particle_fixed = np.asarray(fixed, bool)
         self.particle_inv_mass = np.where(self.particle_fixed, 0.0, 1.0 / self.particle_mass)
         self._inv_mass_column = self.particle_inv_mass[:, None]
+        self._fixed_rows = np.flatnonzero(self.particle_fixed)
         self.forces = list(forces)
         self.velocity_dependent = any(f.velocity_dependent for f in self.forces)
         #: The force accumulator [N], reused by every evaluation.
@@ -76,7 +77,10 @@ class ParticleSystem:
     def acceleration(self, t: float, y: np.ndarray) -> np.ndarray:
         """f/m as a flat (n·d) array [m/s²], zero for nailed particles."""
         x, v = self.split(y)
-        return (self.accumulate(t, x, v) * self._inv_mass_column).ravel()
+        a = self.accumulate(t, x, v) * self._inv_mass_column
+        if self._fixed_rows.size:
+            a[self._fixed_rows] = 0.0  # exactly, even when a force there is inf (0 * inf is NaN)
+        return a.ravel()
 
     def derivative(self, t: float, y: np.ndarray) -> np.ndarray:
         """dy/dt = [v, f/m] at time ``t`` [s] for the state ``y``."""

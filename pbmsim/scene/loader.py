@@ -26,7 +26,9 @@ import yaml
 from pbmsim.errors import Position, Problem, SceneError
 
 MAX_FILE_BYTES = 16 * 1024 * 1024
-MAX_NODES = 2_000_000
+MAX_NODES = 1_000_000
+#: Nodes reached again through aliases: a few shared anchors are fine, a "billion laughs" is not.
+MAX_ALIAS_NODES = 100_000
 
 Path_ = tuple  # a path into the data: keys (str) and list indices (int)
 
@@ -105,15 +107,21 @@ class _Walker:
     def __init__(self, doc: LoadedDocument):
         self.doc = doc
         self.count = 0
+        self.aliased = 0
+        self.seen: set[int] = set()
         self.problems: list[Problem] = []
 
-    def walk(self, node: yaml.Node, path: Path_) -> Any:
+    def walk(self, node: yaml.Node, path: Path_, *, via_alias: bool = False) -> Any:
         self.count += 1
-        if self.count > MAX_NODES:
+        via_alias = via_alias or id(node) in self.seen
+        self.seen.add(id(node))
+        self.aliased += via_alias
+        if self.count > MAX_NODES or self.aliased > MAX_ALIAS_NODES:
+            limit = f"{MAX_NODES:,} nodes" if self.count > MAX_NODES else f"{MAX_ALIAS_NODES:,} nodes through aliases"
             raise SceneError.at(
                 _position(self.doc.file, node.start_mark),
-                f"the document expands to more than {MAX_NODES:,} nodes (aliases included); "
-                "a scene this large is refused — use generators (chain, grid) instead of long lists",
+                f"the document expands to more than {limit}; a scene this large is refused "
+                "— use generators (chain, grid) instead of long lists",
             )
         here = _position(self.doc.file, node.start_mark)
         self.doc.values[path] = here
@@ -125,7 +133,7 @@ class _Walker:
                 self.doc.quoted[path] = 1
             return _scalar(node)
         if isinstance(node, yaml.SequenceNode):
-            return [self.walk(item, path + (i,)) for i, item in enumerate(node.value)]
+            return [self.walk(item, path + (i,), via_alias=via_alias) for i, item in enumerate(node.value)]
         result: dict[str, Any] = {}
         for key_node, value_node in node.value:
             key_pos = _position(self.doc.file, key_node.start_mark)
@@ -144,7 +152,7 @@ class _Walker:
                 )
                 continue
             self.doc.keys[path + (key,)] = key_pos
-            result[key] = self.walk(value_node, path + (key,))
+            result[key] = self.walk(value_node, path + (key,), via_alias=via_alias)
         return result
 
 
@@ -157,6 +165,8 @@ def load_text(text: str, file: str) -> LoadedDocument:
         mark = exc.problem_mark or exc.context_mark
         where = _position(file, mark) if mark else Position(file, 1, 1)
         what = (exc.problem or exc.context or "invalid YAML").strip()
+        if exc.context and exc.context_mark and exc.context_mark is not mark:
+            what += f" ({exc.context} at line {exc.context_mark.line + 1}, column {exc.context_mark.column + 1})"
         if "got '['" in what or "got ']'" in what:
             what += " (inside [ ], a selector such as rope[0] must be quoted: ['rope[0]', 'rope[-1]'], or write a block list)"
         raise SceneError.at(where, f"YAML syntax error: {what}; fix the YAML at this place") from None

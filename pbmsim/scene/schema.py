@@ -9,7 +9,7 @@ import json
 
 from pbmsim.scene.spec import SceneSpec
 
-SCHEMA_ID = "https://pbmsim.dev/schemas/scene.schema.json"
+SCHEMA_ID = "urn:pbmsim:schema:scene:1"
 DRAFT_07 = "http://json-schema.org/draft-07/schema#"
 
 

@@ -1,0 +1,8 @@
+version: 1
+name: bad
+dim: 2
+duration: 1.0
+solver: {method: rk4, dt: 0.01}
+particles:
+  - {name: bob, x: [0, 0]}
+  - {name: bob, x: [1, 0]}

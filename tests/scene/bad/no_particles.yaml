@@ -1,0 +1,5 @@
+version: 1
+name: bad
+dim: 2
+duration: 1.0
+solver: {method: rk4, dt: 0.01}

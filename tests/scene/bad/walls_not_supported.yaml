@@ -1,0 +1,9 @@
+version: 1
+name: bad
+dim: 2
+duration: 1.0
+solver: {method: rk4, dt: 0.01}
+particles:
+  - {name: bob, x: [0, 1]}
+walls:
+  - {point: [0, 0], normal: [0, 1], restitution: 0.5}
