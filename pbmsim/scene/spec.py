@@ -300,6 +300,18 @@ class WallSpec(Spec):
 
 
 # ----------------------------------------------------------------------------------------------
+# Golden checks
+
+
+class CheckSpec(Spec):
+    """Tolerances for `pbmsim check`: a frame value a matches its golden b when
+    |a - b| <= atol + rtol * |b|. The defaults demand bit-identical frames."""
+
+    atol: NonNegative = Field(0.0, description="Absolute tolerance [m for positions, m/s for velocities].")
+    rtol: NonNegative = Field(0.0, description="Relative tolerance (dimensionless).")
+
+
+# ----------------------------------------------------------------------------------------------
 # The scene
 
 
@@ -325,3 +337,4 @@ class SceneSpec(Spec):
     generators: list[GeneratorSpec] = Field(default_factory=list)
     forces: list[ForceSpec] = Field(default_factory=list)
     walls: list[WallSpec] = Field(default_factory=list)
+    check: CheckSpec = Field(default_factory=CheckSpec, description="Tolerances for golden-log checks.")

@@ -1,40 +1,18 @@
-"""The ``pbmsim`` command line. User mistakes become one message each and an exit code:
-
-====  =====================================================================
-0     success
-1     a comparison found a difference (replay --verify, diff, check)
-2     bad input: scene, log file or command line (nothing was written)
-3     the simulation failed (e.g. a non-finite state); the log is kept, marked failed
-130   interrupted by Ctrl-C; the log is kept, marked interrupted
-143   terminated by SIGTERM; the log is kept, marked interrupted
-====  =====================================================================
-"""
+"""Commands that read scenes: run, validate, schema."""
 
 from __future__ import annotations
 
 import math
 import os
-import signal
 import sys
 from pathlib import Path
 from typing import Optional
 
 import typer
 
+from pbmsim.cli.app import app, fail
 from pbmsim.errors import CommandError, Position, SimulationFailure, Terminated, UserError
 
-app = typer.Typer(
-    add_completion=True,
-    no_args_is_help=True,
-    pretty_exceptions_enable=False,
-    help="Simulate Witkin & Baraff particle systems from YAML scene files and log them to MCAP.",
-)
-
-
-def _fail(error: UserError) -> None:
-    for problem in error.problems:
-        typer.echo(str(problem), err=True)
-    raise typer.Exit(error.exit_code)
 
 
 @app.command()
@@ -77,9 +55,10 @@ def run(
         # Flushing by wall time bounds what a kill loses but makes chunk boundaries timing-
         # dependent; under SOURCE_DATE_EPOCH (reproducible output) chunks end by size only.
         reproducible = "SOURCE_DATE_EPOCH" in os.environ
-        writer = LogWriter(path, force=force, flush_seconds=math.inf if reproducible else 2.0)
+        flush = math.inf if reproducible else float(os.environ.get("PBMSIM_FLUSH_SECONDS", "2.0"))
+        writer = LogWriter(path, force=force, flush_seconds=flush)
     except UserError as error:
-        _fail(error)
+        fail(error)
     try:
         writer.start(
             run=run_metadata(built, settings, command=default_command()),
@@ -102,14 +81,14 @@ def run(
         raise typer.Exit(143 if isinstance(stop, Terminated) else 130)
     except UserError as error:
         writer.abort()
-        _fail(error)
+        fail(error)
     except BaseException:
         writer.abort()
         raise
     try:
         final = writer.finish(run_end_metadata(result))
     except UserError as error:
-        _fail(error)
+        fail(error)
     if not quiet:
         typer.echo(
             f"wrote {final}: {result.frames} frames, {result.steps} steps of {settings.method}, "
@@ -133,7 +112,7 @@ def validate(scenes: list[Path] = typer.Argument(..., help="Scene files to check
         except UserError as error:
             problems.extend(error.problems)
     if problems:
-        _fail(UserError(problems))
+        fail(UserError(problems))
     typer.echo(f"{len(scenes)} scene{'s' if len(scenes) != 1 else ''} valid")
 
 
@@ -175,17 +154,3 @@ class _progress:
     def __exit__(self, *exc):
         if self.bar is not None:
             self.bar.stop()
-
-
-def _terminate(signum, frame):
-    raise Terminated()
-
-
-def main() -> None:
-    signal.signal(signal.SIGTERM, _terminate)
-    try:
-        app()
-    except UserError as error:  # raised outside a command's own handling
-        for problem in error.problems:
-            print(problem, file=sys.stderr)
-        sys.exit(error.exit_code)
