@@ -273,9 +273,9 @@ class _Compiler:
             raise self.error(f"'{name}' is a function; call it with arguments, e.g. {name}(x)", node)
         known = [*self.variables, *self.params, *CONSTANTS, *FUNCTIONS, *ALIASES]
         close = difflib.get_close_matches(name, known, n=1)
-        hint = f"; did you mean '{close[0]}'?" if close else ";"
-        raise self.error(f"unknown name '{name}'{hint} (variables: {_listing(self.variables)}; "
-                         f"params: {_listing(list(self.params))})", node)
+        hint = f" (did you mean '{close[0]}'?)" if close else ""
+        raise self.error(f"unknown name '{name}'{hint}; the known names are variables: "
+                         f"{_listing(self.variables)}; params: {_listing(list(self.params))}", node)
 
     def exponent(self, node: ast.expr) -> np.float64:
         # Only a known, small exponent: x**y with an unknown y is where powers explode or hang.

@@ -154,7 +154,7 @@ def _non_finite(built, settings, t, h, y, y_new, result) -> SimulationFailure:
     name = built.system.particle_names[particle]
     reason = (
         f"the state became non-finite in the step from t = {t:.9g} s to {t + h:.9g} s at particle "
-        f"'{name}' (largest force there: {force}); the step dt = {settings.dt:g} s may exceed the "
+        f"'{name}' (largest force there: {force}); the step h = {h:g} s may exceed the "
         "solver's stability limit: try a smaller dt or another solver"
     )
     failure = SimulationFailure(reason=reason, time=t, details={"particle": name, "force": force})

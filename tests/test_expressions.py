@@ -73,7 +73,7 @@ ATTACKS = [
     ("sin(x, y)", 0, "takes 1 argument, got 2"),
     ("sin(x=1)", 4, "keyword arguments"),
     ("sin(*x)", 4, "unpacking"),
-    ("kk*x", 0, "unknown name 'kk'; did you mean 'k'?"),
+    ("kk*x", 0, "unknown name 'kk' (did you mean 'k'?)"),
     ("(x:=1)", 1, "':='"),
     ("b'x'", 0, "strings"),
     ("'x'", 0, "strings"),
@@ -122,15 +122,15 @@ def test_attribute_calls_such_as_tofile_are_refused_with_a_column():
 
 def test_unknown_names_suggest_the_closest_known_name_and_list_what_is_known():
     error = refuse("2 + kk*x")
-    assert error.message == ("unknown name 'kk'; did you mean 'k'? "
-                             "(variables: x, y, vx, vy, t, m; params: k, c)")
+    assert error.message == ("unknown name 'kk' (did you mean 'k'?); the known names are "
+                             "variables: x, y, vx, vy, t, m; params: k, c")
     assert error.offset == 4
 
 
 def test_unknown_names_without_a_close_match_still_list_what_is_known():
     error = refuse("qqqqqq", params={})
     assert "did you mean" not in error.message
-    assert "(variables: x, y, vx, vy, t, m; params: none)" in error.message
+    assert "variables: x, y, vx, vy, t, m; params: none" in error.message
 
 
 def test_misspelt_functions_suggest_the_right_one():
@@ -414,7 +414,7 @@ def test_compiled_expressions_are_frozen_and_compare_by_source():
 def test_variables_may_be_given_as_a_set():
     expression = compile_expression("a + b", variables={"b", "a"})
     assert expression({"a": np.ones(2), "b": np.ones(2)}, 2).tolist() == [2.0, 2.0]
-    assert "(variables: a, b;" in refuse("q", variables={"b", "a"}).message
+    assert "variables: a, b;" in refuse("q", variables={"b", "a"}).message
 
 
 def test_the_compiled_tree_holds_no_python_eval():

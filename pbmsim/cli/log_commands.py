@@ -1,1 +1,162 @@
-"""Commands that read logs: replay, diff, check."""
+"""Commands that read logs: replay, diff, check.
+
+Exit codes: 0 success or equal, 1 a difference was found (``replay --verify``, ``diff``,
+``check``), 2 bad input (an unreadable log, a bad scene, a bad option). The heavy modules
+(numpy, mcap, the engine) are imported inside the commands so that ``pbmsim run`` starts fast.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from pbmsim.cli.app import app, fail
+from pbmsim.errors import CommandError, Position, UserError
+
+
+class Format(str, Enum):
+    table = "table"
+    csv = "csv"
+    json = "json"
+
+
+@app.command()
+def replay(
+    log: Path = typer.Argument(..., help="A log written by `pbmsim run` (the .partial of a killed run works too)."),
+    at: Optional[list[float]] = typer.Option(None, "--at", help="Print the state at this frame time [s]; repeatable."),
+    particle: Optional[str] = typer.Option(None, "--particle", help="Print this particle's trajectory."),
+    fmt: Format = typer.Option(Format.table, "--format", help="Output format of --at and --particle."),
+    verify: bool = typer.Option(
+        False, "--verify", help="Re-run the attached scene and check that every frame is bit-identical."
+    ),
+) -> None:
+    """Summarize LOG, print states at frame times or a particle's trajectory, or verify it.
+
+    Example: pbmsim replay cloth.mcap --at 0.5 --particle 'cloth[9,9]'
+    """
+    from pbmsim.log import replay as show
+    from pbmsim.log.reader import read_log
+
+    try:
+        if verify and (at or particle is not None):
+            raise CommandError.at(Position("--verify"), "--verify re-runs the whole log; use it without --at and --particle")
+        opened = read_log(log)
+        if verify:
+            result = show.verify(opened)
+            typer.echo(show.format_verification(result), nl=False)
+            if not result.ok:
+                raise typer.Exit(1)
+            return
+        if not at and particle is None:
+            typer.echo(show.format_summary(opened), nl=False)
+            return
+        frames = show.frames_at(opened, at) if at else opened.frames
+        if particle is not None:
+            text = show.trajectory(opened, frames, particle, fmt.value)
+        else:
+            text = show.state_at(opened, frames, fmt.value)
+    except UserError as error:
+        fail(error)
+    note = show.truncation_note(opened)
+    if note:  # on stderr, so that CSV and JSON on stdout stay clean
+        typer.echo(note, err=True)
+    typer.echo(text, nl=False)
+
+
+@app.command("diff")
+def diff_logs(
+    a: Path = typer.Argument(..., help="The log to check."),
+    b: Path = typer.Argument(..., help="The reference log (|b| scales --rtol)."),
+    atol: float = typer.Option(0.0, "--atol", help="Absolute tolerance [m for positions, m/s for velocities]."),
+    rtol: float = typer.Option(0.0, "--rtol", help="Relative tolerance (dimensionless)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of text."),
+) -> None:
+    """Compare the state frames of two logs at their common frame times.
+
+    Values match when |a - b| <= atol + rtol·|b|; the defaults (0) demand bit-identical frames.
+    Exit 0 equal, 1 different (or no common frame times, or other particles), 2 bad input.
+
+    Example: pbmsim diff run.mcap scenes/golden/hanging_cloth.mcap --atol 1e-12
+    """
+    from pbmsim.log.diff import compare, format_json, format_text
+    from pbmsim.log.reader import read_log
+
+    try:
+        _check_tolerances(atol, rtol)
+        problems = []
+        logs = []
+        for path in (a, b):  # report both unreadable logs at once
+            try:
+                logs.append(read_log(path))
+            except UserError as error:
+                problems.extend(error.problems)
+        if problems:
+            raise UserError(problems)
+        result = compare(*logs, atol=atol, rtol=rtol)
+    except UserError as error:
+        fail(error)
+    typer.echo(format_json(result) if as_json else format_text(result), nl=False)
+    if not result.equal:
+        raise typer.Exit(1)
+
+
+@app.command()
+def check(
+    scenes: Optional[list[Path]] = typer.Argument(None, help="Scene files; default: every scenes/*.yaml."),
+    golden: Optional[Path] = typer.Option(
+        None, "--golden", help="Directory of golden logs; default: golden/ next to each scene."
+    ),
+    update: bool = typer.Option(False, "--update", help="Write the golden logs instead of checking them."),
+) -> None:
+    """Run scenes and compare each log with its golden log (scenes/golden/<stem>.mcap).
+
+    Tolerances come from each scene's `check: {atol, rtol}` (default 0: bit-identical).
+    Exit 0 all match, 1 any differ or missing, 2 bad input.
+
+    Example: pbmsim check scenes/hanging_cloth.yaml --golden scenes/golden
+    """
+    from pbmsim.log.golden import check_scene, default_scenes, format_check, golden_path, summary_line
+
+    try:
+        paths = list(scenes) if scenes else default_scenes(Path("."))
+        if not paths:
+            raise CommandError.at(Position("scenes"), "no scenes given and no scenes/*.yaml here; name the scene files")
+        _check_distinct_goldens(paths, golden, golden_path)
+    except UserError as error:
+        fail(error)
+    results, problems = [], []
+    for scene in paths:
+        try:
+            result = check_scene(scene, golden_dir=golden, update=update)
+        except UserError as error:
+            problems.extend(error.problems)
+            continue
+        results.append(result)
+        typer.echo(format_check(result), nl=False)
+    typer.echo(summary_line(results, update=update))
+    if problems:
+        fail(UserError(problems))
+    if not all(r.ok for r in results):
+        raise typer.Exit(1)
+
+
+def _check_tolerances(atol: float, rtol: float) -> None:
+    for flag, value in (("--atol", atol), ("--rtol", rtol)):
+        if not (math.isfinite(value) and value >= 0):
+            raise CommandError.at(Position(flag), f"{flag} must be a finite number >= 0; got {value}")
+
+
+def _check_distinct_goldens(scenes: list[Path], golden_dir: Path | None, golden_path) -> None:
+    """Two scenes with the same file name would share one golden log with --golden."""
+    seen: dict[Path, Path] = {}
+    for scene in scenes:
+        target = golden_path(scene, golden_dir)
+        if target in seen and seen[target].resolve() != scene.resolve():
+            raise CommandError.at(
+                Position(str(scene)), f"has the same golden log {target} as {seen[target]}; check them separately"
+            )
+        seen[target] = scene

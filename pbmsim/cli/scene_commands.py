@@ -73,11 +73,10 @@ def run(
         typer.echo(f"{scene}: simulation failed: {failure.reason}; the log {path} is kept, marked failed", err=True)
         raise typer.Exit(3)
     except (KeyboardInterrupt, Terminated) as stop:
-        if hasattr(stop, "result"):
-            writer.finish(run_end_metadata(stop.result))
-            typer.echo(f"{scene}: interrupted; the log {path} is kept, marked interrupted", err=True)
-        else:
-            writer.abort()
+        # Interrupted inside the run loop: the result so far; before it: a log with no frames.
+        result = getattr(stop, "result", None) or _not_started()
+        writer.finish(run_end_metadata(result))
+        typer.echo(f"{scene}: interrupted; the log {path} is kept, marked interrupted", err=True)
         raise typer.Exit(143 if isinstance(stop, Terminated) else 130)
     except UserError as error:
         writer.abort()
@@ -131,6 +130,12 @@ def schema(
         typer.echo(text, nl=False)
     else:
         output.write_text(text, encoding="utf-8")
+
+
+def _not_started():
+    from pbmsim.runner import RunResult
+
+    return RunResult("interrupted", 0, 0, 0, 0.0, 0.0, "interrupted before the first step")
 
 
 class _progress:

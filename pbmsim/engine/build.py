@@ -60,7 +60,7 @@ class _Builder:
             return None
         if len(value) != self.d:
             self.problem(path, f"'{path[-1]}' must have {self.d} components (the scene's dim); got {len(value)}")
-            return np.zeros(self.d)
+            return np.full(self.d, np.nan)  # reported once: NaN passes no further check
         return np.array(value, dtype=np.float64)
 
     def declare(self, name: str, path: tuple) -> bool:
@@ -204,7 +204,13 @@ def build(scene: Scene) -> BuiltScene:
     fixed = np.concatenate(b.fixed)
     b.apply_pins(names, fixed)
     forces, spring_count = build_forces(b, names, x, mass, fixed)
+    wall_names: dict[str, tuple] = {}
     for i, wall in enumerate(scene.spec.walls):
+        if wall.name is not None:
+            if wall.name in wall_names:
+                first = b.at(*wall_names[wall.name])
+                b.problem(("walls", i, "name"), f"the wall name '{wall.name}' is already used (line {first.line}); names must be unique")
+            wall_names[wall.name] = ("walls", i, "name")
         b.vector(wall.point, ("walls", i, "point"))
         normal = b.vector(wall.normal, ("walls", i, "normal"))
         if normal is not None and not np.any(normal):

@@ -78,6 +78,10 @@ def _spring(b, force: S.SpringSpec, path, names, x, spring_sets) -> None:
     if a == c:
         b.problem(path + ("b",), f"a spring joins '{force.a}' to itself; give two different particles")
         return
+    if force.rest is None and not np.any(x[a] != x[c]):
+        b.problem(path, f"the ends '{force.a}' and '{force.b}' start at the same point, so the spring has no "
+                  "initial length to rest at; give 'rest' (0 makes it a zero-length spring)")
+        return
     b.spring_set([a], [c], force.ks, force.kd, force.rest)
     spring_sets.append(b.springs.pop())
 

@@ -33,7 +33,9 @@ MAX_ALIAS_NODES = 100_000
 Path_ = tuple  # a path into the data: keys (str) and list indices (int)
 
 _CORE = "tag:yaml.org,2002:"
-_ALLOWED_TAGS = {_CORE + t for t in ("str", "int", "float", "bool", "null", "seq", "map")}
+_ALLOWED_TAGS = {_CORE + t for t in ("str", "int", "float", "bool", "null", "seq", "map")} | {
+    "tag:pbmsim,2026:plain"
+}
 
 _NULL = re.compile(r"^(?:~|null|Null|NULL|)$")
 _BOOL = {"true": True, "True": True, "TRUE": True, "false": False, "False": False, "FALSE": False}
@@ -81,13 +83,27 @@ class _ComposeOnly(yaml.SafeLoader):
     arrives tagged ``str`` and is resolved by the 1.2 core rules in ``_scalar``."""
 
 
+_PLAIN = "tag:pbmsim,2026:plain"
+# Every plain scalar gets a private tag (so an explicit `!!str 123` stays distinguishable).
 _ComposeOnly.yaml_implicit_resolvers = {}
+_ComposeOnly.add_implicit_resolver(_PLAIN, re.compile(r".*", re.DOTALL), None)
 
 
 def _scalar(node: yaml.ScalarNode) -> Any:
+    """A scalar by the YAML 1.2 core schema; raises ValueError when an explicit tag does not fit."""
     text = node.value
-    if node.style in ("'", '"', "|", ">"):
+    if node.tag == _CORE + "str" or (node.style in ("'", '"', "|", ">") and node.tag == _PLAIN):
         return text
+    if node.tag != _PLAIN:
+        value = _scalar_plain(text)
+        wanted = {_CORE + "int": int, _CORE + "float": (int, float), _CORE + "bool": bool, _CORE + "null": type(None)}[node.tag]
+        if not isinstance(value, wanted) or (wanted is int and isinstance(value, bool)):
+            raise ValueError(f"'{text}' is not a valid {node.tag.replace(_CORE, '!!')}")
+        return float(value) if node.tag == _CORE + "float" else value
+    return _scalar_plain(text)
+
+
+def _scalar_plain(text: str) -> Any:
     if _NULL.match(text):
         return None
     if text in _BOOL:
@@ -131,7 +147,11 @@ class _Walker:
         if isinstance(node, yaml.ScalarNode):
             if node.style in ("'", '"'):
                 self.doc.quoted[path] = 1
-            return _scalar(node)
+            try:
+                return _scalar(node)
+            except ValueError as exc:
+                self.problems.append(Problem(here, f"{exc}; remove the tag or fix the value"))
+                return None
         if isinstance(node, yaml.SequenceNode):
             return [self.walk(item, path + (i,), via_alias=via_alias) for i, item in enumerate(node.value)]
         result: dict[str, Any] = {}
@@ -175,7 +195,7 @@ def load_text(text: str, file: str) -> LoadedDocument:
     except RecursionError:
         raise SceneError.at(Position(file, 1, 1), "the YAML is nested too deeply; flatten it") from None
     if node is None:
-        raise SceneError.at(Position(file, 1, 1), "the scene file is empty; start from `pbmsim new`")
+        raise SceneError.at(Position(file, 1, 1), "the scene file is empty; see the scene format reference for a minimal scene")
     walker = _Walker(doc)
     try:
         doc.data = walker.walk(node, ())

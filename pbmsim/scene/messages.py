@@ -108,6 +108,17 @@ class _Walk:
         self.model = current
 
 
+def _tags(annotation: Any, tag: str) -> list[str]:
+    """The values a discriminated union's ``tag`` field may take."""
+    out: list[str] = []
+    for model in _members(annotation):
+        if isinstance(model, type) and issubclass(model, BaseModel) and tag in model.model_fields:
+            out.extend(str(v) for v in typing.get_args(model.model_fields[tag].annotation))
+        elif typing.get_origin(_unwrap(model)) in (Union, types.UnionType):
+            out.extend(_tags(model, tag))
+    return list(dict.fromkeys(out))
+
+
 def _literal_choices(annotation: Any) -> list[str]:
     for member in _members(annotation):
         if typing.get_origin(member) is Literal:
@@ -156,7 +167,8 @@ def _word(error: dict, walk: _Walk, field_label: str) -> str:
         return f"unknown field '{walk.field}'{hint}{listing}"
     if kind in ("union_tag_invalid", "union_tag_not_found"):
         tag = ctx.get("discriminator", "'type'").strip("'")
-        expected = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",")]
+        expected = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",") if t.strip()]
+        expected = expected or _tags(walk.annotation, tag)
         if kind == "union_tag_not_found":
             return f"missing '{tag}'; give one of: {', '.join(expected)}"
         got = ctx.get("tag")
@@ -167,6 +179,8 @@ def _word(error: dict, walk: _Walk, field_label: str) -> str:
         return f"{field_label} must be one of {', '.join(choices)}; got {_describe(given)}{hint}"
     if kind in _EXPECTED:
         return f"{field_label} must be {_EXPECTED[kind]}; got {_describe(given)}"
+    if kind == "value_error":
+        return f"{field_label} {str(ctx.get('error', error['msg']))}; got {_describe(given)}"
     if kind == "finite_number":
         return f"{field_label} must be a finite number; got {given!r}"
     bounds = {
@@ -218,15 +232,21 @@ def problems_from_validation(
                 problems[(tuple(walk.path), error["type"], str(walk.field))] = _problem(error, walk, doc)
         else:
             walk = branches[0][0]
-            label = f"'{walk.field}'" if isinstance(walk.field, str) else "this value"
+            label = _label(walk)
             problems[(union_path, "union")] = Problem(
                 doc.position(union_path), f"{label} has the wrong form; {_union_form(walk)}"
             )
     return list(problems.values())
 
 
+def _label(walk: _Walk) -> str:
+    if walk.path and isinstance(walk.path[-1], int) and isinstance(walk.field, str):
+        return f"entry {walk.path[-1] + 1} of '{walk.field}'"
+    return f"'{walk.field}'" if isinstance(walk.field, str) else "this value"
+
+
 def _problem(error: dict, walk: _Walk, doc: LoadedDocument) -> Problem:
-    label = f"'{walk.field}'" if isinstance(walk.field, str) else "this value"
+    label = _label(walk)
     position = doc.position(tuple(walk.path), key=error["type"] == "extra_forbidden")
     return Problem(position, _word(error, walk, label))
 

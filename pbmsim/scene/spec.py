@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -40,6 +40,20 @@ Selector = Annotated[
     ),
 ]
 Selection = Union[Selector, list[Selector]]
+Identifier = Annotated[
+    str,
+    Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]{0,63}$", description="A name usable in expressions."),
+]
+
+
+def _whole_number(value):
+    # Literal[1] would accept True and 1.0 (they equal 1); a format version or dim is neither.
+    if isinstance(value, (bool, float)):
+        raise ValueError("must be a whole number")
+    return value
+
+
+WholeNumber = BeforeValidator(_whole_number)
 
 
 class Spec(BaseModel):
@@ -270,7 +284,7 @@ class ExpressionFieldSpec(FieldBase):
     fx: str = Field("0", max_length=500, description="Force along x [N].")
     fy: str = Field("0", max_length=500, description="Force along y [N].")
     fz: str | None = Field(None, max_length=500, description="Force along z [N] (3-D only).")
-    params: dict[Name, Finite] = Field(
+    params: dict[Identifier, Finite] = Field(
         default_factory=dict, description="Named constants the expressions may use."
     )
 
@@ -325,10 +339,10 @@ class SceneSpec(Spec):
         json_schema_extra={"additionalProperties": False},
     )
 
-    version: Literal[1] = Field(description="Scene format version; must be 1.")
+    version: Annotated[Literal[1], WholeNumber] = Field(description="Scene format version; must be 1.")
     name: Name = Field(description="Scene name; the default log is `<name>.mcap`.")
     description: str = Field("", max_length=10_000, description="Free text.")
-    dim: Literal[2, 3] = Field(3, description="Number of spatial dimensions.")
+    dim: Annotated[Literal[2, 3], WholeNumber] = Field(3, description="Number of spatial dimensions.")
     duration: Positive = Field(description="Simulated time [s].")
     solver: SolverSpec
     output: OutputSpec = Field(default_factory=OutputSpec)

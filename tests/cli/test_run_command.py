@@ -1,0 +1,149 @@
+"""`pbmsim run` through the real command: outputs, exit codes, protection, determinism."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pbmsim.log.reader import read_log
+
+SCENE = """\
+version: 1
+name: swing
+dim: 2
+duration: 1.0
+solver: {method: verlet, dt: 0.001}
+output: {interval: 0.1}
+particles:
+  - {name: nail, x: [0, 0], fixed: true}
+  - {name: bob, x: [1, 0]}
+forces:
+  - {type: gravity}
+  - {type: spring, a: nail, b: bob, ks: 1000, kd: 0.1}
+"""
+
+BLOW_UP = SCENE.replace("method: verlet, dt: 0.001", "method: euler, dt: 0.1").replace("duration: 1.0", "duration: 1000.0")
+LONG = SCENE.replace("duration: 1.0", "duration: 100000.0").replace("interval: 0.1", "interval: 0.01")
+
+
+def pbmsim(*args: str, cwd: Path, env: dict | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "pbmsim", *args],
+        cwd=cwd, capture_output=True, text=True, timeout=timeout, env={**os.environ, **(env or {})},
+    )
+
+
+@pytest.fixture
+def scene(tmp_path: Path) -> Path:
+    path = tmp_path / "swing.yaml"
+    path.write_text(SCENE)
+    return path
+
+
+def test_run_writes_the_scene_name_dot_mcap_in_the_current_directory(scene: Path):
+    result = pbmsim("run", scene.name, cwd=scene.parent)
+    assert result.returncode == 0, result.stderr
+    assert "wrote" in result.stdout and "11 frames" in result.stdout
+    log = read_log(scene.parent / "swing.mcap")
+    assert log.status == "ok" and len(log.frames) == 11
+    assert log.scene_bytes == scene.read_bytes()
+    assert not list(scene.parent.glob("*.partial"))
+
+
+def test_run_never_overwrites_an_existing_log_without_force(scene: Path):
+    existing = scene.parent / "swing.mcap"
+    existing.write_bytes(b"precious")
+    result = pbmsim("run", scene.name, cwd=scene.parent)
+    assert result.returncode == 2
+    assert "--force" in result.stderr and "Traceback" not in result.stderr
+    assert existing.read_bytes() == b"precious"
+    result = pbmsim("run", scene.name, "--force", "-q", cwd=scene.parent)
+    assert result.returncode == 0 and result.stdout == ""
+    assert read_log(existing).status == "ok"
+
+
+def test_run_refuses_to_write_its_log_over_the_scene_file(scene: Path):
+    result = pbmsim("run", scene.name, "-o", scene.name, "--force", cwd=scene.parent)
+    assert result.returncode == 2
+    assert "overwrite the scene file itself" in result.stderr
+    assert scene.read_text() == SCENE
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--solver", "rk5"], "unknown solver 'rk5' (did you mean 'rk4'?)"),
+        (["--dt", "-1"], "--dt must be a positive number of seconds"),
+        (["--duration", "nan"], "--duration must be a positive number of seconds"),
+    ],
+)
+def test_bad_overrides_are_one_clear_message_and_exit_2(scene: Path, args, message):
+    result = pbmsim("run", scene.name, *args, cwd=scene.parent)
+    assert result.returncode == 2
+    assert message in result.stderr and "Traceback" not in result.stderr
+    assert not (scene.parent / "swing.mcap").exists()
+
+
+def test_overrides_change_the_run_and_are_recorded_in_the_log(scene: Path):
+    result = pbmsim("run", scene.name, "--solver", "rk4", "--dt", "0.002", "--duration", "0.5", "-o", "o.mcap", cwd=scene.parent)
+    assert result.returncode == 0, result.stderr
+    log = read_log(scene.parent / "o.mcap")
+    assert (log.run["solver"], log.run["dt"], log.run["duration"]) == ("rk4", "0.002", "0.5")
+    assert log.frames[-1].t == 0.5 and len(log.frames) == 6
+
+
+def test_a_blow_up_exits_3_and_keeps_the_log_marked_failed(tmp_path: Path):
+    (tmp_path / "boom.yaml").write_text(BLOW_UP)
+    result = pbmsim("run", "boom.yaml", "-o", "boom.mcap", cwd=tmp_path)
+    assert result.returncode == 3
+    assert "non-finite" in result.stderr and "'bob'" in result.stderr and "Traceback" not in result.stderr
+    log = read_log(tmp_path / "boom.mcap")
+    assert log.status == "failed" and "non-finite" in log.run_end["reason"]
+    assert 0 < len(log.frames) < 10001
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupted_run_finalizes_its_log_marked_interrupted(tmp_path: Path, sig, code):
+    (tmp_path / "long.yaml").write_text(LONG)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "pbmsim", "run", "long.yaml", "-o", "long.mcap", "-q"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        env={**os.environ, "PBMSIM_FLUSH_SECONDS": "0.05"},
+    )
+    partial = tmp_path / "long.mcap.partial"
+    deadline = time.monotonic() + 30
+    # Wait until frames reach the disk, i.e. the run loop is under way.
+    while not (partial.exists() and partial.stat().st_size > 20_000) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    process.send_signal(sig)
+    _, stderr = process.communicate(timeout=30)
+    assert process.returncode == code, stderr
+    assert "interrupted" in stderr and "Traceback" not in stderr
+    log = read_log(tmp_path / "long.mcap")
+    assert log.status == "interrupted" and len(log.frames) > 0
+    assert not partial.exists()
+
+
+def test_the_same_scene_and_solver_give_bit_identical_frames_across_processes(scene: Path):
+    for name in ("a.mcap", "b.mcap"):
+        assert pbmsim("run", scene.name, "-o", name, "-q", cwd=scene.parent).returncode == 0
+    a, b = read_log(scene.parent / "a.mcap"), read_log(scene.parent / "b.mcap")
+    assert [(f.t, f.x.tobytes(), f.v.tobytes()) for f in a.frames] == [(f.t, f.x.tobytes(), f.v.tobytes()) for f in b.frames]
+    assert a.diagnostics == b.diagnostics
+
+
+def test_with_source_date_epoch_two_runs_give_byte_identical_files(scene: Path, tmp_path: Path):
+    env = {"SOURCE_DATE_EPOCH": "0"}
+    outputs = []
+    for folder in ("first", "second"):
+        (tmp_path / folder).mkdir()
+        result = pbmsim("run", str(scene), "-o", "log.mcap", "-q", cwd=tmp_path / folder, env=env)
+        assert result.returncode == 0, result.stderr
+        outputs.append((tmp_path / folder / "log.mcap").read_bytes())
+    assert outputs[0] == outputs[1]
