@@ -30,7 +30,7 @@ def run(
     Example: pbmsim run scenes/hanging_cloth.yaml -o cloth.mcap --solver rk4 --dt 0.001
     """
     from pbmsim.engine.build import build
-    from pbmsim.log.run_log import LogSink, default_command, run_end_metadata, run_metadata
+    from pbmsim.log.run_log import default_command, record_run
     from pbmsim.log.writer import LogWriter
     from pbmsim.runner import RunSettings, run as run_scene
     from pbmsim.scene.load import load_scene
@@ -60,32 +60,14 @@ def run(
     except UserError as error:
         fail(error)
     try:
-        writer.start(
-            run=run_metadata(built, settings, command=default_command()),
-            scene_name=built.scene.path.name,
-            scene_bytes=built.scene.source,
-        )
-        sinks = [LogSink(writer, built.system)]
         with _progress(settings.duration, enabled=not quiet) as on_progress:
-            result = run_scene(built, settings, sinks=sinks, on_progress=on_progress)
+            result, final = record_run(built, settings, writer, command=default_command(), on_progress=on_progress)
     except SimulationFailure as failure:
-        writer.finish(run_end_metadata(failure.result))
         typer.echo(f"{scene}: simulation failed: {failure.reason}; the log {path} is kept, marked failed", err=True)
         raise typer.Exit(3)
     except (KeyboardInterrupt, Terminated) as stop:
-        # Interrupted inside the run loop: the result so far; before it: a log with no frames.
-        result = getattr(stop, "result", None) or _not_started()
-        writer.finish(run_end_metadata(result))
         typer.echo(f"{scene}: interrupted; the log {path} is kept, marked interrupted", err=True)
         raise typer.Exit(143 if isinstance(stop, Terminated) else 130)
-    except UserError as error:
-        writer.abort()
-        fail(error)
-    except BaseException:
-        writer.abort()
-        raise
-    try:
-        final = writer.finish(run_end_metadata(result))
     except UserError as error:
         fail(error)
     if not quiet:
@@ -130,12 +112,6 @@ def schema(
         typer.echo(text, nl=False)
     else:
         output.write_text(text, encoding="utf-8")
-
-
-def _not_started():
-    from pbmsim.runner import RunResult
-
-    return RunResult("interrupted", 0, 0, 0, 0.0, 0.0, "interrupted before the first step")
 
 
 class _progress:

@@ -56,26 +56,15 @@ def run_to_log(built, path: Path, *, command: list[str]) -> Path:
     """Run a built scene with its own settings and write a complete log at ``path``. Chunks end
     by size only (no wall-time flushes), so the container does not depend on machine speed. A
     run that fails (non-finite state) is logged as failed, just as ``pbmsim run`` keeps it."""
-    from pbmsim.log.run_log import LogSink, run_end_metadata, run_metadata
+    from pbmsim.log.run_log import record_run
     from pbmsim.log.writer import LogWriter
-    from pbmsim.runner import RunSettings, run
+    from pbmsim.runner import RunSettings
 
-    settings = RunSettings.from_scene(built)
     writer = LogWriter(path, force=True, flush_seconds=math.inf)
     try:
-        writer.start(
-            run=run_metadata(built, settings, command=command),
-            scene_name=built.scene.path.name,
-            scene_bytes=built.scene.source,
-        )
-        try:
-            result = run(built, settings, sinks=[LogSink(writer, built.system)])
-        except SimulationFailure as failure:
-            result = failure.result
-    except BaseException:
-        writer.abort()
-        raise
-    return writer.finish(run_end_metadata(result))
+        return record_run(built, RunSettings.from_scene(built), writer, command=command)[1]
+    except SimulationFailure:
+        return path
 
 
 def check_scene(scene: Path, *, golden_dir: Path | None = None, update: bool = False) -> SceneCheck:

@@ -9,6 +9,7 @@ import platform
 import sys
 from importlib import metadata
 
+from pbmsim.errors import SimulationFailure, Terminated
 from pbmsim.log.writer import LogWriter
 
 #: Version of the log layout, so readers can refuse logs they do not understand.
@@ -84,3 +85,38 @@ class LogSink:
 
 def default_command() -> list[str]:
     return ["pbmsim", *sys.argv[1:]]
+
+
+def record_run(built, settings, writer: LogWriter, *, command: list[str], on_progress=None):
+    """Start the log, run, and finish the log however the run ends; return (result, path).
+
+    A failed run (SimulationFailure) and an interrupted one (KeyboardInterrupt, Terminated) are
+    re-raised after their log is finished, marked failed or interrupted; anything else removes
+    the partial log."""
+    from pbmsim.runner import RunResult, run
+
+    try:
+        writer.start(
+            run=run_metadata(built, settings, command=command),
+            scene_name=built.scene.path.name,
+            scene_bytes=built.scene.source,
+        )
+    except BaseException:
+        writer.abort()
+        raise
+    try:
+        result = run(built, settings, sinks=[LogSink(writer, built.system)], on_progress=on_progress)
+    except SimulationFailure as failure:
+        writer.finish(run_end_metadata(failure.result))
+        raise
+    except (KeyboardInterrupt, Terminated) as stop:
+        # Interrupted inside the run loop: the result so far; before it: a log with no frames.
+        stopped = getattr(stop, "result", None) or RunResult(
+            "interrupted", 0, 0, 0, 0.0, 0.0, "interrupted before the first step"
+        )
+        writer.finish(run_end_metadata(stopped))
+        raise
+    except BaseException:
+        writer.abort()
+        raise
+    return result, writer.finish(run_end_metadata(result))

@@ -184,6 +184,8 @@ class LogWriter:
         self._require("started", "finish")
         run_end = _str_dict("run_end", run_end)
         with self._io("finishing the log"):
+            # Close the open chunk first, so that a run_end on disk means every frame is there.
+            self._mcap.flush()
             self._mcap.add_metadata(RUN_END_METADATA, run_end)
             self._mcap.finish()
             self._file.flush()
