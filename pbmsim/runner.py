@@ -57,6 +57,8 @@ class Sink(Protocol):
 
     def frame(self, t: float, step: int, y: np.ndarray, diagnostics: dict | None) -> None: ...
 
+    def event(self, t: float, event: dict) -> None: ...
+
 
 @dataclass
 class Recorder:
@@ -65,6 +67,10 @@ class Recorder:
     times: list[float] = field(default_factory=list)
     states: list[np.ndarray] = field(default_factory=list)
     diagnostics: list[dict] = field(default_factory=list)
+    events: list[dict] = field(default_factory=list)
+
+    def event(self, t, event):
+        self.events.append({"t": t, **event})
 
     def frame(self, t, step, y, diagnostics):
         self.times.append(t)
@@ -100,6 +106,17 @@ def run(
     solver = SOLVERS[settings.method](system)
     dt = settings.dt
     y = system.get_state()
+    if system.walls is not None:
+        from pbmsim.engine.collisions import CollidingStepper
+
+        listeners = [sink.event for sink in sinks if hasattr(sink, "event")]
+
+        def on_event(t_event: float, event: dict) -> None:
+            for listen in listeners:
+                listen(t_event, {"t": t_event, **event})
+
+        solver = CollidingStepper(solver, system.walls, on_event=on_event)
+        y = solver.start(0.0, y, dt)
     t, step, frames = 0.0, 0, 0
     started = time.perf_counter()
 

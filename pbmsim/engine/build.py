@@ -204,6 +204,21 @@ def build(scene: Scene) -> BuiltScene:
     fixed = np.concatenate(b.fixed)
     b.apply_pins(names, fixed)
     forces, spring_count = build_forces(b, names, x, mass, fixed)
+    walls = _walls(b, names, x, fixed)
+    if b.problems:
+        raise SceneError(b.problems)
+    system = ParticleSystem(names=b.names, x=x, v=v, mass=mass, fixed=fixed, forces=forces, walls=walls)
+    return BuiltScene(scene=scene, system=system, names=names, spring_count=spring_count)
+
+
+def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray):
+    """The scene's walls as one ``WallSet``, or None; particles must start on the free side."""
+    scene = b.scene
+    if not scene.spec.walls:
+        return None
+    from pbmsim.engine.walls import WallSet
+
+    points, normals, applies, wall_labels = [], [], [], []
     wall_names: dict[str, tuple] = {}
     for i, wall in enumerate(scene.spec.walls):
         if wall.name is not None:
@@ -211,17 +226,41 @@ def build(scene: Scene) -> BuiltScene:
                 first = b.at(*wall_names[wall.name])
                 b.problem(("walls", i, "name"), f"the wall name '{wall.name}' is already used (line {first.line}); names must be unique")
             wall_names[wall.name] = ("walls", i, "name")
-        b.vector(wall.point, ("walls", i, "point"))
         normal = b.vector(wall.normal, ("walls", i, "normal"))
         if normal is not None and not np.any(normal):
             b.problem(("walls", i, "normal"), f"the wall normal is zero; give a direction such as {[0, 1, 0][: b.d]}")
-        b.select(wall.applies_to, ("walls", i, "applies_to"), names)
+        mask = np.zeros(len(x), bool)
+        mask[b.select(wall.applies_to, ("walls", i, "applies_to"), names)] = True
+        mask &= ~fixed  # a nail is never moved by a wall
+        points.append(b.vector(wall.point, ("walls", i, "point")))
+        length = np.linalg.norm(normal) if normal is not None else 0.0
+        normals.append(normal / length if length > 0 else np.full(b.d, np.nan))
+        applies.append(mask)
+        wall_labels.append(wall.name or f"walls[{i}]")
     if b.problems:
-        raise SceneError(b.problems)
-    if scene.spec.walls:
-        raise SceneError.at(
-            scene.position("walls"),
-            "walls (collisions) are not supported yet in this version of pbmsim; remove `walls:` to run the scene",
+        return None
+    point, normal = np.array(points), np.array(normals)
+    corners = np.concatenate([x, point]) if len(x) else point
+    size = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0))) or 1.0
+    specs = scene.spec.walls
+    epsilon = np.array([w.epsilon if w.epsilon is not None else 1e-9 * size for w in specs])
+    walls = WallSet(
+        names=wall_labels,
+        point=point,
+        normal=normal,
+        restitution=np.array([w.restitution for w in specs]),
+        mu_kinetic=np.array([w.friction for w in specs]),
+        mu_static=np.array([w.friction if w.static_friction is None else w.static_friction for w in specs]),
+        epsilon=epsilon,
+        rest_speed=np.array([np.nan if w.rest_speed is None else w.rest_speed for w in specs]),
+        applies=np.array(applies),
+        contact=np.zeros((len(specs), len(x)), bool),
+    )
+    d = walls.distances(x)
+    for w, i in zip(*np.nonzero(walls.applies & (d < -epsilon[:, None]))):
+        b.problem(
+            ("walls", int(w)),
+            f"particle '{b.names[i]}' starts behind wall '{wall_labels[w]}' ({d[w, i]:.6g} m); "
+            "move it to the free side or flip the normal",
         )
-    system = ParticleSystem(names=b.names, x=x, v=v, mass=mass, fixed=fixed, forces=forces)
-    return BuiltScene(scene=scene, system=system, names=names, spring_count=spring_count)
+    return walls

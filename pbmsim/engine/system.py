@@ -28,6 +28,7 @@ class ParticleSystem:
         mass: np.ndarray,
         fixed: np.ndarray,
         forces: list[Force],
+        walls=None,
     ):
         n, d = x.shape
         self.n_particles, self.space_dim = n, d
@@ -39,7 +40,12 @@ class ParticleSystem:
         self._inv_mass_column = self.particle_inv_mass[:, None]
         self._fixed_rows = np.flatnonzero(self.particle_fixed)
         self.forces = list(forces)
-        self.velocity_dependent = any(f.velocity_dependent for f in self.forces)
+        #: The scene's walls (a ``WallSet``) or None; resting contacts act inside ``acceleration``.
+        self.walls = walls
+        # Friction on a wall reads velocities too.
+        self.velocity_dependent = any(f.velocity_dependent for f in self.forces) or bool(
+            walls is not None and np.any(walls.mu_kinetic > 0)
+        )
         #: The force accumulator [N], reused by every evaluation.
         self.particle_f = np.zeros((n, d))
         self._state = np.concatenate([np.asarray(x, np.float64).ravel(), np.asarray(v, np.float64).ravel()])
@@ -77,7 +83,10 @@ class ParticleSystem:
     def acceleration(self, t: float, y: np.ndarray) -> np.ndarray:
         """f/m as a flat (n·d) array [m/s²], zero for nailed particles."""
         x, v = self.split(y)
-        a = self.accumulate(t, x, v) * self._inv_mass_column
+        f = self.accumulate(t, x, v)
+        if self.walls is not None:
+            self.walls.apply_contacts(x, v, f)
+        a = f * self._inv_mass_column
         if self._fixed_rows.size:
             a[self._fixed_rows] = 0.0  # exactly, even when a force there is inf (0 * inf is NaN)
         return a.ravel()
@@ -103,7 +112,12 @@ class ParticleSystem:
             if force.kind in potential:
                 potential[force.kind] += force.potential_energy(t, x)
         momentum = (m[:, None] * v[free]).sum(axis=0)
+        contact = {}
+        if self.walls is not None:
+            count, force = self.walls.contact_summary(v, self.accumulate(t, x, v))
+            contact = {"resting_contacts": count, "contact_force": force}
         return {
+            **contact,
             "kinetic": kinetic,
             "potential_gravity": potential["gravity"],
             "potential_spring": potential["spring"],

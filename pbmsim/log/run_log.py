@@ -76,6 +76,9 @@ class LogSink:
         self.writer = writer
         self.system = system
 
+    def event(self, t, event):
+        self.writer.write_event(t, event)
+
     def frame(self, t, step, y, diagnostics):
         x, v = self.system.split(y)
         self.writer.write_state(t, step, 0, x, v)

@@ -173,7 +173,8 @@ def test_check_without_arguments_checks_every_scene_in_scenes(tmp_path, monkeypa
     monkeypatch.chdir(tmp_path)
     result = pbmsim("check")
     assert result.exit_code == 0, result.output
-    assert result.stdout.splitlines()[-1] == "9 scenes: 9 match, 0 differ"
+    count = len(list((REPO / "scenes").glob("*.yaml")))
+    assert result.stdout.splitlines()[-1] == f"{count} scenes: {count} match, 0 differ"
     assert "scenes/kepler_orbit.yaml: match (127 frames, bit-identical)" in result.stdout
 
 

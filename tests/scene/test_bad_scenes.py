@@ -31,7 +31,7 @@ def test_the_catalogue_covers_every_error_class_the_format_promises():
     assert {
         "yaml_syntax", "unknown_field", "wrong_type", "out_of_range", "missing_field", "unknown_choice",
         "unknown_name", "duplicate_name", "vector_length", "fixed_with_velocity", "spring_to_itself",
-        "expression_attribute", "wall_zero_normal", "walls_not_supported", "duplicate_key", "python_tag",
+        "expression_attribute", "wall_zero_normal", "wall_behind", "duplicate_key", "python_tag",
     } <= names
 
 

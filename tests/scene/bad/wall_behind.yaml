@@ -4,6 +4,6 @@ dim: 2
 duration: 1.0
 solver: {method: rk4, dt: 0.01}
 particles:
-  - {name: bob, x: [0, 1]}
+  - {name: bob, x: [0, -1]}
 walls:
-  - {point: [0, 0], normal: [0, 1], restitution: 0.5}
+  - {name: floor, point: [0, 0], normal: [0, 1]}
