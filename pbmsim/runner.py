@@ -91,6 +91,74 @@ class RunResult:
     state: np.ndarray | None = None
 
 
+class _Integration:
+    """The system and its solver (wrapped for walls), rebuilt whenever the timeline changes the
+    world; solver statistics add up across rebuilds."""
+
+    def __init__(self, built: BuiltScene, settings: RunSettings, sinks):
+        self.built = built
+        self.settings = settings
+        self.listeners = [sink.event for sink in sinks if hasattr(sink, "event")]
+        self.totals = {"steps": 0, "nfev": 0}
+        self.work_mouse = 0.0  # [J] done by mouse springs on the particles so far
+        self.system = built.system
+        self.solver = None
+        self.y = self.system.get_state()
+        self._new_solver()
+
+    def event(self, t: float, record: dict) -> None:
+        for listen in self.listeners:
+            listen(t, {"t": t, **record})
+
+    def _new_solver(self) -> None:
+        if self.solver is not None:
+            for key in self.totals:
+                self.totals[key] += getattr(self.solver, key)
+        solver = SOLVERS[self.settings.method](self.system)
+        if self.system.walls is not None:
+            from pbmsim.engine.collisions import CollidingStepper
+
+            solver = CollidingStepper(solver, self.system.walls, on_event=self.event)
+            self.y = solver.start(self.system.time, self.y, self.settings.dt)
+        self.solver = solver
+        self.mouse = next((f for f in self.system.forces if f.kind == "mouse"), None)
+
+    @property
+    def steps(self) -> int:
+        return self.totals["steps"] + self.solver.steps
+
+    @property
+    def nfev(self) -> int:
+        return self.totals["nfev"] + self.solver.nfev
+
+    def stats(self) -> dict:
+        stats = {**self.solver.stats(), "steps": self.steps, "nfev": self.nfev}
+        if self.mouse is not None or self.work_mouse:
+            stats["work_mouse"] = self.work_mouse
+        return stats
+
+    def step(self, t: float, h: float) -> np.ndarray:
+        y_new = self.solver.step(t, self.y, h)
+        if self.mouse is not None:  # trapezoidal work of the mouse springs over the step
+            power = lambda y, s: self.mouse.power(s, *self.system.split(y))  # noqa: E731
+            self.work_mouse += 0.5 * h * (power(self.y, t) + power(y_new, t + h))
+        return y_new
+
+    def apply_events(self, t: float) -> None:
+        """Apply the timeline's changes due at ``t`` and rebuild the system and solver."""
+        timeline = self.built.timeline
+        x, v = (a.copy() for a in self.system.split(self.y))
+        for change in timeline.due(t):
+            record = timeline.apply(change, timeline.world, x, v)
+            self.event(t, record)
+        previous = self.system
+        self.system = timeline.world.system(x, v, previous)
+        self.system.time = t
+        self.built.system = self.system
+        self.y = self.system.get_state()
+        self._new_solver()
+
+
 def run(
     built: BuiltScene,
     settings: RunSettings,
@@ -100,31 +168,22 @@ def run(
 ) -> RunResult:
     """Integrate ``built`` under ``settings``; raise SimulationFailure on a non-finite state.
 
-    KeyboardInterrupt and Terminated propagate after the result so far is recorded in
-    ``exc.result`` (the caller finalizes its log)."""
-    system = built.system
-    solver = SOLVERS[settings.method](system)
+    The run lands exactly on every frame time and every timeline event time. KeyboardInterrupt
+    and Terminated propagate after the result so far is recorded in ``exc.result`` (the caller
+    finalizes its log)."""
+    if built.timeline is not None:
+        built = _fresh(built)
+    run_ = _Integration(built, settings, sinks)
     dt = settings.dt
-    y = system.get_state()
-    if system.walls is not None:
-        from pbmsim.engine.collisions import CollidingStepper
-
-        listeners = [sink.event for sink in sinks if hasattr(sink, "event")]
-
-        def on_event(t_event: float, event: dict) -> None:
-            for listen in listeners:
-                listen(t_event, {"t": t_event, **event})
-
-        solver = CollidingStepper(solver, system.walls, on_event=on_event)
-        y = solver.start(0.0, y, dt)
     t, step, frames = 0.0, 0, 0
     started = time.perf_counter()
 
     def emit(t_frame: float) -> None:
         nonlocal frames
+        system, y = run_.system, run_.y
         diag = None
         if settings.diagnostics:
-            diag = {"t": t_frame, "step": step, **system.energies(t_frame, y), **solver.stats()}
+            diag = {"t": t_frame, "step": step, **system.energies(t_frame, y), **run_.stats()}
         for sink in sinks:
             sink.frame(t_frame, step, y, diag)
         frames += 1
@@ -132,43 +191,54 @@ def run(
             on_progress(t_frame)
 
     def result(status: str, reason: str = "") -> RunResult:
-        return RunResult(status, solver.steps, solver.nfev, frames, time.perf_counter() - started, t, reason, y)
+        return RunResult(status, run_.steps, run_.nfev, frames, time.perf_counter() - started, t, reason, run_.y)
 
-    times = frame_times(settings.duration, settings.interval)
+    frames_at = frame_times(settings.duration, settings.interval)
+    event_times = [e for e in (built.timeline.times if built.timeline else []) if e <= settings.duration]
+    targets = sorted({float(f) for f in frames_at} | set(event_times))
+    is_frame, is_event = {float(f) for f in frames_at}, set(event_times)
     # Overflow and 0/0 are detected explicitly after each step and reported with a name, so
     # numpy's warnings would only repeat it less clearly.
     errstate = np.errstate(all="ignore")
     errstate.__enter__()
     try:
-        emit(0.0)
-        for target in times[1:]:
-            target = float(target)
+        for target in targets:
             while t < target:
                 remaining = target - t
                 last = remaining <= dt * (1 + _TIME_SLACK)
                 h = remaining if last else dt
-                y_new = solver.step(t, y, h)
+                y_new = run_.step(t, h)
                 # A sum is a cheap finiteness screen; confirm element-wise only when it trips.
                 if not np.isfinite(y_new.sum()) and not np.isfinite(y_new).all():
-                    raise _non_finite(built, settings, t, h, y, y_new, result)
+                    raise _non_finite(run_.system, settings, t, h, run_.y, y_new, result)
                 t = target if last else t + h
-                y = y_new
+                run_.y = y_new
                 step += 1
-            system.set_state(y, t)
-            emit(target)
+            run_.system.set_state(run_.y, t)
+            if target in is_event:
+                run_.apply_events(target)
+            if target in is_frame:
+                emit(target)
     except (KeyboardInterrupt, Terminated) as exc:
-        system.set_state(y, t)
+        run_.system.set_state(run_.y, t)
         exc.result = result("interrupted", f"interrupted at t = {t:.6g} s")
         raise
     finally:
         errstate.__exit__(None, None, None)
-    system.set_state(y, t)
+    run_.system.set_state(run_.y, t)
     return result("ok")
 
 
-def _non_finite(built, settings, t, h, y, y_new, result) -> SimulationFailure:
-    particle, force = built.system.blame(t, y, y_new)
-    name = built.system.particle_names[particle]
+def _fresh(built: BuiltScene) -> BuiltScene:
+    """A scene with events changes its world as it runs: rebuild it so every run starts anew."""
+    from pbmsim.engine.build import build
+
+    return build(built.scene)
+
+
+def _non_finite(system, settings, t, h, y, y_new, result) -> SimulationFailure:
+    particle, force = system.blame(t, y, y_new)
+    name = system.particle_names[particle]
     reason = (
         f"the state became non-finite in the step from t = {t:.9g} s to {t + h:.9g} s at particle "
         f"'{name}' (largest force there: {force}); the step h = {h:g} s may exceed the "

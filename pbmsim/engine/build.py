@@ -23,12 +23,14 @@ MAX_PARTICLES = 2_000_000
 
 @dataclass
 class BuiltScene:
-    """A scene ready to run: the system plus the names that map rows to particles."""
+    """A scene ready to run: the system plus the names that map rows to particles, and the
+    timeline (None when the scene has no events)."""
 
     scene: Scene
     system: "ParticleSystem"  # noqa: F821 (imported lazily below)
     names: Names
     spring_count: int
+    timeline: "Timeline | None" = None  # noqa: F821
 
 
 class _Builder:
@@ -205,22 +207,30 @@ def build(scene: Scene) -> BuiltScene:
     b.apply_pins(names, fixed)
     forces, spring_count = build_forces(b, names, x, mass, fixed)
     walls = _walls(b, names, x, fixed)
+    timeline = None
+    if scene.spec.events and not b.problems:
+        from pbmsim.engine.timeline import Timeline, World
+
+        world = World(builder=b, names=names, x0=x, mass=mass, fixed=fixed.copy())
+        timeline = Timeline.checked(world)
     if b.problems:
         raise SceneError(b.problems)
     system = ParticleSystem(names=b.names, x=x, v=v, mass=mass, fixed=fixed, forces=forces, walls=walls)
-    return BuiltScene(scene=scene, system=system, names=names, spring_count=spring_count)
+    return BuiltScene(scene=scene, system=system, names=names, spring_count=spring_count, timeline=timeline)
 
 
-def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray):
-    """The scene's walls as one ``WallSet``, or None; particles must start on the free side."""
+def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs=None):
+    """The scene's walls (or ``specs``) as one ``WallSet``, or None; particles must start on the
+    free side."""
     scene = b.scene
-    if not scene.spec.walls:
+    specs = scene.spec.walls if specs is None else specs
+    if not specs:
         return None
     from pbmsim.engine.walls import WallSet
 
     points, normals, applies, wall_labels = [], [], [], []
     wall_names: dict[str, tuple] = {}
-    for i, wall in enumerate(scene.spec.walls):
+    for i, wall in enumerate(specs):
         if wall.name is not None:
             if wall.name in wall_names:
                 first = b.at(*wall_names[wall.name])
@@ -242,7 +252,6 @@ def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray):
     point, normal = np.array(points), np.array(normals)
     corners = np.concatenate([x, point]) if len(x) else point
     size = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0))) or 1.0
-    specs = scene.spec.walls
     epsilon = np.array([w.epsilon if w.epsilon is not None else 1e-9 * size for w in specs])
     walls = WallSet(
         names=wall_labels,

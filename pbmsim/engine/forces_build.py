@@ -19,15 +19,19 @@ def _vector_or(b, value, path, default):
     return default if vec is None else vec
 
 
-def build_forces(b, names: Names, x: np.ndarray, mass: np.ndarray, fixed: np.ndarray):
-    """Return (force objects, spring count); problems are recorded on the builder ``b``."""
+def build_forces(b, names: Names, x: np.ndarray, mass: np.ndarray, fixed: np.ndarray, *, entries=None, extra=()):
+    """Return (force objects, spring count); problems are recorded on the builder ``b``.
+
+    ``entries`` are (index in ``forces:``, spec) pairs, all of the scene's by default (the
+    timeline passes the forces in effect); ``extra`` are force objects to add (mouse springs).
+    ``x`` are the initial positions: default rest lengths are taken from them."""
     n, d = x.shape
     weight = None
     drag = None
     fields: dict[str, list] = {}
     spring_sets = list(b.springs)
     used_names: dict[str, tuple] = {}
-    for i, force in enumerate(b.spec.forces):
+    for i, force in (enumerate(b.spec.forces) if entries is None else entries):
         path = ("forces", i)
         if force.name is not None:
             if force.name in used_names:
@@ -65,8 +69,9 @@ def build_forces(b, names: Names, x: np.ndarray, mass: np.ndarray, fixed: np.nda
         b.problem(("generators",), f"the scene makes {spring_count:,} springs; the limit is {MAX_SPRINGS:,}")
     elif spring_count:
         objects.append(_springs(spring_sets, x))
-    for kind, entries in fields.items():
-        objects.append(F.Fields(kind, entries))
+    for kind, field_entries in fields.items():
+        objects.append(F.Fields(kind, field_entries))
+    objects.extend(extra)
     return objects, spring_count
 
 

@@ -107,10 +107,11 @@ class ParticleSystem:
         free = ~self.particle_fixed
         m = self.particle_mass[free]
         kinetic = 0.5 * float(np.sum(m[:, None] * v[free] ** 2))
-        potential = {"gravity": 0.0, "spring": 0.0}
+        potential = {"gravity": 0.0, "spring": 0.0, "mouse": 0.0}
         for force in self.forces:
             if force.kind in potential:
                 potential[force.kind] += force.potential_energy(t, x)
+        mouse = {"potential_mouse": potential["mouse"]} if any(f.kind == "mouse" for f in self.forces) else {}
         momentum = (m[:, None] * v[free]).sum(axis=0)
         contact = {}
         if self.walls is not None:
@@ -121,7 +122,8 @@ class ParticleSystem:
             "kinetic": kinetic,
             "potential_gravity": potential["gravity"],
             "potential_spring": potential["spring"],
-            "total": kinetic + potential["gravity"] + potential["spring"],
+            "total": kinetic + potential["gravity"] + potential["spring"] + potential["mouse"],
+            **mouse,
             "momentum": [float(p) for p in momentum],
         }
 

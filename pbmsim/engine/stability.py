@@ -1,0 +1,95 @@
+"""A cheap check of a fixed explicit step against the scene's stiffest spring and damping modes.
+
+Estimates (free particles only; a nail is an infinite mass):
+
+* ω_max [rad/s], the fastest spring oscillation, from Gershgorin's bound on M^(−1/2) K M^(−1/2)
+  with each spring's block taken at rest length (norm ks): for particle i,
+  ω_i² ≤ Σ_s ks_s/m_i + Σ_(s, other end j free) ks_s/√(m_i m_j).
+  Exact for one spring to a nail (ω² = ks/m) and for two equal masses, and it is the 1-D chain
+  bound 2√(ks/m) of HARD_CASES S8 for a chain.
+* λ_max [1/s], the fastest damping rate (the overdamped, real eigenvalue of M⁻¹D), the same
+  bound with kd for ks plus drag k_i/m_i: 4kd/m in a damped chain, as HARD_CASES §2.4 measures.
+
+Fields are left out (their stiffness depends on where particles are). The rule, per method (the
+limits are HARD_CASES S8's exact linear-stability limits of the test equation):
+
+* hω_max above the undamped limit: rk4 2√2, symplectic_euler 2, verlet 2. Euler and midpoint
+  gain energy on an undamped oscillation at every h (×(1 + (hω)²) and ×(1 + (hω)⁴/4) per step),
+  so their limit is where the fastest mode's energy would double in one of its periods:
+  hω = 0.111 (euler) and 0.772 (midpoint);
+* h·λ_max above the real-axis limit: 2 for euler, midpoint, symplectic_euler and verlet,
+  2.785 for rk4.
+
+Mixed damped oscillations have somewhat different limits (S8's table); this is advice, not a
+guarantee. implicit_euler is unconditionally stable, and adaptive methods choose their own step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: Largest stable hω on an undamped oscillation (euler, midpoint: energy doubling per period).
+UNDAMPED_LIMIT = {"euler": 0.111, "midpoint": 0.772, "rk4": 2.0 * math.sqrt(2.0), "symplectic_euler": 2.0, "verlet": 2.0}
+#: Largest stable h·λ for a real, decaying mode (pure damping).
+DAMPING_LIMIT = {"euler": 2.0, "midpoint": 2.0, "rk4": 2.785293563, "symplectic_euler": 2.0, "verlet": 2.0}
+#: Suggested dt is this fraction of the limit: a margin for the bounds' roughness.
+MARGIN = 0.9
+
+
+def stiffest_modes(system) -> tuple[np.ndarray, np.ndarray]:
+    """Per-particle bounds (ω_i² [1/s²], λ_i [1/s]); zero for nails and untouched particles."""
+    n = system.n_particles
+    free = ~system.particle_fixed
+    mass = system.particle_mass
+    stiffness = np.zeros(n)  # Σ ks/m_i + Σ ks/√(m_i m_j), in 1/s²
+    damping = np.zeros(n)  # the same with kd, in 1/s
+    for force in system.forces:
+        if force.kind == "spring":
+            ends = [
+                (force.spring_a, force.spring_b, force.spring_ks, force.spring_kd),
+                (force.linear_a, force.linear_b, force.linear_ks[:, 0], force.linear_kd[:, 0]),
+            ]
+            for a, b, ks, kd in ends:
+                for i, j in ((a, b), (b, a)):
+                    coupling = np.where(free[j], 1.0 / np.sqrt(mass[i] * mass[j]), 0.0)
+                    weight = 1.0 / mass[i] + coupling
+                    stiffness += np.bincount(i, weights=ks * weight, minlength=n)
+                    damping += np.bincount(i, weights=kd * weight, minlength=n)
+        elif force.kind == "drag":
+            damping += force.k[:, 0] / mass
+    stiffness[~free] = 0.0
+    damping[~free] = 0.0
+    return stiffness, damping
+
+
+def stability_advice(system, method: str, dt: float) -> str | None:
+    """One line of advice when ``dt`` [s] exceeds ``method``'s stability limit, else None."""
+    if method not in UNDAMPED_LIMIT or system.n_particles == 0:
+        return None
+    stiffness, damping = stiffest_modes(system)
+    spring_i, damp_i = int(np.argmax(stiffness)), int(np.argmax(damping))
+    omega, rate = math.sqrt(stiffness[spring_i]), float(damping[damp_i])
+    problems = []  # (suggested dt, message)
+    limit = UNDAMPED_LIMIT[method]
+    if dt * omega > limit:
+        name = system.particle_names[spring_i]
+        if method in ("euler", "midpoint"):
+            what = (f"{method} gains energy on every undamped oscillation, and at dt = {dt:g} s the "
+                    f"stiffest spring mode (ω ≈ {omega:.4g} rad/s at '{name}') more than doubles its "
+                    f"energy each period (hω = {dt * omega:.3g} > {limit:.3g})")
+        else:
+            what = (f"dt = {dt:g} s is past {method}'s stability limit for the stiffest spring mode "
+                    f"(ω ≈ {omega:.4g} rad/s at '{name}': hω = {dt * omega:.3g} > {limit:.3g})")
+        problems.append((MARGIN * limit / omega, what))
+    limit = DAMPING_LIMIT[method]
+    if dt * rate > limit:
+        name = system.particle_names[damp_i]
+        what = (f"dt = {dt:g} s is past {method}'s stability limit for the fastest damping "
+                f"(rate ≈ {rate:.4g} 1/s at '{name}': h·rate = {dt * rate:.3g} > {limit:.3g})")
+        problems.append((MARGIN * limit / rate, what))
+    if not problems:
+        return None
+    suggested, what = min(problems)
+    return f"{what}; use dt ≤ {suggested:.3g} s or the implicit_euler solver"

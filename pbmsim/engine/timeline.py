@@ -1,0 +1,267 @@
+"""The scene's timeline: the notes' interactive operations as events at exact times.
+
+Events are discontinuities. The run loop lands exactly on each event time, applies the events due
+then (in the order the file lists them), and restarts the solver. An event changes the *world* —
+which particles are nailed, which springs and forces exist with which parameters, which mouse
+springs pull — and the world is rebuilt into a fresh ``ParticleSystem`` that carries the state
+over. Rebuilding is vectorized and events are rare, so this costs little and keeps every force
+object as simple as it is without events.
+
+``Timeline.checked`` replays the timeline once at build time, without integrating, so that every
+reference (a spring detached before it is attached, a particle released that is not nailed, a
+force that does not exist) is reported with its position before anything runs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydantic import ValidationError
+
+from pbmsim.scene import spec as S
+from pbmsim.scene.messages import did_you_mean
+from pbmsim.scene.selectors import Names, SelectorError, resolve, resolve_one
+
+
+@dataclass
+class World:
+    """What events may change, and everything needed to rebuild the system from it."""
+
+    builder: object  # pbmsim.engine.build._Builder after the particles were laid out
+    names: Names
+    x0: np.ndarray  # initial positions [m]: default rest lengths come from them
+    mass: np.ndarray
+    fixed: np.ndarray
+    #: The forces in effect, as (index in `forces:`, spec); attached springs get index -1.
+    forces: list = field(default_factory=list)
+    disabled: set = field(default_factory=set)
+    walls: list = field(default_factory=list)
+    drags: list = field(default_factory=list)  # DragEvent specs now active
+
+    def __post_init__(self):
+        spec = self.builder.spec
+        if not self.forces:
+            self.forces = list(enumerate(spec.forces))
+        if not self.walls:
+            self.walls = list(spec.walls)
+
+    def force_names(self) -> set[str]:
+        return {f.name for _, f in self.forces if f.name}
+
+    def spring_names(self) -> set[str]:
+        return {f.name for _, f in self.forces if f.name and isinstance(f, S.SpringSpec)}
+
+    def system(self, x: np.ndarray, v: np.ndarray, previous=None):
+        """A ParticleSystem of this world with state (x, v); resting contacts carry over."""
+        from pbmsim.engine.build import _walls
+        from pbmsim.engine.forces.mouse import MouseSprings
+        from pbmsim.engine.forces_build import build_forces
+        from pbmsim.engine.system import ParticleSystem
+
+        b = self.builder
+        extra = []
+        if self.drags:
+            extra.append(MouseSprings(
+                [resolve_one(d.particle, self.names) for d in self.drags],
+                [d.ks for d in self.drags],
+                [d.kd for d in self.drags],
+                [(np.array([k.t for k in d.path]), np.array([k.x for k in d.path], float)) for d in self.drags],
+            ))
+        entries = [(i, f) for i, f in self.forces if not (f.name and f.name in self.disabled)]
+        forces, _ = build_forces(b, self.names, self.x0, self.mass, self.fixed, entries=entries, extra=extra)
+        walls = _walls(b, self.names, x, self.fixed, specs=self.walls)
+        if walls is not None and previous is not None and previous.walls is not None:
+            walls.contact[:] = previous.walls.contact & ~self.fixed[None, :]
+        return ParticleSystem(
+            names=b.names, x=x, v=v, mass=self.mass, fixed=self.fixed.copy(), forces=forces, walls=walls
+        )
+
+
+@dataclass(frozen=True)
+class Change:
+    """One thing that happens at a time: an event of the file, or a drag starting or ending."""
+
+    t: float
+    order: int
+    event: object
+    what: str  # the event's kind, or "drag start" / "drag end"
+
+
+class Timeline:
+    def __init__(self, world: World, changes: list[Change]):
+        self.world = world
+        self.changes = sorted(changes, key=lambda c: (c.t, c.order))
+
+    @property
+    def times(self) -> list[float]:
+        return sorted({c.t for c in self.changes})
+
+    def due(self, t: float) -> list[Change]:
+        return [c for c in self.changes if c.t == t]
+
+    @classmethod
+    def checked(cls, world: World) -> "Timeline":
+        """The timeline of the world's scene; problems go to the builder with positions."""
+        b = world.builder
+        spec = b.spec
+        changes = []
+        for i, event in enumerate(spec.events):
+            path = ("events", i)
+            if isinstance(event, S.DragEvent):
+                if event.until <= event.start:
+                    b.problem(path + ("until",), f"'until' ({event.until:g} s) must come after 'from' ({event.start:g} s)")
+                keys = [k.t for k in event.path]
+                if any(t1 <= t0 for t0, t1 in zip(keys, keys[1:])):
+                    b.problem(path + ("path",), "the path keys' times must increase")
+                for k, key in enumerate(event.path):
+                    b.vector(key.x, path + ("path", k, "x"))
+                changes += [Change(event.start, i, event, "drag start"), Change(event.until, i, event, "drag end")]
+                times = [("from", event.start), ("until", event.until)]
+            else:
+                changes.append(Change(event.at, i, event, event.kind))
+                times = [("at", event.at)]
+            for key, t in times:
+                if t > spec.duration:
+                    b.problem(path + (key,), f"the event is at {t:g} s, after the run ends (duration {spec.duration:g} s); move it or remove it")
+        timeline = cls(world, changes)
+        timeline._dry_run()
+        return timeline
+
+    def _dry_run(self) -> None:
+        """Apply every change to a copy of the world, recording problems instead of failing."""
+        b = self.world.builder
+        world = World(builder=b, names=self.world.names, x0=self.world.x0, mass=self.world.mass,
+                      fixed=self.world.fixed.copy())
+        x = world.x0.copy()
+        v = np.zeros_like(x)
+        dragging: dict[int, float] = {}
+        for change in self.changes:
+            path = ("events", change.order)
+            try:
+                if change.what == "drag start":
+                    i = resolve_one(change.event.particle, world.names)
+                    if i in dragging:
+                        b.problem(path + ("particle",), f"'{change.event.particle}' is already dragged until {dragging[i]:g} s; drags of one particle must not overlap")
+                    dragging[i] = change.event.until
+                elif change.what == "drag end":
+                    dragging.pop(resolve_one(change.event.particle, world.names), None)
+                self.apply(change, world, x, v, check=True)
+            except (SelectorError, _TimelineError) as exc:
+                where = path + ((exc.key,) if isinstance(exc, _TimelineError) and exc.key else _selector_key(change.event))
+                b.problem(where, str(exc))
+
+    def apply(self, change: Change, world: World, x: np.ndarray, v: np.ndarray, *, check: bool = False) -> dict:
+        """Apply one change to ``world`` and the state (x, v) in place; return the log record."""
+        event = change.event
+        names = world.names
+        kind = change.what
+        record: dict = {"kind": kind.replace(" ", "_")}
+        if kind == "attach":
+            if event.spring in world.force_names():
+                raise _TimelineError(f"a force or spring named '{event.spring}' already exists", "spring")
+            a, c = resolve_one(event.a, names), resolve_one(event.b, names)
+            if a == c:
+                raise _TimelineError(f"a spring joins '{event.a}' to itself; give two different particles", "b")
+            rest = event.rest if event.rest is not None else float(np.linalg.norm(x[a] - x[c]))
+            spring = S.SpringSpec(type="spring", name=event.spring, a=event.a, b=event.b, ks=event.ks, kd=event.kd, rest=rest)
+            world.forces.append((-1, spring))
+            record.update(spring=event.spring, a=names_of(names, [a])[0], b=names_of(names, [c])[0], rows=[a, c], rest=rest)
+        elif kind == "detach":
+            if event.spring not in world.spring_names():
+                known = sorted(world.spring_names())
+                raise _TimelineError(
+                    f"no spring named '{event.spring}' exists at {event.at:g} s{did_you_mean(event.spring, known)}"
+                    f"; springs then: {', '.join(known) or 'none'}", "spring")
+            world.forces = [(i, f) for i, f in world.forces if f.name != event.spring]
+            record.update(spring=event.spring)
+        elif kind in ("nail", "release"):
+            rows = _select(event.particle, names)
+            if kind == "nail":
+                if event.point is not None:
+                    if len(rows) != 1:
+                        raise _TimelineError("'point' needs exactly one particle to nail", "point")
+                    x[rows[0]] = world.builder.vector(event.point, ("events", change.order, "point"))
+                v[rows] = 0.0
+                world.fixed[rows] = True
+            else:
+                loose = [int(r) for r in rows if not world.fixed[r]]
+                if loose and check:
+                    raise _TimelineError(f"'{world.builder.names[loose[0]]}' is not nailed at {event.at:g} s; only nailed particles can be released", "particle")
+                world.fixed[rows] = False
+                if event.v is not None:
+                    v[rows] = world.builder.vector(event.v, ("events", change.order, "v"))
+            record.update(particles=names_of(names, rows), rows=[int(r) for r in rows])
+        elif kind in ("enable", "disable"):
+            if event.force not in world.force_names():
+                known = sorted(world.force_names())
+                raise _TimelineError(f"no force named '{event.force}'{did_you_mean(event.force, known)}; named forces: {', '.join(known) or 'none'}", "force")
+            (world.disabled.discard if kind == "enable" else world.disabled.add)(event.force)
+            record.update(force=event.force)
+        elif kind == "set":
+            _set(world, event, change.order)
+            record.update(target=event.target, values={k: _plain(v_) for k, v_ in event.values.items()})
+        elif kind == "drag start":
+            world.drags.append(event)
+            record.update(particle=event.particle, rows=[resolve_one(event.particle, names)])
+        elif kind == "drag end":
+            world.drags = [d for d in world.drags if d is not event]
+            record.update(particle=event.particle)
+        return record
+
+
+class _TimelineError(ValueError):
+    def __init__(self, message: str, key: str | None = None):
+        super().__init__(message)
+        self.key = key
+
+
+def _select(selection, names: Names) -> np.ndarray:
+    items = [selection] if isinstance(selection, str) else selection
+    return np.unique(np.concatenate([resolve(text, names) for text in items]))
+
+
+def _selector_key(event) -> tuple:
+    for key in ("particle", "a", "b"):
+        if hasattr(event, key):
+            return (key,)
+    return ()
+
+
+def names_of(names: Names, rows) -> list[str]:
+    by_row = {i: n for n, i in names.index.items()}
+    return [by_row[int(r)] for r in rows]
+
+
+def _plain(value):
+    return value if isinstance(value, (int, float, str, bool, list, type(None))) else str(value)
+
+
+_FIXED_FIELDS = {"type", "kind", "name"}
+
+
+def _set(world: World, event: S.SetEvent, order: int) -> None:
+    """Replace the target force's or wall's spec by one with the new values, validated."""
+    for key in event.values:
+        if key in _FIXED_FIELDS:
+            raise _TimelineError(f"'{key}' cannot be changed by `set`; change parameters only", "values")
+    for k, (i, force) in enumerate(world.forces):
+        if force.name == event.target:
+            world.forces[k] = (i, _revalidated(force, event.values))
+            return
+    for k, wall in enumerate(world.walls):
+        if wall.name == event.target:
+            world.walls[k] = _revalidated(wall, event.values)
+            return
+    known = sorted(world.force_names() | {w.name for w in world.walls if w.name})
+    raise _TimelineError(f"no force or wall named '{event.target}'{did_you_mean(event.target, known)}; named: {', '.join(known) or 'none'}", "target")
+
+
+def _revalidated(model, values: dict):
+    data = {**model.model_dump(by_alias=True, exclude_defaults=False), **values}
+    try:
+        return type(model).model_validate(data)
+    except ValidationError as exc:
+        first = exc.errors(include_url=False)[0]
+        where = ".".join(str(p) for p in first["loc"])
+        raise _TimelineError(f"the new value of '{where}' is not valid: {first['msg']}", "values") from None

@@ -1,0 +1,490 @@
+"""The adaptive solvers (scipy RK45, DOP853, Radau, BDF) stepped to exact frame times.
+
+Systems come from inline YAML; the solvers are driven by a small loop like the run loop's
+(h = the time to the next frame). References: HARD_CASES S2 (damped oscillator), S13 (Kepler),
+§2.4 (stiff hanging chain, scaled down to 30 masses and 0.5 s).
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import scipy.integrate
+import scipy.sparse
+
+from helpers import build_text
+from pbmsim.errors import SimulationFailure
+from pbmsim.runner import frame_times
+from pbmsim.solvers.adaptive import ADAPTIVE_SOLVERS, AdaptiveSolver
+
+METHODS = ["rk45", "dop853", "radau", "bdf"]
+SCIPY_NAME = {"rk45": "RK45", "dop853": "DOP853", "radau": "Radau", "bdf": "BDF"}
+
+
+def drive(solver, y0, times):
+    """Step from times[0] through every later time, like the run loop; states at every time."""
+    t, y = float(times[0]), y0
+    states = [y0.copy()]
+    for target in times[1:]:
+        target = float(target)
+        y = solver.step(t, y, target - t)
+        assert solver.t == min(t + (target - t), solver.t_bound)
+        t = target
+        states.append(y.copy())
+    return np.array(states)
+
+
+# --- S2: the damped oscillator ------------------------------------------------------------------
+
+
+def oscillator_body(kd: float) -> str:
+    return f"""
+particles:
+  - {{name: nail, x: [0, 0], fixed: true}}
+  - {{name: bob, x: [1.5, 0], mass: 1}}
+forces:
+  - {{type: spring, a: bob, b: nail, ks: 100, kd: {kd}, rest: 1.0}}
+"""
+
+
+def oscillator_exact(t, kd):
+    w, zeta, amplitude = 10.0, kd / 20.0, 0.5
+    if zeta < 1:
+        wd = w * math.sqrt(1 - zeta**2)
+        return 1 + np.exp(-zeta * w * t) * (amplitude * np.cos(wd * t) + zeta * w * amplitude / wd * np.sin(wd * t))
+    if zeta == 1:
+        return 1 + (amplitude + w * amplitude * t) * np.exp(-w * t)
+    s1, s2 = -zeta * w + w * math.sqrt(zeta**2 - 1), -zeta * w - w * math.sqrt(zeta**2 - 1)
+    c1 = -s2 * amplitude / (s1 - s2)
+    return 1 + c1 * np.exp(s1 * t) + (amplitude - c1) * np.exp(s2 * t)
+
+
+TABLE = {
+    0: (1.270151153, 1.141831093, 0.580464235),
+    2: (1.284485945, 1.049275334, 0.831574160),
+    20: (1.367879441, 1.020213841, 1.000249700),
+    50: (1.424108069, 1.184119565, 1.064846607),
+}
+#: Global error allowed, in units of rtol. BDF's local error control lets its global error grow
+#: further over 1.6 undamped periods: measured 25·rtol (undamped), 6·rtol (underdamped) at
+#: rtol = 1e-6 against RK45 2.9, DOP853 4.9 and Radau 0.03.
+ERROR_IN_RTOL = {"rk45": 10, "dop853": 10, "radau": 10, "bdf": 50}
+
+
+@pytest.mark.parametrize("kd", sorted(TABLE), ids=["undamped", "underdamped", "critical", "overdamped"])
+@pytest.mark.parametrize("method", METHODS)
+def test_every_method_matches_the_damped_oscillator_table_at_01_05_and_1_s(method, kd):
+    system = build_text(oscillator_body(kd)).system
+    rtol = 1e-6
+    solver = AdaptiveSolver(system, method, rtol=rtol, atol=1e-9)
+    solver.t_bound = 1.0
+    states = drive(solver, system.get_state(), [0.0, 0.1, 0.5, 1.0])
+    x = states[1:, 2]  # the bob's x
+    np.testing.assert_allclose(x, TABLE[kd], rtol=0, atol=ERROR_IN_RTOL[method] * rtol)
+    assert solver.stats()["restarts"] == 1
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_steps_land_exactly_on_frame_times_that_are_not_internal_step_ends(method):
+    system = build_text(oscillator_body(2)).system
+    solver = AdaptiveSolver(system, method, rtol=1e-10, atol=1e-12)
+    solver.t_bound = 1.0
+    times = frame_times(1.0, 0.0137)  # 73 frames at irregular multiples, then 1.0
+    t, y = 0.0, system.get_state()
+    internal = set()
+    for target in times[1:]:
+        target = float(target)
+        y = solver.step(t, y, target - t)
+        assert solver.t == target  # the returned state is at exactly the requested time
+        bounds = solver.last_internal_times
+        assert bounds[0] <= t and bounds[-1] >= target
+        internal.update(bounds.tolist())
+        assert y[2] == pytest.approx(oscillator_exact(target, 2), abs=1e-8)
+        t = target
+    interpolated = [float(s) for s in times[1:-1] if float(s) not in internal]
+    assert len(interpolated) >= len(times) - 4  # almost every frame came from an interpolant
+    assert t == 1.0 and solver.last_internal_times[-1] == 1.0  # the last step ended on t_bound
+
+
+def test_frames_closer_than_one_internal_step_reuse_it_without_new_evaluations():
+    system = build_text(oscillator_body(20)).system  # critically damped: long smooth steps
+    solver = AdaptiveSolver(system, "dop853", rtol=1e-4, atol=1e-6)
+    solver.t_bound = 1.0
+    times = np.linspace(0.0, 1.0, 401)
+    states = drive(solver, system.get_state(), times)
+    assert solver.steps < 40 < len(times)  # many frames per internal step
+    np.testing.assert_allclose(states[:, 2], oscillator_exact(times, 20), atol=1e-5)
+    assert solver.stats()["restarts"] == 1
+
+
+# --- continuing and restarting ------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_a_continued_100_frame_run_restarts_once_and_equals_solve_ivp_with_t_eval(method):
+    system = build_text(oscillator_body(2)).system
+    rtol, atol = 1e-6, 1e-9
+    solver = AdaptiveSolver(system, method, rtol=rtol, atol=atol)
+    solver.t_bound = 1.0
+    times = frame_times(1.0, 0.01)
+    assert len(times) == 101
+    states = drive(solver, system.get_state(), times)
+    assert solver.stats()["restarts"] == 1
+    assert solver.stats()["calls"] == 100
+    options = {}
+    if method in ("radau", "bdf"):
+        options["jac_sparsity"] = solver._pattern  # the same finite differences as ours
+    reference = scipy.integrate.solve_ivp(
+        system.derivative, (0.0, 1.0), system.get_state(), method=SCIPY_NAME[method],
+        t_eval=times, rtol=rtol, atol=atol, **options,
+    )
+    # The same internal steps and interpolants. Not bitwise: solve_ivp evaluates each
+    # interpolant on a vector of times (a matrix product), we at one time (a matrix-vector
+    # product), so sums round differently — measured at most 4.4e-16, i.e. a couple of ulps.
+    np.testing.assert_allclose(states, reference.y.T, rtol=0, atol=4e-15)
+
+
+def test_a_new_state_array_with_the_same_values_restarts():
+    system = build_text(oscillator_body(2)).system
+    solver = AdaptiveSolver(system, "rk45")
+    y = solver.step(0.0, system.get_state(), 0.1)
+    y = solver.step(0.1, y, 0.1)
+    assert solver.stats()["restarts"] == 1
+    y = solver.step(0.2, y.copy(), 0.1)
+    assert solver.stats()["restarts"] == 2
+    y = solver.step(0.3, y, 0.1)
+    assert solver.stats()["restarts"] == 2
+
+
+def test_a_state_changed_in_place_or_a_different_time_or_reset_restarts():
+    system = build_text(oscillator_body(2)).system
+    solver = AdaptiveSolver(system, "dop853")
+    y = solver.step(0.0, system.get_state(), 0.1)
+    y[2] += 1e-3  # the same array object, changed (as a collision response does)
+    y = solver.step(0.1, y, 0.1)
+    assert solver.stats()["restarts"] == 2
+    y = solver.step(0.25, y, 0.1)  # not where the last call ended
+    assert solver.stats()["restarts"] == 3
+    solver.reset()
+    y = solver.step(0.35, y, 0.1)
+    assert solver.stats()["restarts"] == 4
+    y = solver.step(0.45, y, 0.1)
+    assert solver.stats()["restarts"] == 4
+
+
+def test_a_restart_matches_a_fresh_solver_started_at_the_same_state():
+    system = build_text(oscillator_body(2)).system
+    first = AdaptiveSolver(system, "rk45")
+    y = first.step(0.0, system.get_state(), 0.3)
+    start = y.copy()
+    continued = first.step(0.3, y.copy(), 0.2)  # a new array: restart
+    fresh = AdaptiveSolver(system, "rk45").step(0.3, start, 0.2)
+    np.testing.assert_array_equal(continued, fresh)
+
+
+def test_an_end_within_an_ulp_of_the_last_counts_as_the_same_time():
+    system = build_text(oscillator_body(2)).system
+    solver = AdaptiveSolver(system, "rk45")
+    t1 = 0.1 + 0.2  # 0.30000000000000004
+    y = solver.step(0.0, system.get_state(), t1)
+    y = solver.step(0.3, y, 0.1)  # the run loop's frame time, an ulp below
+    assert solver.stats()["restarts"] == 1
+
+
+def test_the_step_ends_exactly_on_t_bound_and_refuses_to_go_past_it():
+    system = build_text(oscillator_body(2)).system
+    solver = AdaptiveSolver(system, "rk45")
+    solver.t_bound = 0.7
+    y = solver.step(0.0, system.get_state(), 0.35)
+    y = solver.step(0.35, y, 0.35)
+    assert solver._ode.status == "finished" and solver._ode.t == 0.7
+    np.testing.assert_array_equal(y, solver._ode.y)  # the solver's own end state, not interpolated
+    with pytest.raises(ValueError, match="t_bound"):
+        solver.step(0.7, y, 0.1)
+
+
+def test_dense_evaluates_the_interpolants_across_the_whole_last_call():
+    system = build_text(oscillator_body(2)).system
+    solver = AdaptiveSolver(system, "rk45", rtol=1e-10, atol=1e-12)
+    y = solver.step(0.0, system.get_state(), 0.2)
+    y = solver.step(0.2, y, 0.3)  # starts inside the internal step carried over
+    bounds = solver.last_internal_times
+    assert len(bounds) > 3 and bounds[0] <= 0.2 < bounds[1] and bounds[-1] >= 0.5
+    for tau in np.linspace(0.2, 0.5, 31):
+        assert solver.dense(tau)[2] == pytest.approx(oscillator_exact(tau, 2), abs=1e-8)
+    np.testing.assert_array_equal(solver.dense(0.5), y)
+    with pytest.raises(ValueError):
+        solver.dense(0.1)
+    with pytest.raises(ValueError):
+        solver.dense(0.6)
+
+
+# --- S13: Kepler orbit --------------------------------------------------------------------------
+
+KEPLER = """
+particles:
+  - {name: planet, x: [0.5, 0], v: [0, 1.7320508075688772], mass: 1}
+forces:
+  - {type: field, kind: radial, center: [0, 0], strength: -1.0, falloff: 2, mass_scaled: true}
+"""
+
+
+def kepler_position(t, e=0.5, a=1.0):
+    """Start at pericentre; Kepler's equation M = E − e sin E solved by Newton's method."""
+    mean = t  # n = 1 (k = a = 1)
+    big_e = mean + e
+    for _ in range(50):
+        big_e -= (big_e - e * math.sin(big_e) - mean) / (1 - e * math.cos(big_e))
+    return np.array([a * (math.cos(big_e) - e), a * math.sqrt(1 - e * e) * math.sin(big_e)])
+
+
+def test_kepler_orbit_e05_with_dop853_at_rtol_1e10_matches_keplers_equation():
+    system = build_text(KEPLER).system
+    solver = AdaptiveSolver(system, "dop853", rtol=1e-10, atol=1e-12)
+    solver.t_bound = 1.0
+    states = drive(solver, system.get_state(), [0.0, 0.5, 1.0])
+    np.testing.assert_allclose(kepler_position(1.0), [-0.427967246, 0.863775701], atol=5e-10)
+    np.testing.assert_allclose(states[-1, :2], [-0.427967246, 0.863775701], atol=1e-9)
+    np.testing.assert_allclose(states[-1, :2], kepler_position(1.0), atol=1e-9)  # measured 4e-10
+    np.testing.assert_allclose(states[1, :2], kepler_position(0.5), atol=1e-9)
+
+
+# --- §2.4: the stiff hanging chain --------------------------------------------------------------
+
+CHAIN_MASSES = 30
+CHAIN_DURATION = 0.5
+CHAIN = f"""
+defaults:
+  mass: 0.01
+  spring: {{ks: 10000.0, kd: 20.0}}
+generators:
+  - type: chain
+    name: rope
+    n: {CHAIN_MASSES}
+    start: [-1, 0]
+    end: [1, 0]
+    pin: ['rope[0]', 'rope[-1]']
+forces:
+  - {{type: gravity}}
+"""
+
+
+class ColouredFiniteDifferenceJacobian:
+    """A sparse Jacobian by finite differences on the springs' pattern, for tests until the
+    analytic ``JacobianAssembler`` exists: particles two springs apart share no row, so they are
+    perturbed together (a chain needs 3 colours · 2d columns); evaluations are counted here, not
+    in the solver's nfev."""
+
+    def __init__(self, system):
+        self.system = system
+        n, d = system.n_particles, system.space_dim
+        neighbours = [{i} for i in range(n)]
+        for force in system.forces:
+            if force.kind == "spring":
+                pairs = zip(np.r_[force.spring_a, force.linear_a], np.r_[force.spring_b, force.linear_b])
+                for a, b in pairs:
+                    neighbours[a].add(int(b))
+                    neighbours[b].add(int(a))
+        colour = [-1] * n
+        for j in range(n):
+            taken = {colour[k] for i in neighbours[j] for k in neighbours[i]}
+            colour[j] = min(set(range(n + 1)) - taken)
+        self.neighbours, self.colour = neighbours, colour
+        self.colours = max(colour) + 1
+        self.evaluations = 0
+        self.calls = 0
+
+    def __call__(self, t, y):
+        system = self.system
+        n, d = system.n_particles, system.space_dim
+        half = n * d
+        self.calls += 1
+        f0 = system.derivative(t, y)
+        self.evaluations += 1
+        rows, cols, values = [], [], []
+        for c in range(self.colours):
+            members = [j for j in range(n) if self.colour[j] == c]
+            for k in range(2 * d):
+                columns = np.array([(j * d + k) if k < d else (half + j * d + k - d) for j in members])
+                step = 1e-7 * np.maximum(1.0, np.abs(y[columns]))
+                probe = y.copy()
+                probe[columns] += step
+                df = system.derivative(t, probe) - f0
+                self.evaluations += 1
+                for j, column, h in zip(members, columns, step):
+                    for i in self.neighbours[j]:
+                        for r in (*range(i * d, i * d + d), *range(half + i * d, half + i * d + d)):
+                            rows.append(r)
+                            cols.append(column)
+                            values.append(df[r] / h)
+        return scipy.sparse.csc_matrix((values, (rows, cols)), shape=(y.size, y.size))
+
+
+def run_chain(method, rtol, atol, *, jacobian=None):
+    system = build_text(CHAIN).system
+    jac = jacobian(system) if jacobian else None
+    solver = AdaptiveSolver(system, method, rtol=rtol, atol=atol, jacobian=jac)
+    solver.t_bound = CHAIN_DURATION
+    states = drive(solver, system.get_state(), np.linspace(0.0, CHAIN_DURATION, 11))
+    return states[-1], solver, jac
+
+
+@pytest.fixture(scope="module")
+def chain_runs():
+    runs = {
+        "reference": run_chain("dop853", 1e-8, 1e-10),
+        "radau": run_chain("radau", 1e-4, 1e-6, jacobian=ColouredFiniteDifferenceJacobian),
+        "radau_pattern": run_chain("radau", 1e-4, 1e-6),
+        "bdf": run_chain("bdf", 1e-4, 1e-6, jacobian=ColouredFiniteDifferenceJacobian),
+    }
+    return runs
+
+
+def position_error(y, reference):
+    half = y.size // 2
+    return float(np.abs(y[:half] - reference[:half]).max())
+
+
+def test_the_stiff_chain_state_has_the_expected_size_and_the_chain_sags():
+    system = build_text(CHAIN).system
+    assert system.dim == 4 * CHAIN_MASSES
+    y, _, _ = run_chain("radau", 1e-3, 1e-5)
+    assert y[1 : 2 * CHAIN_MASSES : 2].min() < -0.05  # fell under gravity
+
+
+@pytest.mark.parametrize("run", ["radau", "radau_pattern", "bdf"])
+def test_stiff_chain_radau_and_bdf_agree_with_a_tight_dop853_reference(chain_runs, run):
+    reference = chain_runs["reference"][0]
+    y, solver, _ = chain_runs[run]
+    # measured: Radau 8.6e-8, BDF 1.0e-5 at rtol = 1e-4, atol = 1e-6
+    bound = {"radau": 1e-6, "radau_pattern": 1e-6, "bdf": 1e-4}[run]
+    assert position_error(y, reference) < bound
+    assert solver.stats()["restarts"] == 1
+
+
+def test_stiff_chain_radau_needs_far_fewer_evaluations_than_dop853_or_dense_finite_differences(chain_runs):
+    y, radau, jac = chain_runs["radau"]
+    stats = radau.stats()
+    n_state = y.size
+    # Dense finite differences cost one evaluation per state component for every Jacobian.
+    dense_fd_count = stats["nfev"] + n_state * stats["njev"]
+    ours = stats["nfev"] + jac.evaluations  # the test Jacobian's own evaluations included
+    assert ours < dense_fd_count / 3
+    pattern = chain_runs["radau_pattern"][1].stats()["nfev"]  # jac_sparsity: scipy's grouped FD
+    assert pattern < dense_fd_count / 3
+    dop853 = chain_runs["reference"][1]
+    assert stats["nfev"] < dop853.stats()["nfev"] / 10
+    assert radau.steps < dop853.steps / 5
+
+
+@pytest.mark.parametrize("run", ["radau", "bdf"])
+def test_the_jacobian_callable_is_used_and_scipy_never_differentiates_densely(chain_runs, run):
+    y, solver, jac = chain_runs[run]
+    stats = solver.stats()
+    assert stats["njev"] > 0 and stats["nlu"] > 0
+    assert jac.calls == stats["njev"]  # every Jacobian scipy used came from the callable
+    # A dense finite-difference Jacobian would call fun once per state component (120 here):
+    assert stats["nfev"] / stats["njev"] < y.size / 2
+
+
+def test_without_a_jacobian_the_probed_pattern_makes_few_evaluations_per_jacobian(chain_runs):
+    y, solver, _ = chain_runs["radau_pattern"]
+    _, with_callable, _ = chain_runs["radau"]
+    stats = solver.stats()
+    n, d = CHAIN_MASSES, 2
+    assert solver.probe_nfev == n + 1  # one base evaluation and one per particle, once
+    pattern = solver._pattern
+    assert pattern.shape == (y.size, y.size)
+    # [[0, I], [3 particle blocks per row (d×d, both x and v)]]: tridiagonal in particles.
+    assert pattern[: y.size // 2].nnz == y.size // 2
+    assert pattern.nnz == y.size // 2 + 2 * d * d * (3 * n - 2)
+    # The same trajectory, step for step, as with the callable; the difference in evaluations is
+    # scipy's grouped finite differences, a handful per Jacobian instead of 120.
+    assert stats["steps"] == with_callable.stats()["steps"]
+    per_jacobian = (stats["nfev"] - solver.probe_nfev - with_callable.stats()["nfev"]) / stats["njev"]
+    assert 2 * d * 3 <= per_jacobian < 4 * 2 * d  # measured 15.0; dense would be 120
+
+
+def test_the_rejected_counts_of_radau_and_bdf_match_scipys_own_retries(monkeypatch):
+    radau = pytest.importorskip("scipy.integrate._ivp.radau")
+    bdf = pytest.importorskip("scipy.integrate._ivp.bdf")
+    if not hasattr(radau, "solve_collocation_system") or not hasattr(bdf, "solve_bdf_system"):
+        pytest.skip("scipy's private step functions moved")
+    trials = []
+
+    def spy_radau(fun, t, y, h, *args, **kwargs):
+        trials.append((t, h))
+        return original_radau(fun, t, y, h, *args, **kwargs)
+
+    def spy_bdf(fun, t_new, *args, **kwargs):
+        trials.append((None, t_new))
+        return original_bdf(fun, t_new, *args, **kwargs)
+
+    original_radau, original_bdf = radau.solve_collocation_system, bdf.solve_bdf_system
+    monkeypatch.setattr(radau, "solve_collocation_system", spy_radau)
+    monkeypatch.setattr(bdf, "solve_bdf_system", spy_bdf)
+    for method in ("radau", "bdf"):
+        trials.clear()
+        _, solver, _ = run_chain(method, 1e-5, 1e-7)
+        distinct = len(set(trials))  # Newton retries after a new Jacobian reuse (t, h)
+        assert solver.rejected == distinct - solver.steps
+        assert solver.rejected > 0
+
+
+def test_the_rk_evaluation_count_is_exactly_stages_times_attempts():
+    system = build_text(oscillator_body(2)).system
+    for method, stages in (("rk45", 6), ("dop853", 12)):
+        solver = AdaptiveSolver(system, method, rtol=1e-9, atol=1e-12, keep_dense=False)
+        solver.t_bound = 1.0
+        drive(solver, system.get_state(), [0.0, 0.5, 1.0])
+        dense_extra = 3 if method == "dop853" else 0  # DOP853's interpolant: 3 more stages
+        interpolated = 1  # only the step that passes 0.5 needed an interpolant; 1.0 is t_bound
+        expected = 2 + stages * (solver.steps + solver.rejected) + dense_extra * interpolated
+        assert solver.nfev == expected
+        assert solver.rejected > 0  # the initial step guess is rejected on this problem
+
+
+# --- errors, registry, start-up -----------------------------------------------------------------
+
+BLOW_UP = """
+particles:
+  - {name: p, x: [0, 0], mass: 1}
+forces:
+  - type: field
+    kind: expression
+    fx: "1 / (1 - t)**2"
+"""
+
+
+def test_a_scipy_failure_raises_simulation_failure_with_the_message_and_time():
+    system = build_text(BLOW_UP).system  # v = 1/(1 − t) − 1 blows up at t = 1
+    solver = AdaptiveSolver(system, "rk45")
+    solver.t_bound = 2.0
+    with pytest.raises(SimulationFailure) as caught:
+        solver.step(0.0, system.get_state(), 2.0)
+    failure = caught.value
+    assert "Required step size is less than spacing between numbers" in failure.reason
+    assert "rk45" in failure.reason
+    assert failure.time == pytest.approx(1.0, abs=1e-6)
+
+
+@pytest.mark.parametrize("name", METHODS)
+def test_the_registry_makes_each_method_by_name_with_tolerances(name):
+    system = build_text(oscillator_body(2)).system
+    cls = ADAPTIVE_SOLVERS[name]
+    solver = cls(system, rtol=1e-5, atol=1e-8)
+    assert cls.name == name == solver.name and cls.adaptive is True
+    assert (solver.rtol, solver.atol) == (1e-5, 1e-8)
+    assert set(solver.stats()) >= {"steps", "nfev", "njev", "nlu", "rejected", "restarts"}
+    y = solver.step(0.0, system.get_state(), 0.1)
+    assert y[2] == pytest.approx(TABLE[2][0], abs=1e-3)
+
+
+def test_importing_the_adaptive_module_does_not_import_scipy_integrate():
+    code = "import sys, pbmsim.solvers.adaptive; print('scipy.integrate' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
