@@ -22,7 +22,10 @@ from pbmsim.scene.load import Scene, load_scene, parse_scene
 
 @dataclass
 class Result:
-    """Frames of one run: times [s], positions x [m] and velocities v [m/s] per particle."""
+    """Frames of one run: times [s], positions x [m] and velocities v [m/s] per particle.
+
+    Particles created mid-run have NaN rows in the frames before they exist; ``names`` are the
+    particles at the end of the run."""
 
     names: list[str]
     times: np.ndarray
@@ -61,15 +64,20 @@ def simulate(
     settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration)
     recorder = Recorder()
     outcome = run(built, settings, sinks=[recorder])
-    system = built.system
-    shape = (len(recorder.times), system.n_particles, system.space_dim)
-    states = np.array(recorder.states)
-    half = states.shape[1] // 2
+    d = built.system.space_dim
+    n = max(s.size for s in recorder.states) // (2 * d)
+    x = np.full((len(recorder.times), n, d), np.nan)
+    v = np.full_like(x, np.nan)
+    for k, state in enumerate(recorder.states):
+        rows = state.size // (2 * d)  # layouts only append, so a frame fills the first rows
+        x[k, :rows] = state[: rows * d].reshape(rows, d)
+        v[k, :rows] = state[rows * d :].reshape(rows, d)
+    names = recorder.names or list(built.system.particle_names)
     return Result(
-        names=list(system.particle_names),
+        names=names,
         times=np.array(recorder.times),
-        x=states[:, :half].reshape(shape),
-        v=states[:, half:].reshape(shape),
+        x=x,
+        v=v,
         diagnostics=recorder.diagnostics,
         run=outcome,
     )

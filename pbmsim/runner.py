@@ -68,9 +68,13 @@ class Recorder:
     states: list[np.ndarray] = field(default_factory=list)
     diagnostics: list[dict] = field(default_factory=list)
     events: list[dict] = field(default_factory=list)
+    #: The particle names of the latest layout, when a create changed them.
+    names: list[str] = field(default_factory=list)
 
     def event(self, t, event):
         self.events.append({"t": t, **event})
+        if event.get("kind") == "layout":
+            self.names = list(event["particle_names"])
 
     def frame(self, t, step, y, diagnostics):
         self.times.append(t)
@@ -101,6 +105,7 @@ class _Integration:
         self.listeners = [sink.event for sink in sinks if hasattr(sink, "event")]
         self.totals = {"steps": 0, "nfev": 0}
         self.work_mouse = 0.0  # [J] done by mouse springs on the particles so far
+        self.layout = 0  # index of the particle table in use; a create starts a new one
         self.system = built.system
         self.solver = None
         self.y = self.system.get_state()
@@ -149,14 +154,29 @@ class _Integration:
         timeline = self.built.timeline
         x, v = (a.copy() for a in self.system.split(self.y))
         for change in timeline.due(t):
-            record = timeline.apply(change, timeline.world, x, v)
+            record, x, v = timeline.apply(change, timeline.world, x, v)
             self.event(t, record)
         previous = self.system
         self.system = timeline.world.system(x, v, previous)
         self.system.time = t
         self.built.system = self.system
         self.y = self.system.get_state()
+        if self.system.n_particles != previous.n_particles:
+            self.layout += 1
+            self.event(t, self._layout_record())
         self._new_solver()
+
+    def _layout_record(self) -> dict:
+        """The particle table from now on (layouts only append rows), for replay and diff."""
+        world = self.built.timeline.world
+        groups = {name: {"start": g.start, "shape": list(g.shape)} for name, g in world.names.groups.items()}
+        return {
+            "kind": "layout",
+            "layout": self.layout,
+            "particle_names": list(self.system.particle_names),
+            "groups": groups,
+            "fixed": [int(i) for i in np.flatnonzero(self.system.particle_fixed)],
+        }
 
 
 def run(
@@ -185,7 +205,10 @@ def run(
         if settings.diagnostics:
             diag = {"t": t_frame, "step": step, **system.energies(t_frame, y), **run_.stats()}
         for sink in sinks:
-            sink.frame(t_frame, step, y, diag)
+            if getattr(sink, "layouts", False):  # sinks that record which particle table rows follow
+                sink.frame(t_frame, step, y, diag, layout=run_.layout)
+            else:
+                sink.frame(t_frame, step, y, diag)
         frames += 1
         if on_progress is not None:
             on_progress(t_frame)

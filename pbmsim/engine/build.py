@@ -99,30 +99,36 @@ class _Builder:
         )
         if total > MAX_PARTICLES:
             raise SceneError.at(self.at("generators"), f"the scene makes {total:,} particles; the limit is {MAX_PARTICLES:,}")
-        default_mass = self.spec.defaults.mass
         for i, p in enumerate(self.spec.particles):
-            path = ("particles", i)
-            self.declare(p.name, path + ("name",))
-            x = self.vector(p.x, path + ("x",))
-            v = self.vector(p.v, path + ("v",))
-            if v is None:
-                v = np.zeros(self.d)
-            if p.fixed and np.any(v != 0):
-                self.problem(path + ("v",), f"'{p.name}' is fixed (a nail) and cannot have a velocity; remove 'v' or 'fixed'")
-            self.index[p.name] = len(self.names)
-            self.names.append(p.name)
-            self.x.append(x[None, :])
-            self.v.append(v[None, :])
-            self.mass.append(np.array([p.mass or default_mass]))
-            self.fixed.append(np.array([p.fixed]))
+            self.add_particle(p, ("particles", i))
         for i, g in enumerate(self.spec.generators):
-            path = ("generators", i)
-            self.declare(g.name, path + ("name",))
-            start = len(self.names)
-            if isinstance(g, S.ChainSpec):
-                self.add_chain(g, path, start)
-            else:
-                self.add_grid(g, path, start)
+            self.add_generator(g, ("generators", i))
+
+    def add_particle(self, p: S.ParticleSpec, path: tuple) -> None:
+        """Append one particle (also used by the timeline's `create`)."""
+        default_mass = self.spec.defaults.mass
+        self.declare(p.name, path + ("name",))
+        x = self.vector(p.x, path + ("x",))
+        v = self.vector(p.v, path + ("v",))
+        if v is None:
+            v = np.zeros(self.d)
+        if p.fixed and np.any(v != 0):
+            self.problem(path + ("v",), f"'{p.name}' is fixed (a nail) and cannot have a velocity; remove 'v' or 'fixed'")
+        self.index[p.name] = len(self.names)
+        self.names.append(p.name)
+        self.x.append(x[None, :])
+        self.v.append(v[None, :])
+        self.mass.append(np.array([p.mass or default_mass]))
+        self.fixed.append(np.array([p.fixed]))
+
+    def add_generator(self, g, path: tuple) -> None:
+        """Append a generator's group and its springs (also used by the timeline's `create`)."""
+        self.declare(g.name, path + ("name",))
+        start = len(self.names)
+        if isinstance(g, S.ChainSpec):
+            self.add_chain(g, path, start)
+        else:
+            self.add_grid(g, path, start)
 
     def _group(self, name: str, shape: tuple[int, ...], x: np.ndarray, mass: float, labels) -> None:
         start = len(self.names)
@@ -181,13 +187,17 @@ class _Builder:
 
     def apply_pins(self, names: Names, fixed: np.ndarray) -> None:
         for i, g in enumerate(self.spec.generators):
-            members = np.arange(self.groups[g.name].start, self.groups[g.name].start + self.groups[g.name].size)
-            for k, text in enumerate(g.pin):
-                picked = self.select(text, ("generators", i, "pin", k), names)
-                outside = np.setdiff1d(picked, members)
-                if outside.size:
-                    self.problem(("generators", i, "pin", k), f"'{text}' is not a member of '{g.name}'; pin its own particles, e.g. {g.name}[0]")
-                fixed[picked] = True
+            self.pin_group(g, ("generators", i), names, fixed)
+
+    def pin_group(self, g, path: tuple, names: Names, fixed: np.ndarray) -> None:
+        """Nail the members a generator's `pin` lists."""
+        members = np.arange(self.groups[g.name].start, self.groups[g.name].start + self.groups[g.name].size)
+        for k, text in enumerate(g.pin):
+            picked = self.select(text, path + ("pin", k), names)
+            outside = np.setdiff1d(picked, members)
+            if outside.size:
+                self.problem(path + ("pin", k), f"'{text}' is not a member of '{g.name}'; pin its own particles, e.g. {g.name}[0]")
+            fixed[picked] = True
 
 
 def build(scene: Scene) -> BuiltScene:

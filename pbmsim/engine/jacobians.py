@@ -16,6 +16,7 @@ Per force type (dx = x_a − x_b, l = |dx|, n = dx/l, dv = v_a − v_b, P = nn�
   ∂f_a/∂v_a = −kd P, and ∂f_a/∂·_b = ∂f_b/∂·_a = −∂f_a/∂·_a, ∂f_b/∂·_b = +∂f_a/∂·_a;
   zero blocks where the ends coincide (l ≤ ``length_epsilon``), as the force is zero there;
 * springs with r = 0 (the linear form): K = −ks I, D = −kd I per block, constant;
+* mouse springs (zero rest length to a moving target): K = −ks I, D = −kd I on the particle;
 * other fields (radial, vortex, expressions): central finite differences of each field entry,
   the fallback for laws without a hand-written derivative. A field's force on a particle reads
   only that particle's x and v (true of every kind), so its Jacobian is block-diagonal and all
@@ -60,15 +61,26 @@ class JacobianAssembler:
         self._springs = None
         self._linear = None
         self._drag = None
+        self._mouse = None
         self._fields = []
+        kinds = [f.kind for f in system.forces if not f.kind.startswith("field:")]
+        if len(kinds) != len(set(kinds)):
+            # The builder makes one object per force type; the maps below rely on it.
+            raise NotImplementedError(f"more than one force object of a type among {kinds}")
         for force in system.forces:
             if force.kind == "spring":
                 self._springs = force if len(force.spring_a) else None
                 self._linear = force if len(force.linear_a) else None
             elif force.kind == "drag":
                 self._drag = force
-            elif force.kind.startswith("field:") and force.kind not in _CONSTANT_FIELDS:
-                self._fields.append(force)
+            elif force.kind == "mouse":
+                self._mouse = force
+            elif force.kind.startswith("field:"):
+                if force.kind not in _CONSTANT_FIELDS:
+                    self._fields.append(force)
+            elif force.kind != "gravity":
+                # A zero Jacobian would silently make an implicit solve explicit in this force.
+                raise NotImplementedError(f"no Jacobian for the force type '{force.kind}'")
         self._build_pattern()
         self._build_scatter()
         self._build_constants()
@@ -170,6 +182,13 @@ class JacobianAssembler:
         if self._drag is not None:
             k = np.where(self._free, self._drag.k[:, 0], 0.0)
             np.add.at(self._d_const, self.diagonal_pos, -k[:, None] * np.ones(d))
+        if self._mouse is not None:
+            # f = −ks (x − p(t)) − kd (v − ṗ(t)): the moving target does not enter the derivative.
+            m = self._mouse
+            free = self._free[m.index]
+            pos = self.diagonal_pos[m.index[free]]
+            np.add.at(self._k_const, pos, -m.ks[free] * np.ones(d))
+            np.add.at(self._d_const, pos, -m.kd[free] * np.ones(d))
 
     # -- per call ------------------------------------------------------------------------------
 

@@ -31,7 +31,9 @@ import math
 import numpy as np
 
 #: Largest stable hω on an undamped oscillation (euler, midpoint: energy doubling per period).
-UNDAMPED_LIMIT = {"euler": 0.111, "midpoint": 0.772, "rk4": 2.0 * math.sqrt(2.0), "symplectic_euler": 2.0, "verlet": 2.0}
+UNDAMPED_LIMIT = {
+    "euler": 0.111, "midpoint": 0.772, "rk4": 2.0 * math.sqrt(2.0), "symplectic_euler": 2.0, "verlet": 2.0,
+}
 #: Largest stable h·λ for a real, decaying mode (pure damping).
 DAMPING_LIMIT = {"euler": 2.0, "midpoint": 2.0, "rk4": 2.785293563, "symplectic_euler": 2.0, "verlet": 2.0}
 #: Suggested dt is this fraction of the limit: a margin for the bounds' roughness.
@@ -59,6 +61,9 @@ def stiffest_modes(system) -> tuple[np.ndarray, np.ndarray]:
                     damping += np.bincount(i, weights=kd * weight, minlength=n)
         elif force.kind == "drag":
             damping += force.k[:, 0] / mass
+        elif force.kind == "mouse":  # a spring to a target: like a nail at the far end
+            stiffness += np.bincount(force.index, weights=force.ks[:, 0], minlength=n) / mass
+            damping += np.bincount(force.index, weights=force.kd[:, 0], minlength=n) / mass
     stiffness[~free] = 0.0
     damping[~free] = 0.0
     return stiffness, damping

@@ -52,6 +52,28 @@ class World:
     def spring_names(self) -> set[str]:
         return {f.name for _, f in self.forces if f.name and isinstance(f, S.SpringSpec)}
 
+    def create(self, event, order: int, x: np.ndarray, v: np.ndarray):
+        """Add the event's particle or group to the state (x, v); return the grown state and the
+        new rows."""
+        b = self.builder
+        if (event.particle is None) == (event.generator is None):
+            raise _TimelineError("a create event needs exactly one of 'particle' or 'generator'")
+        first = len(b.names)
+        path = ("events", order)
+        if event.particle is not None:
+            b.add_particle(event.particle, path + ("particle",))
+        else:
+            b.add_generator(event.generator, path + ("generator",))
+        new_x = np.concatenate(b.x)[first:]
+        new_v = np.concatenate(b.v)[first:]
+        self.x0 = np.concatenate([self.x0, new_x])
+        self.mass = np.concatenate([self.mass, np.concatenate(b.mass)[first:]])
+        self.fixed = np.concatenate([self.fixed, np.concatenate(b.fixed)[first:]])
+        if event.generator is not None:
+            b.pin_group(event.generator, path + ("generator",), self.names, self.fixed)
+        rows = np.arange(first, len(b.names))
+        return np.concatenate([x, new_x]), np.concatenate([v, new_v]), rows
+
     def system(self, x: np.ndarray, v: np.ndarray, previous=None):
         """A ParticleSystem of this world with state (x, v); resting contacts carry over."""
         from pbmsim.engine.build import _walls
@@ -72,7 +94,8 @@ class World:
         forces, _ = build_forces(b, self.names, self.x0, self.mass, self.fixed, entries=entries, extra=extra)
         walls = _walls(b, self.names, x, self.fixed, specs=self.walls)
         if walls is not None and previous is not None and previous.walls is not None:
-            walls.contact[:] = previous.walls.contact & ~self.fixed[None, :]
+            kept = previous.walls.contact.shape[1]  # layouts only append: old rows keep their place
+            walls.contact[:, :kept] = previous.walls.contact & ~self.fixed[None, :kept]
         return ParticleSystem(
             names=b.names, x=x, v=v, mass=self.mass, fixed=self.fixed.copy(), forces=forces, walls=walls
         )
@@ -130,11 +153,22 @@ class Timeline:
 
     def _dry_run(self) -> None:
         """Apply every change to a copy of the world, recording problems instead of failing."""
-        b = self.world.builder
-        world = World(builder=b, names=self.world.names, x0=self.world.x0, mass=self.world.mass,
-                      fixed=self.world.fixed.copy())
+        from copy import deepcopy
+
+        original = self.world.builder
+        b = deepcopy(original)  # a create adds particles to the builder: keep the real one as it is
+        known = len(b.problems)
+        try:
+            self._replay(b)
+        finally:
+            original.problems.extend(b.problems[known:])
+
+    def _replay(self, b) -> None:
+        world = World(builder=b, names=Names(index=b.index, groups=b.groups), x0=self.world.x0,
+                      mass=self.world.mass, fixed=self.world.fixed.copy())
         x = world.x0.copy()
         v = np.zeros_like(x)
+        self.created_at = self._check_creations(b)
         dragging: dict[int, float] = {}
         for change in self.changes:
             path = ("events", change.order)
@@ -146,17 +180,40 @@ class Timeline:
                     dragging[i] = change.event.until
                 elif change.what == "drag end":
                     dragging.pop(resolve_one(change.event.particle, world.names), None)
-                self.apply(change, world, x, v, check=True)
+                _, x, v = self.apply(change, world, x, v, check=True)
             except (SelectorError, _TimelineError) as exc:
                 where = path + ((exc.key,) if isinstance(exc, _TimelineError) and exc.key else _selector_key(change.event))
-                b.problem(where, str(exc))
+                b.problem(where, str(exc) + self._created_later(str(exc), change.t))
 
-    def apply(self, change: Change, world: World, x: np.ndarray, v: np.ndarray, *, check: bool = False) -> dict:
-        """Apply one change to ``world`` and the state (x, v) in place; return the log record."""
+    def _check_creations(self, b) -> dict[str, float]:
+        """Each create gives exactly one of particle or generator; returns name -> creation time."""
+        created = {}
+        for change in self.changes:
+            if change.what != "create":
+                continue
+            event = change.event
+            if (event.particle is None) == (event.generator is None):
+                continue  # reported when the replay applies it
+            created[(event.particle or event.generator).name] = change.t
+        return created
+
+    def _created_later(self, message: str, t: float) -> str:
+        for name, when in getattr(self, "created_at", {}).items():
+            if f"'{name}'" in message and when > t:
+                return f"; '{name}' is created only at {when:g} s"
+        return ""
+
+    def apply(self, change: Change, world: World, x: np.ndarray, v: np.ndarray, *, check: bool = False):
+        """Apply one change to ``world`` and the state (x, v); return (log record, x, v) — new
+        arrays when particles were created, else the same arrays changed in place."""
         event = change.event
         names = world.names
         kind = change.what
         record: dict = {"kind": kind.replace(" ", "_")}
+        if kind == "create":
+            x, v, rows = world.create(event, change.order, x, v)
+            record.update(particles=names_of(names, rows), rows=[int(r) for r in rows])
+            return record, x, v
         if kind == "attach":
             if event.spring in world.force_names():
                 raise _TimelineError(f"a force or spring named '{event.spring}' already exists", "spring")
@@ -207,7 +264,7 @@ class Timeline:
         elif kind == "drag end":
             world.drags = [d for d in world.drags if d is not event]
             record.update(particle=event.particle)
-        return record
+        return record, x, v
 
 
 class _TimelineError(ValueError):

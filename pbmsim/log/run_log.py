@@ -72,16 +72,20 @@ def run_end_metadata(result) -> dict[str, str]:
 class LogSink:
     """Writes each frame's state (and diagnostics) into a ``LogWriter``."""
 
+    #: The run loop passes the layout id (which particle table the frame's rows follow).
+    layouts = True
+
     def __init__(self, writer: LogWriter, system):
         self.writer = writer
-        self.system = system
+        self.dim = system.space_dim
 
     def event(self, t, event):
         self.writer.write_event(t, event)
 
-    def frame(self, t, step, y, diagnostics):
-        x, v = self.system.split(y)
-        self.writer.write_state(t, step, 0, x, v)
+    def frame(self, t, step, y, diagnostics, *, layout: int = 0):
+        half = y.size // 2
+        x, v = y[:half].reshape(-1, self.dim), y[half:].reshape(-1, self.dim)
+        self.writer.write_state(t, step, layout, x, v)
         if diagnostics is not None:
             self.writer.write_diagnostics(t, diagnostics)
 

@@ -341,6 +341,14 @@ class AtEvent(Spec):
     )
 
 
+class CreateEvent(AtEvent):
+    """Add a particle, or a whole generator group, with the state it is given."""
+
+    kind: Literal["create"]
+    particle: ParticleSpec | None = Field(None, description="The particle to create.")
+    generator: GeneratorSpec | None = Field(None, description="A chain or grid to create.")
+
+
 class AttachEvent(AtEvent):
     """Add a named spring between two particles."""
 
@@ -413,7 +421,7 @@ class EnableEvent(AtEvent):
 
 
 EventSpec = Annotated[
-    Union[AttachEvent, DetachEvent, NailEvent, ReleaseEvent, DragEvent, SetEvent, EnableEvent],
+    Union[CreateEvent, AttachEvent, DetachEvent, NailEvent, ReleaseEvent, DragEvent, SetEvent, EnableEvent],
     Field(discriminator="kind"),
 ]
 

@@ -224,3 +224,64 @@ def test_a_run_with_events_can_be_repeated_and_gives_the_same_frames():
     run(built, RunSettings.from_scene(built), sinks=[first])
     run(built, RunSettings.from_scene(built), sinks=[second])
     assert all(np.array_equal(a, b) for a, b in zip(first.states, second.states))
+
+
+CREATE = """
+particles:
+  - {name: a, x: [0, 1]}
+forces:
+  - {type: gravity}
+walls:
+  - {name: floor, point: [0, 0], normal: [0, 1], restitution: 0.5}
+events:
+  - {kind: create, at: 0.55, particle: {name: drop, x: [0.5, 2], v: [0.2, -1]}}
+  - kind: create
+    at: 0.8
+    generator: {type: chain, name: rope, n: 3, start: [1, 3], end: [2, 3], ks: 50}
+  - {kind: attach, at: 0.9, spring: catch, a: drop, b: "rope[0]", ks: 10}
+"""
+
+
+@pytest.mark.parametrize("solver", ["rk4", "verlet"])
+def test_a_particle_created_mid_run_starts_exactly_at_the_event_time_with_its_state(solver):
+    result = pbmsim.simulate(build_text(CREATE, duration=1.0, method=solver, dt=0.01, interval=0.05))
+    assert result.names == ["a", "drop", "rope[0]", "rope[1]", "rope[2]"]
+    x, v = result.particle("drop")
+    k = np.searchsorted(result.times, 0.55)
+    assert np.isnan(x[:k]).all()  # not there before it is created
+    free = result.times <= 0.9  # until the attach at 0.9 s, it falls freely
+    s = result.times[k:][free[k:]] - 0.55
+    np.testing.assert_allclose(x[k:][free[k:], 0], 0.5 + 0.2 * s, atol=1e-12)
+    np.testing.assert_allclose(x[k:][free[k:], 1], 2 - s - 0.5 * G * s**2, atol=1e-12)
+
+
+def test_created_particles_feel_forces_walls_and_springs_and_the_log_records_layouts(tmp_path):
+    from pbmsim.log.reader import read_log
+    from pbmsim.log.run_log import record_run
+    from pbmsim.log.writer import LogWriter
+
+    built = build_text(CREATE, duration=3.0, method="rk4", dt=1e-3, interval=0.05)
+    result, path = record_run(built, RunSettings.from_scene(built), LogWriter(tmp_path / "c.mcap"), command=["test"])
+    log = read_log(path)
+    layouts = [e for e in log.events if e["kind"] == "layout"]
+    assert [e["layout"] for e in layouts] == [1, 2]
+    assert layouts[-1]["particle_names"] == ["a", "drop", "rope[0]", "rope[1]", "rope[2]"]
+    assert [f.layout for f in log.frames if f.t < 0.55] == [0] * 11
+    last = log.frames[-1]
+    assert last.layout == 2 and last.x.size == 10
+    assert np.all(last.x.reshape(5, 2)[:, 1] >= -1e-12)  # the floor stops the created ones too
+    assert any(e["kind"] == "collision" and e["particle"] == "drop" for e in log.events)
+
+
+def test_a_name_used_before_its_creation_is_refused_saying_when_it_is_created():
+    body = CREATE + '  - {kind: nail, at: 0.3, particle: drop}\n'
+    with pytest.raises(SceneError) as caught:
+        build_text(body, duration=2.0)
+    assert "unknown particle or group 'drop'" in str(caught.value)
+    assert "'drop' is created only at 0.55 s" in str(caught.value)
+
+
+def test_a_create_with_a_name_that_exists_is_refused():
+    body = CREATE.replace("name: drop,", "name: a,")
+    with pytest.raises(SceneError, match="the name 'a' is already used"):
+        build_text(body, duration=2.0)
