@@ -39,8 +39,9 @@ During each call the interpolant of every internal step overlapping ``[t, t + h]
 step carried over from the previous call included); ``dense(τ)`` evaluates it for ``τ`` in that
 range, and ``last_internal_times`` gives the internal step boundaries (first ≤ t, last ≥ t + h).
 For RK45, Radau and BDF an interpolant is free; DOP853's costs 3 extra evaluations per internal
-step (counted in ``nfev``). ``keep_dense=False`` keeps only the last interpolant, which landing
-needs anyway; ``dense`` then covers only the last internal step.
+step (counted in ``nfev``). ``keep_dense=False`` keeps only the interpolant that landing needed
+(none when the call ended exactly on an internal step end, e.g. at ``t_bound``); ``dense`` then
+covers only that last internal step, and always the call's end.
 
 Jacobians (Radau, BDF)
 ----------------------
@@ -49,13 +50,14 @@ Jacobians (Radau, BDF)
   differentiates numerically.
 * ``jacobian=None``: scipy's default dense finite differences (N evaluations per Jacobian) are never
   used. Instead a sparsity pattern goes to scipy as ``jac_sparsity``, so its finite differences
-  perturb groups of independent columns together (a chain needs 4·d evaluations per Jacobian,
-  whatever its length). The pattern comes from a probe, made once per solver object and kept
-  across restarts: at a randomly perturbed copy of the first state (so that no coupling vanishes
-  by accident — a spring at its rest length has no transverse stiffness, a damper at dv = 0 has no
-  ∂f/∂x), each particle's position and velocity are perturbed in turn (n evaluations, counted in
-  ``nfev`` and in ``probe_nfev``) and every particle whose acceleration changes (bitwise, or became
-  non-finite) is marked coupled to it. The pattern is then [[0, I], [C⊗1, C⊗1]] with C the
+  perturb groups of independent columns together (a 2-D chain: 15 evaluations per Jacobian,
+  whatever its length, against 8 per mass for dense differences). The pattern comes from a
+  probe, made once per solver object and kept across restarts: at a randomly perturbed copy of
+  the first state (so that no coupling vanishes by accident — a spring at its rest length has
+  no transverse stiffness, a damper at dv = 0 has no ∂f/∂x), each particle's position and
+  velocity are perturbed in turn (n evaluations, counted in ``nfev`` and in ``probe_nfev``) and
+  every particle whose acceleration changes (bitwise, or became non-finite) is marked coupled
+  to it. The pattern is then [[0, I], [C⊗1, C⊗1]] with C the
   particle coupling (the ∂a/∂v block is empty when no force depends on velocity), d×d blocks per
   particle pair. It relies on the state layout [x, v] with dx/dt = v (``pbmsim.engine.system``).
   A coupling that the probe cannot see (one that is exactly zero at the probed state) only slows
@@ -217,10 +219,8 @@ class AdaptiveSolver:
             y_new = ode.y.copy()
         else:
             y_new = np.array(self._dense_of_last_step()(t_end), dtype=np.float64)
-            if not self.keep_dense:
-                segments = [self._interp]
-        if not segments and h > 0.0:  # cannot happen: h > 0 makes or reuses a step
-            raise AssertionError("no internal step covers the call")
+        if not self.keep_dense:
+            segments = [self._interp] if self._interp is not None and self._interp.t_max >= t_end else []
         self._segments = segments
         self._call_span = (t, t_end)
         self._t_last = t_end
@@ -248,21 +248,18 @@ class AdaptiveSolver:
     def dense(self, t: float) -> np.ndarray:
         """The state at ``t`` [s] inside the last call's span, from scipy's interpolants."""
         start, end = self._call_span
-        if not self._segments:
-            if self._y_last is not None and _same_time(t, end):
-                return self._y_last.copy()
-            raise ValueError("no interpolant yet: dense(t) needs a step first")
-        lo = self._segments[0].t_min
-        hi = self._segments[-1].t_max
-        if not (max(start, lo) <= t <= end or _same_time(t, start) or _same_time(t, end)):
-            raise ValueError(f"t = {t!r} s is outside the last step's interpolated span [{max(start, lo)!r}, {end!r}]")
-        if t == end:
+        if self._y_last is not None and (t == end or _same_time(t, end)):
             return self._y_last.copy()
-        t = min(max(t, lo), hi)
-        for segment in self._segments:
+        segments = self._segments
+        covered = max(start, segments[0].t_min) if segments else end
+        if _same_time(t, covered):
+            t = covered
+        if not covered <= t <= end:
+            raise ValueError(f"t = {t!r} s is outside the last step's interpolated span [{covered!r}, {end!r}]")
+        for segment in segments:
             if segment.t_min <= t <= segment.t_max:
                 return np.array(segment(t), dtype=np.float64)
-        raise AssertionError("the interpolants do not cover the span")  # they are contiguous
+        raise AssertionError("the kept interpolants are not contiguous")  # scipy's steps are
 
     @property
     def last_internal_times(self) -> np.ndarray:

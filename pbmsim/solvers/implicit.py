@@ -16,6 +16,8 @@ the right-hand side is zero there, so CG's iterates stay exactly zero on nailed 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pbmsim.errors import SimulationFailure
@@ -78,7 +80,7 @@ class ImplicitEuler(FixedStepSolver):
         """Solve A z = b (A symmetric positive definite) by Jacobi-preconditioned CG from z = 0."""
         self.linear_solves += 1
         z = np.zeros_like(b)
-        b_norm = float(np.sqrt(b @ b))
+        b_norm = math.sqrt(_dot(b, b))
         if b_norm == 0.0:
             return z
         # Solve for z/‖b‖ so that tiny (decayed) or huge right-hand sides neither underflow nor
@@ -88,23 +90,23 @@ class ImplicitEuler(FixedStepSolver):
         r = b / b_norm
         s = r * inv_diagonal
         p = s.copy()
-        rs = float(r @ s)
+        rs = _dot(r, s)
         residual = 1.0
         for iteration in range(1, self.max_iterations + 1):
             Ap = A @ p
-            curvature = float(p @ Ap)
+            curvature = _dot(p, Ap)
             if not curvature > 0.0:
                 self.cg_iterations += iteration
                 raise self._failure("the matrix M − hD − h²K is not positive definite", t, h, iteration, residual)
             alpha = rs / curvature
             z += alpha * p
             r -= alpha * Ap
-            residual = float(np.sqrt(r @ r))
+            residual = math.sqrt(_dot(r, r))
             if residual <= tolerance:
                 self.cg_iterations += iteration
                 return z * b_norm
             s = r * inv_diagonal
-            rs_next = float(r @ s)
+            rs_next = _dot(r, s)
             p *= rs_next / rs
             p += s
             rs = rs_next
@@ -128,3 +130,9 @@ class ImplicitEuler(FixedStepSolver):
             "linear_solves": self.linear_solves,
             "cg_iterations": self.cg_iterations,
         }
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> float:
+    """aᵀb without BLAS: OpenBLAS threads its ddot, and on a busy 2-core machine one 30 000-long
+    dot was measured at 8 ms median (spinning threads) against 10 µs for einsum's own loop."""
+    return float(np.einsum("i,i->", a, b))

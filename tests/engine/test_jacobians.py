@@ -6,12 +6,14 @@ import numpy as np
 import pytest
 
 from helpers import build_text
+from pbmsim.engine.forces.mouse import MouseSprings
 from pbmsim.engine.jacobians import JacobianAssembler
+from pbmsim.engine.system import ParticleSystem
 
 
 def mixed_scene(dim: int) -> str:
-    """Every force type with a Jacobian: damped law springs, a zero-length spring, drag, gravity,
-    a radial field and an expression field reading positions and velocities; one nail."""
+    """Every scene force type with a Jacobian: damped law springs, a zero-length spring, drag,
+    gravity, a radial field and an expression field reading positions and velocities; one nail."""
     z = lambda value: f", {value}" if dim == 3 else ""  # noqa: E731
     fz = ', fz: "x*y - vz"' if dim == 3 else ""
     return f"""
@@ -30,6 +32,18 @@ forces:
   - {{type: field, kind: radial, center: [0.1, -0.2{z(0.3)}], strength: -2.0, falloff: 2, core: 0.1}}
   - {{type: field, kind: expression, applies_to: [b, c], fx: "-k*x*vy", fy: "sin(x)*vx + y*y"{fz}, params: {{k: 1.5}}}}
 """
+
+
+def with_mouse_springs(system):
+    """The same system plus two mouse springs on particle 'a' (repeated) and one on 'c'."""
+    d = system.space_dim
+    path = (np.array([0.0, 1.0]), np.array([np.full(d, 0.5), np.full(d, -0.5)]))
+    mouse = MouseSprings([1, 1, 3], [30.0, 10.0, 20.0], [2.0, 0.5, 1.0], [path, path, path])
+    x, v = system.split(system.get_state())
+    return ParticleSystem(
+        names=system.particle_names, x=x, v=v, mass=system.particle_mass, fixed=system.particle_fixed,
+        forces=[*system.forces, mouse],
+    )
 
 
 def random_configuration(system, seed: int):
@@ -65,8 +79,8 @@ def finite_difference(system, t, x, v, *, wrt: str, step: float = 1e-6) -> np.nd
 
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("seed", range(5))
-def test_exact_jacobians_match_central_differences_of_the_forces_on_random_configurations(dim, seed):
-    system = build_text(mixed_scene(dim), dim=dim).system
+def test_exact_jacobians_match_central_differences_of_every_force_type_on_random_configurations(dim, seed):
+    system = with_mouse_springs(build_text(mixed_scene(dim), dim=dim).system)
     x, v = random_configuration(system, seed)
     K, D = JacobianAssembler(system).fill(0.3, x, v, definite=False)
     for analytic, wrt in ((K, "x"), (D, "v")):
@@ -177,3 +191,14 @@ def test_system_jacobian_matches_finite_differences_of_the_derivative():
     half = y.size // 2
     np.testing.assert_array_equal(dense[:half], np.hstack([np.zeros((half, half)), np.eye(half)]))
     assert np.all(dense[half:][~free_dofs(system)] == 0.0)  # M⁻¹ = 0 on a nail's rows
+
+
+def test_a_force_type_without_a_jacobian_is_refused_rather_than_treated_as_zero():
+    system = build_text(mixed_scene(2)).system
+
+    class Unknown:
+        kind, velocity_dependent = "magnet", False
+
+    system.forces.append(Unknown())
+    with pytest.raises(NotImplementedError, match="'magnet'"):
+        JacobianAssembler(system)
