@@ -16,7 +16,7 @@ import numpy as np
 
 from pbmsim.engine.build import BuiltScene
 from pbmsim.errors import SimulationFailure, Terminated
-from pbmsim.solvers import SOLVERS
+from pbmsim.solvers import make_solver
 
 #: Frame times closer than this fraction of the interval to ``duration`` merge with it.
 _TIME_SLACK = 1e-9
@@ -27,21 +27,39 @@ class RunSettings:
     """The solver settings of one run: the scene's, with command-line overrides applied."""
 
     method: str
-    dt: float  # [s]
+    dt: float | None  # [s]; None for adaptive methods
     duration: float  # [s]
     interval: float  # [s] between frames
     diagnostics: bool = True
+    rtol: float = 1e-6
+    atol: float = 1e-9
+    max_step: float | None = None
 
     @classmethod
-    def from_scene(cls, built: BuiltScene, *, method=None, dt=None, duration=None) -> "RunSettings":
+    def from_scene(cls, built: BuiltScene, *, method=None, dt=None, duration=None, rtol=None, atol=None) -> "RunSettings":
+        from pbmsim.solvers import is_adaptive
+
         spec = built.scene.spec
+        method = method or spec.solver.method
+        if is_adaptive(method):
+            dt = None
+        elif dt is None:
+            # A fixed-step override of an adaptive scene keeps the frame interval as its step.
+            dt = spec.solver.dt if spec.solver.dt is not None else spec.output.interval
         return cls(
-            method=method or spec.solver.method,
-            dt=dt if dt is not None else spec.solver.dt,
+            method=method,
+            dt=dt,
             duration=duration if duration is not None else spec.duration,
             interval=spec.output.interval,
             diagnostics=spec.output.diagnostics,
+            rtol=rtol if rtol is not None else spec.solver.rtol,
+            atol=atol if atol is not None else spec.solver.atol,
+            max_step=spec.solver.max_step,
         )
+
+    @property
+    def adaptive(self) -> bool:
+        return self.dt is None
 
 
 def frame_times(duration: float, interval: float) -> np.ndarray:
@@ -103,7 +121,7 @@ class _Integration:
         self.built = built
         self.settings = settings
         self.listeners = [sink.event for sink in sinks if hasattr(sink, "event")]
-        self.totals = {"steps": 0, "nfev": 0}
+        self.totals = {"steps": 0, "nfev": 0, "collisions": 0}
         self.work_mouse = 0.0  # [J] done by mouse springs on the particles so far
         self.layout = 0  # index of the particle table in use; a create starts a new one
         self.system = built.system
@@ -118,13 +136,14 @@ class _Integration:
     def _new_solver(self) -> None:
         if self.solver is not None:
             for key in self.totals:
-                self.totals[key] += getattr(self.solver, key)
-        solver = SOLVERS[self.settings.method](self.system)
+                self.totals[key] += getattr(self.solver, key, 0)
+        s = self.settings
+        solver = make_solver(s.method, self.system, rtol=s.rtol, atol=s.atol, max_step=s.max_step, t_bound=s.duration)
         if self.system.walls is not None:
             from pbmsim.engine.collisions import CollidingStepper
 
             solver = CollidingStepper(solver, self.system.walls, on_event=self.event)
-            self.y = solver.start(self.system.time, self.y, self.settings.dt)
+            self.y = solver.start(self.system.time, self.y, s.dt or s.interval)
         self.solver = solver
         self.mouse = next((f for f in self.system.forces if f.kind == "mouse"), None)
 
@@ -138,6 +157,8 @@ class _Integration:
 
     def stats(self) -> dict:
         stats = {**self.solver.stats(), "steps": self.steps, "nfev": self.nfev}
+        if "collisions" in stats:
+            stats["collisions"] += self.totals["collisions"]
         if self.mouse is not None or self.work_mouse:
             stats["work_mouse"] = self.work_mouse
         return stats
@@ -228,9 +249,14 @@ def run(
         for target in targets:
             while t < target:
                 remaining = target - t
-                last = remaining <= dt * (1 + _TIME_SLACK)
+                # Adaptive methods choose their own steps and land on the target themselves.
+                last = dt is None or remaining <= dt * (1 + _TIME_SLACK)
                 h = remaining if last else dt
-                y_new = run_.step(t, h)
+                try:
+                    y_new = run_.step(t, h)
+                except SimulationFailure as failure:  # e.g. CG or scipy failed inside the step
+                    failure.result = result("failed", failure.reason)
+                    raise
                 # A sum is a cheap finiteness screen; confirm element-wise only when it trips.
                 if not np.isfinite(y_new.sum()) and not np.isfinite(y_new).all():
                     raise _non_finite(run_.system, settings, t, h, run_.y, y_new, result)

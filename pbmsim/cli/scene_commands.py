@@ -22,6 +22,8 @@ def run(
     solver: Optional[str] = typer.Option(None, "--solver", help="Override solver.method."),
     dt: Optional[float] = typer.Option(None, "--dt", help="Override solver.dt [s]."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Override duration [s]."),
+    rtol: Optional[float] = typer.Option(None, "--rtol", help="Override solver.rtol (adaptive methods)."),
+    atol: Optional[float] = typer.Option(None, "--atol", help="Override solver.atol (adaptive methods)."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing log."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary."),
 ) -> None:
@@ -44,14 +46,23 @@ def run(
                 Position("--solver"),
                 f"unknown solver '{solver}'{did_you_mean(solver, SOLVERS)}; choose one of: {', '.join(SOLVERS)}",
             )
-        for flag, value in (("--dt", dt), ("--duration", duration)):
+        for flag, value in (("--dt", dt), ("--duration", duration), ("--rtol", rtol), ("--atol", atol)):
             if value is not None and not (math.isfinite(value) and value > 0):
-                raise CommandError.at(Position(flag), f"{flag} must be a positive number of seconds; got {value}")
+                unit = " of seconds" if flag in ("--dt", "--duration") else ""
+                raise CommandError.at(Position(flag), f"{flag} must be a positive number{unit}; got {value}")
         built = build(load_scene(scene))
-        settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration)
+        settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol)
+        if settings.adaptive and dt is not None:
+            raise CommandError.at(Position("--dt"), f"'{settings.method}' is adaptive: give --rtol/--atol instead of --dt")
         path = output if output is not None else Path.cwd() / f"{built.scene.spec.name}.mcap"
         if path.exists() and path.resolve() == scene.resolve():
             raise CommandError.at(Position(str(path)), "the output would overwrite the scene file itself; choose another -o")
+        if not settings.adaptive:
+            from pbmsim.engine.stability import stability_advice
+
+            advice = stability_advice(built.system, settings.method, settings.dt)
+            if advice:
+                typer.echo(f"{scene}: warning: {advice}", err=True)
         # Flushing by wall time bounds what a kill loses but makes chunk boundaries timing-
         # dependent; under SOURCE_DATE_EPOCH (reproducible output) chunks end by size only.
         reproducible = "SOURCE_DATE_EPOCH" in os.environ

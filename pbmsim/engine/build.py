@@ -217,6 +217,7 @@ def build(scene: Scene) -> BuiltScene:
     b.apply_pins(names, fixed)
     forces, spring_count = build_forces(b, names, x, mass, fixed)
     walls = _walls(b, names, x, fixed)
+    _check_solver(b)
     timeline = None
     if scene.spec.events and not b.problems:
         from pbmsim.engine.timeline import Timeline, World
@@ -253,8 +254,10 @@ def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs
         mask[b.select(wall.applies_to, ("walls", i, "applies_to"), names)] = True
         mask &= ~fixed  # a nail is never moved by a wall
         points.append(b.vector(wall.point, ("walls", i, "point")))
-        length = np.linalg.norm(normal) if normal is not None else 0.0
-        normals.append(normal / length if length > 0 else np.full(b.d, np.nan))
+        # Scale by the largest component first, so 1e-200 or 1e200 normalize without under/overflow.
+        largest = float(np.max(np.abs(normal))) if normal is not None and np.all(np.isfinite(normal)) else 0.0
+        scaled = normal / largest if largest > 0 else np.full(b.d, np.nan)
+        normals.append(scaled / np.linalg.norm(scaled))
         applies.append(mask)
         wall_labels.append(wall.name or f"walls[{i}]")
     if b.problems:
@@ -283,3 +286,14 @@ def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs
             "move it to the free side or flip the normal",
         )
     return walls
+
+
+def _check_solver(b: _Builder) -> None:
+    from pbmsim.solvers import ADAPTIVE
+
+    solver = b.spec.solver
+    if solver.method in ADAPTIVE:
+        if solver.dt is not None:
+            b.problem(("solver", "dt"), f"'{solver.method}' is adaptive and takes rtol and atol, not dt; remove 'dt'")
+    elif solver.dt is None:
+        b.problem(("solver",), f"'{solver.method}' is a fixed-step method and needs 'dt' [s]; add e.g. dt: 0.001")

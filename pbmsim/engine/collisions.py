@@ -109,32 +109,51 @@ class CollidingStepper:
     def step(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
         t_now, y_now, remaining = t, y, h
         for _ in range(MAX_SUBSTEPS):
-            y_end = self._contact_step(t_now, y_now, remaining)
-            hits = self._crossings(y_now, y_end, remaining)
+            y_end, pending = self._contact_step(t_now, y_now, remaining)
+            hits = self._crossings(t_now, y_now, y_end, remaining)
             if hits is None:
+                self._commit(pending)
                 return y_end
             walls, particles, times = hits
             earliest = times.min()
             group = times <= earliest + MERGE_WINDOW * h
             tau = float(times[group].max())
             if tau < remaining:
-                y_end = self._contact_step(t_now, y_now, tau)
+                # The trial step is discarded, and with it what it would have released or stuck.
+                y_end, pending = self._contact_step(t_now, y_now, tau)
             else:
                 tau = remaining
+            self._commit(pending)
             t_hit = t_now + tau
             self._respond(t_hit, y_end, walls[group], particles[group], h)
             self.solver.reset()  # the state jumped: nothing from before it is valid
             t_now, y_now, remaining = t_hit, y_end, remaining - tau
             if remaining <= 1e-12 * h:
                 return y_now
-        raise RuntimeError("too many collisions in one step")  # an internal guard, not user input
+        from pbmsim.errors import SimulationFailure
+
+        raise SimulationFailure(
+            reason=f"more than {MAX_SUBSTEPS} collisions within one step from t = {t:.9g} s; the walls may "
+            "trap a particle in a corner it cannot rest in, or a speed is too large for dt: try a smaller dt",
+            time=t,
+        )
+
+    def _commit(self, pending: list) -> None:
+        """Apply the contact changes and events of an accepted (sub)step."""
+        for t_event, kind, w, i in pending:
+            if kind == "release":
+                self.walls.contact[w, i] = False
+            self.on_event(t_event, {"kind": kind, "particle": self._name(i), "wall": self.walls.names[w]})
 
     # -- pieces --------------------------------------------------------------------------------
 
-    def _contact_step(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
+    def _contact_step(self, t: float, y: np.ndarray, h: float):
+        """One solver step with the resting contacts' corrections; returns the new state and
+        the contact changes (release, stick) to commit if the step is kept."""
         y_end = self.solver.step(t, y, h)
+        pending: list = []
         if not self.walls.contact.any():
-            return y_end
+            return y_end, pending
         x0, v0 = self.system.split(y)
         x1, v1 = self.system.split(y_end)
         walls = self.walls
@@ -160,35 +179,62 @@ class CollidingStepper:
             # Leave when pulled off (the force at the step's last evaluation pointed away and the
             # particle moves away) or when clearly off the plane; round-off alone never releases.
             leaving = (d[w, index] > walls.epsilon[w]) | (((v1[index] @ n) > 0.0) & walls.pulled[w, index])
-            for i in index[leaving]:
-                walls.contact[w, i] = False
-                self.on_event(t + h, {"kind": "release", "particle": self._name(i), "wall": walls.names[w]})
+            pending += [(t + h, "release", w, i) for i in index[leaving]]
             staying = index[~leaving]
             # Resting particles stay exactly on the plane, with no normal velocity.
             x1[staying] -= d[w, staying][:, None] * n
             v1[staying] -= (v1[staying] @ n)[:, None] * n
-            for i in stuck:
-                if walls.contact[w, i]:
-                    self.on_event(t + h, {"kind": "stick", "particle": self._name(i), "wall": walls.names[w]})
-        return y_end
+            pending += [(t + h, "stick", w, i) for i in np.intersect1d(stuck, staying)]
+        return y_end, pending
 
-    def _crossings(self, y0, y1, h):
+    def _crossings(self, t, y0, y1, h):
         walls = self.walls
         x0, v0 = self.system.split(y0)
         x1, v1 = self.system.split(y1)
         d0, d1 = walls.distances(x0), walls.distances(x1)
         r0, r1 = walls.normal @ v0.T, walls.normal @ v1.T
         free = walls.applies & ~walls.contact
-        hit = free & ((d1 < 0.0) | ((d1 < walls.epsilon[:, None]) & (r1 < 0.0)))
+        eps = walls.epsilon[:, None]
+        # A collision: clearly behind the plane, or within ε of it and heading in. A particle a
+        # hair behind (round-off) but not heading in is only put back on the plane.
+        hit = free & ((d1 < -eps) | ((d1 < eps) & (r1 < 0.0)))
+        graze = free & ~hit & (d1 < 0.0)
+        if graze.any():
+            for w, i in zip(*np.nonzero(graze)):
+                x1[i] -= d1[w, i] * walls.normal[w]
         if not hit.any():
             return None
         w, i = np.nonzero(hit)
+        # Only a clear crossing is located inside the step; within the ε band the response comes
+        # at the step's end (locating a root of round-off would loop on zero-length sub-steps).
+        deep = d1[w, i] < -eps[w, 0]
         times = np.where(
-            d1[w, i] < 0.0,
-            first_crossing(np.maximum(d0[w, i], 0.0), d1[w, i], r0[w, i], r1[w, i], h),
-            h,
+            deep, first_crossing(np.maximum(d0[w, i], 0.0), d1[w, i], r0[w, i], r1[w, i], h), h
         )
+        if hasattr(self.solver, "dense"):
+            # An adaptive solver's step is long: locate the crossing on its own interpolant.
+            times = np.array([self._dense_crossing(t, h, wk, ik) if dk else tk
+                              for wk, ik, tk, dk in zip(w, i, times, deep)])
         return w, i, times
+
+    def _dense_crossing(self, t: float, h: float, w: int, i: int) -> float:
+        """First s in [0, h] where particle i reaches wall w on the solver's dense output."""
+        n, p = self.walls.normal[w], self.walls.point[w]
+        half = self.system.dim // 2
+        d = self.system.space_dim
+
+        def distance(s: float) -> float:
+            y = self.solver.dense(t + s)
+            return float((y[i * d : (i + 1) * d] - p) @ n) if half else 0.0
+
+        samples = np.linspace(0.0, h, 33)
+        values = [distance(s) for s in samples]
+        k = next((k for k, value in enumerate(values) if value <= 0.0), len(values) - 1)
+        lo, hi = (samples[k - 1], samples[k]) if k > 0 else (0.0, 0.0)
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if distance(mid) <= 0.0 else (mid, hi)
+        return hi
 
     def _respond(self, t: float, y: np.ndarray, walls_hit, particles, h: float) -> None:
         walls = self.walls
@@ -204,7 +250,9 @@ class CollidingStepper:
             if vn >= 0.0 and d[w, i] >= 0.0:
                 continue  # reached the ε band moving away after all: nothing to do
             x[i] -= d[w, i] * n  # onto the plane, the collision point
-            if vn < 0.0:
+            if -vn <= 1e-12 * max(float(np.sqrt(v[i] @ v[i])), 1.0):
+                v[i] -= vn * n  # grazing along the plane (round-off): no bounce, no event
+            elif vn < 0.0:
                 v[i] -= (1.0 + walls.restitution[w]) * vn * n
                 self.collisions += 1
                 self.on_event(t, {"kind": "collision", "particle": self._name(i), "wall": walls.names[w],

@@ -47,7 +47,9 @@ def run_metadata(built, settings, *, command: list[str]) -> dict[str, str]:
         "groups": json.dumps(groups, separators=(",", ":")),
         "fixed": json.dumps([int(i) for i in system.particle_fixed.nonzero()[0]], separators=(",", ":")),
         "solver": settings.method,
-        "dt": repr(settings.dt),
+        "dt": repr(settings.dt) if settings.dt is not None else "adaptive",
+        "rtol": repr(settings.rtol),
+        "atol": repr(settings.atol),
         "output_interval": repr(settings.interval),
         "duration": repr(settings.duration),
     }

@@ -67,15 +67,26 @@ class Spec(BaseModel):
 class SolverSpec(Spec):
     """How to integrate the equations of motion."""
 
-    method: Literal["euler", "midpoint", "rk4", "symplectic_euler", "verlet"] = Field(
+    method: Literal[
+        "euler", "midpoint", "rk4", "symplectic_euler", "verlet", "implicit_euler",
+        "rk45", "dop853", "radau", "bdf",
+    ] = Field(
         "symplectic_euler",
         description=(
-            "Fixed-step method: `euler` (forward, order 1), `midpoint` (RK2, order 2), `rk4` "
+            "Fixed-step (need `dt`): `euler` (forward, order 1), `midpoint` (RK2, order 2), `rk4` "
             "(classic Runge-Kutta, order 4), `symplectic_euler` (semi-implicit, order 1, bounded "
-            "energy), `verlet` (velocity Verlet, order 2, bounded energy)."
+            "energy), `verlet` (velocity Verlet, order 2, bounded energy), `implicit_euler` "
+            "(linearized backward Euler of Baraff & Witkin 1998, order 1, unconditionally stable). "
+            "Adaptive (take `rtol`, `atol`): `rk45`, `dop853` (explicit), `radau`, `bdf` (stiff, "
+            "with the analytic sparse Jacobian)."
         ),
     )
-    dt: Positive = Field(description="Step size [s]. The last step before a frame is shortened to land on it.")
+    dt: Positive | None = Field(
+        None, description="Step size [s] of a fixed-step method (required for them). The last step before a frame or event is shortened to land on it."
+    )
+    rtol: Positive = Field(1e-6, description="Relative tolerance of an adaptive method.")
+    atol: Positive = Field(1e-9, description="Absolute tolerance of an adaptive method [m, m/s].")
+    max_step: Positive | None = Field(None, description="Largest internal step of an adaptive method [s].")
 
 
 class OutputSpec(Spec):

@@ -1,4 +1,10 @@
-"""Solvers by name: ``SOLVERS[method](system)`` makes one."""
+"""Solvers by name.
+
+``SOLVERS[name]`` is the class; ``make_solver(name, system, ...)`` builds one with what it needs:
+fixed-step methods (``FIXED_STEP``) take nothing more (the run loop passes dt to every step),
+adaptive ones (``ADAPTIVE``) take rtol/atol and, for Radau and BDF, the analytic sparse Jacobian.
+Heavy modules (scipy) are imported only when a scene asks for a method that needs them.
+"""
 
 from __future__ import annotations
 
@@ -6,8 +12,62 @@ from pbmsim.solvers.base import FixedStepSolver
 from pbmsim.solvers.explicit_rk import Euler, Midpoint, RK4Solver
 from pbmsim.solvers.symplectic import SymplecticEuler, VelocityVerlet
 
-SOLVERS: dict[str, type[FixedStepSolver]] = {
-    cls.name: cls for cls in (Euler, Midpoint, RK4Solver, SymplecticEuler, VelocityVerlet)
-}
+FIXED_STEP = ("euler", "midpoint", "rk4", "symplectic_euler", "verlet", "implicit_euler")
+ADAPTIVE = ("rk45", "dop853", "radau", "bdf")
+NEEDS_JACOBIAN = ("radau", "bdf")
 
-__all__ = ["SOLVERS", "FixedStepSolver"]
+
+class _Registry(dict):
+    """name → solver class; the implicit and adaptive classes are imported on first use."""
+
+    def __missing__(self, name):
+        if name == "implicit_euler":
+            from pbmsim.solvers.implicit import ImplicitEuler
+
+            self[name] = ImplicitEuler
+        elif name in ADAPTIVE:
+            from pbmsim.solvers.adaptive import ADAPTIVE_SOLVERS
+
+            self[name] = ADAPTIVE_SOLVERS[name]
+        else:
+            raise KeyError(name)
+        return self[name]
+
+    def __contains__(self, name):
+        return name in FIXED_STEP or name in ADAPTIVE
+
+    def __iter__(self):
+        return iter(FIXED_STEP + ADAPTIVE)
+
+    def keys(self):
+        return list(FIXED_STEP + ADAPTIVE)
+
+
+SOLVERS: dict[str, type] = _Registry(
+    {cls.name: cls for cls in (Euler, Midpoint, RK4Solver, SymplecticEuler, VelocityVerlet)}
+)
+
+
+def is_adaptive(name: str) -> bool:
+    return name in ADAPTIVE
+
+
+def make_solver(name: str, system, *, rtol: float = 1e-6, atol: float = 1e-9, max_step: float | None = None,
+                t_bound: float | None = None):
+    """A ready solver for ``system``."""
+    cls = SOLVERS[name]
+    if not is_adaptive(name):
+        return cls(system)
+    jacobian = None
+    if name in NEEDS_JACOBIAN:
+        from pbmsim.engine.jacobians import JacobianAssembler
+
+        jacobian = JacobianAssembler(system).system_jacobian
+    options = {"max_step": max_step} if max_step is not None else {}
+    solver = cls(system, rtol=rtol, atol=atol, jacobian=jacobian, **options)
+    if t_bound is not None:
+        solver.t_bound = t_bound
+    return solver
+
+
+__all__ = ["SOLVERS", "FIXED_STEP", "ADAPTIVE", "FixedStepSolver", "make_solver", "is_adaptive"]

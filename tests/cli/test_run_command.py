@@ -78,7 +78,7 @@ def test_run_refuses_to_write_its_log_over_the_scene_file(scene: Path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--solver", "rk5"], "unknown solver 'rk5' (did you mean 'rk4'?)"),
+        (["--solver", "rk5"], "unknown solver 'rk5' (did you mean 'rk45'?)"),
         (["--dt", "-1"], "--dt must be a positive number of seconds"),
         (["--duration", "nan"], "--duration must be a positive number of seconds"),
     ],
@@ -147,3 +147,19 @@ def test_with_source_date_epoch_two_runs_give_byte_identical_files(scene: Path, 
         assert result.returncode == 0, result.stderr
         outputs.append((tmp_path / folder / "log.mcap").read_bytes())
     assert outputs[0] == outputs[1]
+
+
+def test_a_step_past_the_stability_limit_is_warned_about_before_the_run(scene: Path):
+    result = pbmsim("run", scene.name, "--solver", "rk4", "--dt", "0.2", "--duration", "0.4", "-o", "w.mcap", cwd=scene.parent)
+    assert "warning:" in result.stderr and "stability limit" in result.stderr
+    quiet = pbmsim("run", scene.name, "--solver", "rk4", "--dt", "0.001", "-o", "q.mcap", cwd=scene.parent)
+    assert "warning" not in quiet.stderr
+
+
+def test_an_adaptive_solver_runs_from_the_command_line_with_tolerances(scene: Path):
+    result = pbmsim("run", scene.name, "--solver", "dop853", "--rtol", "1e-9", "-o", "a.mcap", cwd=scene.parent)
+    assert result.returncode == 0, result.stderr
+    log = read_log(scene.parent / "a.mcap")
+    assert (log.run["solver"], log.run["dt"], log.run["rtol"]) == ("dop853", "adaptive", "1e-09")
+    refused = pbmsim("run", scene.name, "--solver", "dop853", "--dt", "0.01", cwd=scene.parent)
+    assert refused.returncode == 2 and "give --rtol/--atol instead of --dt" in refused.stderr
