@@ -4,6 +4,11 @@ which change with chunking, compression and library versions.
 A value a (from log A) matches b (from log B, the reference) when their bits are equal, or when
 both are finite and |a - b| <= atol + rtol·|b|. With both tolerances 0 (the default) only
 bit-identical values match: -0.0 differs from 0.0, and NaN equals NaN only with the same bits.
+
+Particles are matched by name, in each pair of frames among the particles that both frames
+hold: logs whose particles are created mid-run (new layouts) compare cleanly when they create
+the same particles at the same times. Names that only one log has anywhere, and particles that
+both logs have but from different times, make the particle sets differ.
 """
 
 from __future__ import annotations
@@ -21,10 +26,12 @@ from pbmsim.log.frames import (
     format_time,
     format_value,
     json_value,
+    Layouts,
+    layouts_of,
     match_times,
     pretty_json,
-    particles_of,
     rows,
+    same_time,
     time_range,
 )
 from pbmsim.log.reader import Log
@@ -52,6 +59,25 @@ class Location:
             "a": json_value(self.a),
             "b": json_value(self.b),
             "error": json_value(self.error),
+        }
+
+
+@dataclass(frozen=True)
+class SetDifference:
+    """The first common frame time at which particles that both logs have are present in one
+    log's frame and not in the other's: they are created at different times."""
+
+    t: float  # [s]
+    only_in_a: list[str]  # in A's frame at t, not (yet) in B's
+    only_in_b: list[str]
+    since: dict[str, tuple[float | None, float | None]]  # name -> from when A and B have it [s]
+
+    def to_json(self) -> dict:
+        return {
+            "t": self.t,
+            "only_in_a": self.only_in_a,
+            "only_in_b": self.only_in_b,
+            "since": {n: {"a": a, "b": b} for n, (a, b) in self.since.items()},
         }
 
 
@@ -85,17 +111,25 @@ class Comparison:
     b: Side
     atol: float
     rtol: float
-    only_in_a: list[str] = field(default_factory=list)  # particle names
+    only_in_a: list[str] = field(default_factory=list)  # particle names, over the whole run
     only_in_b: list[str] = field(default_factory=list)
     dims: tuple[int, int] = (0, 0)
+    set_difference: SetDifference | None = None  # particles of both logs, present from other times
+    #: Particles a log creates after the other log's last frame: not a difference, not compared.
+    late: dict[str, list[str]] = field(default_factory=lambda: {"a": [], "b": []})
     common: int = 0  # frame times present in both
     differing_frames: int = 0
     first: Location | None = None
     worst: dict[str, Location | None] = field(default_factory=lambda: {"position": None, "velocity": None})
 
     @property
-    def particles_differ(self) -> bool:
+    def names_differ(self) -> bool:
+        """Whether a log names particles the other never has, or the dimensions differ."""
         return bool(self.only_in_a or self.only_in_b) or self.dims[0] != self.dims[1]
+
+    @property
+    def particles_differ(self) -> bool:
+        return self.names_differ or self.set_difference is not None
 
     @property
     def outcome(self) -> str:
@@ -120,34 +154,100 @@ def compare(a: Log, b: Log, *, atol: float = 0.0, rtol: float = 0.0) -> Comparis
     """Compare the frames of ``a`` and ``b`` at their common times; ``b`` is the reference (the
     golden) in the relative tolerance. Tolerances: ``atol`` [m for positions, m/s for
     velocities], ``rtol`` dimensionless. Raises LogError if a log's frames do not fit its own
-    particle table."""
-    pa, pb = particles_of(a), particles_of(b)
-    result = Comparison(Side.of(a), Side.of(b), atol, rtol, dims=(pa.dim, pb.dim))
-    result.only_in_a = [n for n in pa.names if pb.index(n) is None]
-    result.only_in_b = [n for n in pb.names if pa.index(n) is None]
-    if result.particles_differ:
+    particle layouts."""
+    la, lb = layouts_of(a), layouts_of(b)
+    result = Comparison(Side.of(a), Side.of(b), atol, rtol, dims=(la.dim, lb.dim))
+    result.only_in_a, result.late["a"] = _only_in(la, lb, result.b.times)
+    result.only_in_b, result.late["b"] = _only_in(lb, la, result.a.times)
+    if result.names_differ:
         return result
-    # B's rows in A's order: logs of the same scene may list particles differently.
-    order = np.array([pb.index(n) for n in pa.names], dtype=np.intp)
     pairs = match_times(result.a.times, result.b.times)
     result.common = len(pairs)
     tolerant = atol > 0 or rtol > 0
+    plans: dict[tuple[int, int], _Plan] = {}
     for i, j in pairs:
-        t = a.frames[i].t
-        mine = dict(zip("xv", rows(a.frames[i], pa)))
-        reference = {q: values[order] for q, values in zip("xv", rows(b.frames[j], pb))}
+        fa, fb = a.frames[i], b.frames[j]
+        t = fa.t
+        key = (fa.layout, fb.layout)
+        plan = plans.get(key)
+        if plan is None:
+            plan = plans[key] = _Plan.of(la.tables[fa.layout], lb.tables[fb.layout])
+        if plan.differs and result.set_difference is None:
+            result.set_difference = _set_difference(t, plan, la, lb)
+        mine = {q: plan.take_a(values) for q, values in zip("xv", rows(fa, la))}
+        reference = {q: plan.take_b(values) for q, values in zip("xv", rows(fb, lb))}
         mismatches = {}
         for q in "xv":
             error, mismatches[q] = _errors(mine[q], reference[q], atol, rtol, tolerant)
-            _update_worst(result, q, error, mismatches[q], t, mine[q], reference[q], pa.names)
+            _update_worst(result, q, error, mismatches[q], t, mine[q], reference[q], plan.names)
         hit = first_flagged(mismatches["x"], mismatches["v"])
         if hit is None:
             continue
         result.differing_frames += 1
         if result.first is None:
             row, q, k = hit
-            result.first = _location(t, pa.names[row], q, k, mine[q][row, k], reference[q][row, k])
+            result.first = _location(t, plan.names[row], q, k, mine[q][row, k], reference[q][row, k])
     return result
+
+
+def _only_in(mine: Layouts, other: Layouts, other_times: list[float]) -> tuple[list[str], list[str]]:
+    """The particles of ``mine`` that ``other`` never names, and those of them that ``mine``
+    creates only after the other log's last frame (the other log ended first: not a difference)."""
+    end = other_times[-1] if other_times else None
+    missing, late = [], []
+    for name in mine.all_names():
+        if other.last.index(name) is not None:
+            continue
+        since = mine.layout_of(name).since
+        if since is not None and (end is None or (since > end and not same_time(since, end))):
+            late.append(name)
+        else:
+            missing.append(name)
+    return missing, late
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """How to compare a frame of layout A with one of layout B: the rows, in each, of the
+    particles that both hold (in A's row order), and their names."""
+
+    names: list[str]
+    rows_a: np.ndarray | None  # None: every row of A, in order
+    rows_b: np.ndarray
+    only_a: list[str]
+    only_b: list[str]
+
+    @classmethod
+    def of(cls, ta, tb) -> "_Plan":
+        rows_a = [i for i, name in enumerate(ta.names) if tb.index(name) is not None]
+        names = [ta.names[i] for i in rows_a]
+        rows_b = np.array([tb.index(n) for n in names], dtype=np.intp)
+        only_b = [n for n in tb.names if ta.index(n) is None]
+        only_a = [n for n in ta.names if tb.index(n) is None]
+        whole = len(rows_a) == ta.count
+        return cls(names, None if whole else np.array(rows_a, dtype=np.intp), rows_b, only_a, only_b)
+
+    @property
+    def differs(self) -> bool:
+        return bool(self.only_a or self.only_b)
+
+    def take_a(self, values: np.ndarray) -> np.ndarray:
+        return values if self.rows_a is None else values[self.rows_a]
+
+    def take_b(self, values: np.ndarray) -> np.ndarray:
+        return values[self.rows_b]
+
+
+def _set_difference(t: float, plan: _Plan, la: Layouts, lb: Layouts) -> SetDifference:
+    def since(layouts: Layouts, name: str) -> float | None:
+        seen = layouts.first_seen.get(name)
+        if seen is not None:
+            return seen
+        layout = layouts.layout_of(name)  # created after the log's last frame
+        return layout.since if layout is not None else None
+
+    names = plan.only_a + plan.only_b
+    return SetDifference(t, plan.only_a, plan.only_b, {n: (since(la, n), since(lb, n)) for n in names})
 
 
 def _errors(a: np.ndarray, b: np.ndarray, atol: float, rtol: float, tolerant: bool):
@@ -217,12 +317,30 @@ def _result_line(c: Comparison, labels: tuple[str, str]) -> str:
             parts.append(f"only in {la}: {_names(c.only_in_a)}")
         if c.only_in_b:
             parts.append(f"only in {lb}: {_names(c.only_in_b)}")
+        if c.set_difference is not None and not c.names_differ:
+            parts.append(_set_difference_text(c.set_difference, labels))
         return "the particle sets differ: " + "; ".join(parts)
     if outcome == "no common frame times":
         return f"no common frame times ({la}: {time_range(c.a.times)}; {lb}: {time_range(c.b.times)})"
     if outcome == "equal":
         return f"equal at {c.common} common frame times"
     return f"differ in {c.differing_frames} of {c.common} common frame times"
+
+
+def _set_difference_text(d: SetDifference, labels: tuple[str, str]) -> str:
+    """``at t = 0.5 s only in a: p (a has it from t = 0.5 s, b from t = 0.75 s)``."""
+
+    def when(t: float | None) -> str:
+        return "never in a frame" if t is None else f"from t = {format_time(t)} s"
+
+    parts = []
+    for label, names in zip(labels, (d.only_in_a, d.only_in_b)):
+        if not names:
+            continue
+        shown = [f"{n} ({labels[0]} has it {when(d.since[n][0])}, {labels[1]} {when(d.since[n][1])})" for n in names[:10]]
+        more = f" and {len(names) - 10} more" if len(names) > 10 else ""
+        parts.append(f"only in {label}: {', '.join(shown)}{more}")
+    return f"at t = {format_time(d.t)} s " + "; ".join(parts)
 
 
 def _names(names: list[str], limit: int = 10) -> str:
@@ -234,8 +352,10 @@ def format_lines(c: Comparison, labels: tuple[str, str] = ("a", "b")) -> list[st
     """The report as lines: result, first divergence, worst errors, frames only on one side."""
     la, lb = labels
     lines = [_result_line(c, labels)]
-    if c.particles_differ or c.common == 0:
+    if c.names_differ or c.common == 0:
         return lines
+    if c.set_difference is not None:
+        lines.append("values compared for the particles present in both frames at each common time")
     if c.first is not None:
         lines.append(f"first divergence: {_where(c.first, labels)}")
     for quantity, loc in c.worst.items():
@@ -245,10 +365,16 @@ def format_lines(c: Comparison, labels: tuple[str, str] = ("a", "b")) -> list[st
             lines.append(
                 f"worst {quantity} error: {loc.error:.3g} {_UNITS[quantity]} at {_where(loc, labels)}"
             )
-    for label, side in ((la, c.a), (lb, c.b)):
+    for label, other, side, late in ((la, lb, c.a, c.late["a"]), (lb, la, c.b, c.late["b"])):
         extra = side.frames - c.common
         if extra:
             lines.append(f"{extra} frame time{'s' if extra != 1 else ''} only in {label}, not compared")
+        if late:
+            n = len(late)
+            lines.append(
+                f"{n} particle{'s' if n != 1 else ''} created in {label} after the last frame of {other}, "
+                f"not compared: {_names(late)}"
+            )
         if side.truncated_after is not None:
             lines.append(f"{label} is truncated after t = {format_time(side.truncated_after)} s")
     return lines
@@ -278,7 +404,13 @@ def to_json(c: Comparison) -> dict:
         "b": side(c.b),
         "atol": c.atol,
         "rtol": c.rtol,
-        "particles": {"only_in_a": c.only_in_a, "only_in_b": c.only_in_b, "dim": {"a": c.dims[0], "b": c.dims[1]}},
+        "particles": {
+            "only_in_a": c.only_in_a,
+            "only_in_b": c.only_in_b,
+            "dim": {"a": c.dims[0], "b": c.dims[1]},
+            "differ_at": c.set_difference.to_json() if c.set_difference else None,
+            "created_after_the_other_ends": dict(c.late),
+        },
         "common_frames": c.common,
         "differing_frames": c.differing_frames,
         "first_divergence": c.first.to_json() if c.first else None,

@@ -1,6 +1,10 @@
 """What ``pbmsim replay`` shows of a log: a summary, the state at frame times, one particle's
 trajectory (as a table, CSV or JSON), and :func:`verify`, which re-runs the attached scene and
-checks that every logged frame comes out bit-identical."""
+checks that every logged frame comes out bit-identical.
+
+A log whose scene creates particles mid-run has several particle layouts (see
+:mod:`pbmsim.log.frames`): each frame shows the particles of its own layout, and a trajectory
+covers the frames in which the particle exists."""
 
 from __future__ import annotations
 
@@ -13,6 +17,8 @@ from dataclasses import dataclass, field
 
 from pbmsim.errors import CommandError, Position
 from pbmsim.log.frames import (
+    LAYOUT_EVENT,
+    Layouts,
     Particles,
     bits,
     component,
@@ -21,10 +27,11 @@ from pbmsim.log.frames import (
     format_time,
     format_value,
     json_value,
+    layouts_of,
     nearest_times,
     pretty_json,
-    particles_of,
     rows,
+    same_time,
     time_range,
 )
 from pbmsim.log.reader import Log, StateFrame
@@ -51,11 +58,14 @@ def status_text(log: Log) -> str:
 
 
 def summary(log: Log) -> list[tuple[str, str]]:
-    """(label, value) lines describing a log: scene, versions, solver, frames, particles, status."""
+    """(label, value) lines describing a log: scene, versions, solver, frames, particles (at the
+    end, and how many were created), status."""
     run = log.run
-    particles = particles_of(log)
+    layouts = layouts_of(log)
+    particles = layouts.at_end
     times = [f.t for f in log.frames]
     fixed = f", {len(particles.fixed)} nailed" if particles.fixed else ""
+    at_end = " at the end" if layouts.end else ""
     lines = [
         ("log", str(log.path)),
         ("scene", f"{run.get('scene_name', '?')} ({log.scene_name})"),
@@ -64,8 +74,10 @@ def summary(log: Log) -> list[tuple[str, str]]:
         ("solver", f"{run.get('solver', '?')}, dt = {run.get('dt', '?')} s"),
         ("output", f"every {run.get('output_interval', '?')} s for {run.get('duration', '?')} s"),
         ("frames", f"{len(times)} ({time_range(times)})"),
-        ("particles", f"{particles.count} in {particles.dim}-D{fixed}"),
+        ("particles", f"{particles.count} in {particles.dim}-D{at_end}{fixed}"),
     ]
+    if layouts.end:
+        lines.append(("created", _created(layouts)))
     if particles.groups:
         lines.append(("groups", ", ".join(_group(name, g) for name, g in particles.groups.items())))
     status = status_text(log)
@@ -77,6 +89,18 @@ def summary(log: Log) -> list[tuple[str, str]]:
         lines.append(("steps", f"{end.get('steps', '?')} ({end.get('nfev', '?')} derivative evaluations)"))
         lines.append(("wall time", f"{end.get('wall_seconds', '?')} s"))
     return lines
+
+
+def _created(layouts: Layouts) -> str:
+    """``3 particles in 2 layouts (at t = 0.5, 1 s), 4 at the start``."""
+    created = layouts.at_end.count - layouts.initial.count
+    k = layouts.end
+    when = [format_time(t.since) for t in layouts.tables[1 : k + 1]]
+    shown = ", ".join(when[:8]) + (", …" if len(when) > 8 else "")
+    return (
+        f"{created} particle{'s' if created != 1 else ''} in {k} layout{'s' if k != 1 else ''} "
+        f"(at t = {shown} s), {layouts.initial.count} at the start"
+    )
 
 
 def _group(name: str, group: dict) -> str:
@@ -120,18 +144,33 @@ def _no_frame_at(log: Log, frame_times: list[float], t: float) -> str:
     return message
 
 
-def particle_row(particles: Particles, name: str) -> int:
-    """The row of particle ``name``; CommandError (at --particle) with a did-you-mean if unknown."""
+def particle_row(particles: Particles | Layouts, name: str) -> int:
+    """The row of particle ``name`` (the same in every layout that has it); CommandError (at
+    --particle) with a did-you-mean if no layout has it."""
     from pbmsim.scene.messages import did_you_mean
 
-    row = particles.index(name)
+    table = particles.last if isinstance(particles, Layouts) else particles
+    row = table.index(name)
     if row is None:
-        listing = ", ".join(particles.names[:12]) + (", …" if particles.count > 12 else "")
+        listing = ", ".join(table.names[:12]) + (", …" if table.count > 12 else "")
         raise CommandError.at(
             Position("--particle"),
-            f"no particle '{name}' in the log{did_you_mean(name, particles.names)}; it has: {listing}",
+            f"no particle '{name}' in the log{did_you_mean(name, table.names)}; it has: {listing}",
         )
     return row
+
+
+def _exists_from(layouts: Layouts, name: str) -> str:
+    """``it exists from t = 0.5 s (created at t = 0.4 s)``, or when it is in no frame, when it
+    is created."""
+    created = layouts.layout_of(name).since
+    seen = layouts.first_seen.get(name)
+    if seen is None:
+        return f"it is created at t = {format_time(created)} s, after the log's last frame"
+    text = f"it exists from t = {format_time(seen)} s"
+    if created is not None and not same_time(created, seen):
+        text += f" (created at t = {format_time(created)} s)"
+    return text
 
 
 # -- tables ------------------------------------------------------------------------------------------
@@ -142,43 +181,72 @@ def _columns(dim: int) -> list[str]:
 
 
 def state_at(log: Log, frames: list[StateFrame], fmt: str) -> str:
-    """Every particle's position [m] and velocity [m/s] at each of ``frames``."""
-    particles = particles_of(log)
+    """The position [m] and velocity [m/s] of every particle present at each of ``frames``."""
+    layouts = layouts_of(log)
     blocks = []
     for frame in frames:
-        x, v = rows(frame, particles)
-        blocks.append((frame, [(name, x[i], v[i]) for i, name in enumerate(particles.names)]))
+        x, v = rows(frame, layouts)
+        blocks.append((frame, [(name, x[i], v[i]) for i, name in enumerate(layouts.names_at(frame))]))
     if fmt == "json":
         return pretty_json(
             {
                 "frames": [
-                    {"t": frame.t, "step": frame.step, "particles": [_json_row({"name": n}, x, v) for n, x, v in body]}
+                    {
+                        "t": frame.t,
+                        "step": frame.step,
+                        "layout": frame.layout,
+                        "particles": [_json_row({"name": n}, x, v) for n, x, v in body],
+                    }
                     for frame, body in blocks
                 ]
             }
         )
-    header = ["particle", *_columns(particles.dim)]
+    header = ["particle", *_columns(layouts.dim)]
     if fmt == "csv":
         return _csv(["t", *header], [[format_value(f.t), n, *_values(x, v)] for f, body in blocks for n, x, v in body])
     return "\n".join(
-        f"t = {format_time(f.t)} s (step {f.step})\n" + _table(header, [[n, *_values(x, v)] for n, x, v in body])
+        f"t = {format_time(f.t)} s ({_frame_label(f, len(body))})\n" + _table(header, [[n, *_values(x, v)] for n, x, v in body])
         for f, body in blocks
     )
 
 
-def trajectory(log: Log, frames: list[StateFrame], name: str, fmt: str) -> str:
-    """One particle's position [m] and velocity [m/s] at each of ``frames``."""
-    particles = particles_of(log)
-    row = particle_row(particles, name)
-    samples = [(f, *(a[row] for a in rows(f, particles))) for f in frames]
+def _frame_label(frame: StateFrame, count: int) -> str:
+    """``step 52``, or for a frame of a later layout ``step 52, layout 1: 7 particles``."""
+    if frame.layout == 0:
+        return f"step {frame.step}"
+    return f"step {frame.step}, layout {frame.layout}: {count} particle{'s' if count != 1 else ''}"
+
+
+def trajectory(log: Log, frames: list[StateFrame], name: str, fmt: str, *, at: bool | None = None) -> str:
+    """One particle's position [m] and velocity [m/s] at each of ``frames`` in which it exists.
+    With ``at`` (the frames were asked for by --at; by default, whenever ``frames`` is not the
+    log's own list of frames), a frame without the particle is a CommandError that says from
+    when it exists; otherwise such frames are left out."""
+    if at is None:
+        at = frames is not log.frames
+    layouts = layouts_of(log)
+    row = particle_row(layouts, name)
+    present = [f for f in frames if row < layouts.of(f).count]
+    if at and len(present) < len(frames):
+        missing = next(f for f in frames if row >= layouts.of(f).count)
+        raise CommandError.at(
+            Position("--at"),
+            f"particle '{name}' does not exist at t = {format_time(missing.t)} s; {_exists_from(layouts, name)}",
+        )
+    if not present:
+        raise CommandError.at(Position("--particle"), f"particle '{name}' is in none of the frames; {_exists_from(layouts, name)}")
+    samples = [(f, *(a[row] for a in rows(f, layouts))) for f in present]
     if fmt == "json":
         return pretty_json({"particle": name, "frames": [_json_row({"t": f.t, "step": f.step}, x, v) for f, x, v in samples]})
-    header = ["t", *_columns(particles.dim)]
+    header = ["t", *_columns(layouts.dim)]
     body = [[format_value(f.t), *_values(x, v)] for f, x, v in samples]
     if fmt == "csv":
         return _csv(header, body)
     count = f"{len(samples)} frame{'s' if len(samples) != 1 else ''}"
-    return f"particle '{name}', {count}\n" + _table(header, body)
+    since = ""
+    if len(present) < len(frames):
+        since = f" (it exists from t = {format_time(present[0].t)} s)"
+    return f"particle '{name}', {count}{since}\n" + _table(header, body)
 
 
 def _values(x, v) -> list[str]:
@@ -232,34 +300,78 @@ class _Stop(Exception):
 
 
 class _FrameChecker:
-    """A run sink that compares each re-run frame with the logged one, bit for bit."""
+    """A run sink that compares each re-run frame with the logged one, bit for bit: time, layout
+    id, size and every value. The re-run's layout ids are counted from its layout events, in
+    order, as the log writes them."""
 
-    def __init__(self, log: Log, particles: Particles, system, stop_after_last: bool):
+    #: Ask the run loop for the layout id of each frame (cross-checked with the count).
+    layouts = True
+
+    def __init__(self, log: Log, layouts: Layouts, stop_after_last: bool):
         self.log = log
-        self.particles = particles
-        self.system = system
+        self.logged = layouts
         self.stop_after_last = stop_after_last
         self.compared = 0
+        self.layout = 0  # layout events seen in the re-run so far
         self.mismatch: str | None = None
 
-    def frame(self, t, step, y, diagnostics):
+    def event(self, t, record):
+        if record.get("kind") != LAYOUT_EVENT:
+            return
+        self.layout += 1
+        names = list(record.get("particle_names", []))
+        tables = self.logged.tables
+        if self.layout >= len(tables):
+            # Reported at the next frame, which the log (if it has one) then has in another layout.
+            return
+        logged = tables[self.layout].names
+        if names != logged:
+            if len(names) != len(logged):
+                what = f"{len(names)} particles, the log's {len(logged)}"
+            else:
+                row = next(i for i, (a, b) in enumerate(zip(names, logged)) if a != b)
+                what = f"row {row} is '{names[row]}', in the log '{logged[row]}'"
+            self.mismatch = f"the re-run's layout {self.layout} at t = {format_time(t)} s has other particles than the log's: {what}"
+            raise _Stop
+
+    def frame(self, t, step, y, diagnostics, *, layout: int | None = None):
         frames = self.log.frames
         k = self.compared
         if k >= len(frames):
             self.mismatch = f"the re-run writes a frame at t = {format_time(t)} s after the log's last frame"
             raise _Stop
         logged = frames[k]
-        x, v = self.system.split(y)
-        lx, lv = rows(logged, self.particles)
         if struct.pack("<d", t) != struct.pack("<d", logged.t):
             self.mismatch = f"frame {k}: the re-run writes it at t = {t!r} s, the log at t = {logged.t!r} s"
+            raise _Stop
+        if layout is not None and layout != self.layout:
+            self.mismatch = (
+                f"frame {k} at t = {format_time(t)} s: the re-run says layout {layout} "
+                f"after announcing {self.layout} layouts"
+            )
+            raise _Stop
+        if self.layout != logged.layout:
+            self.mismatch = (
+                f"frame {k} at t = {format_time(t)} s: the re-run writes it in layout {self.layout}, "
+                f"the log in layout {logged.layout}"
+            )
+            raise _Stop
+        half = y.size // 2
+        dim = self.logged.dim
+        x, v = y[:half].reshape(-1, dim), y[half:].reshape(-1, dim)
+        lx, lv = rows(logged, self.logged)
+        if x.shape != lx.shape or v.shape != lv.shape:
+            self.mismatch = (
+                f"frame {k} at t = {format_time(t)} s: the re-run has {x.shape[0]} particles, "
+                f"the log {lx.shape[0]}"
+            )
             raise _Stop
         hit = first_flagged(bits(x) != bits(lx), bits(v) != bits(lv))
         if hit is not None:
             row, q, c = hit
             rerun, mine = (x, lx) if q == "x" else (v, lv)
             self.mismatch = (
-                f"frame {k} at t = {format_time(t)} s differs: particle '{self.particles.names[row]}', "
+                f"frame {k} at t = {format_time(t)} s differs: particle '{self.logged.of(logged).names[row]}', "
                 f"{component(q, c)}: logged {format_value(mine[row, c])}, re-run {format_value(rerun[row, c])}"
             )
             raise _Stop
@@ -279,7 +391,7 @@ def verify(log: Log) -> Verification:
     from pbmsim.scene.load import parse_scene
     from pbmsim.solvers import SOLVERS
 
-    particles = particles_of(log)
+    layouts = layouts_of(log)
     meta = log.run
 
     def error(message: str) -> LogError:
@@ -291,23 +403,27 @@ def verify(log: Log) -> Verification:
     if method not in SOLVERS:
         raise error(f"the log's solver '{method}' is not one this pbmsim knows ({', '.join(SOLVERS)})")
     try:
-        dt, duration, interval = (float(meta[k]) for k in ("dt", "duration", "output_interval"))
+        duration, interval = (float(meta[k]) for k in ("duration", "output_interval"))
+        # Adaptive runs log dt as "adaptive" and their tolerances instead.
+        dt = None if meta["dt"] == "adaptive" else float(meta["dt"])
+        rtol, atol = float(meta.get("rtol", "1e-6")), float(meta.get("atol", "1e-9"))
     except (KeyError, ValueError) as exc:
         raise error(f"the pbmsim.run metadata has no valid solver settings ({exc}); the log is corrupt") from None
 
     scene = parse_scene(log.scene_bytes, f"{log.scene_name} (attached to {log.path})")
     built = build(scene)
     result = Verification(log, 0, notes=_version_notes(meta))
-    if built.system.particle_names != particles.names:
+    if built.system.particle_names != layouts.initial.names:
         result.mismatch = "the attached scene builds other particles than the log records"
         return result
     settings = RunSettings(
-        method=method, dt=dt, duration=duration, interval=interval, diagnostics=scene.spec.output.diagnostics
+        method=method, dt=dt, duration=duration, interval=interval, diagnostics=scene.spec.output.diagnostics,
+        rtol=rtol, atol=atol, max_step=scene.spec.solver.max_step,
     )
     incomplete = log.status != "ok"
     if incomplete and not log.frames:
         return result  # nothing was logged, so nothing can differ
-    checker = _FrameChecker(log, particles, built.system, stop_after_last=incomplete)
+    checker = _FrameChecker(log, layouts, stop_after_last=incomplete)
     ended = ""
     try:
         run(built, settings, sinks=[checker])
