@@ -111,6 +111,8 @@ class RunResult:
     t_end: float  # [s] the last time reached
     reason: str = ""
     state: np.ndarray | None = None
+    #: The solver's statistics (steps, nfev, and per method: njev, linear solves, rejected …).
+    stats: dict = field(default_factory=dict)
 
 
 class _Integration:
@@ -235,7 +237,8 @@ def run(
             on_progress(t_frame)
 
     def result(status: str, reason: str = "") -> RunResult:
-        return RunResult(status, run_.steps, run_.nfev, frames, time.perf_counter() - started, t, reason, run_.y)
+        return RunResult(status, run_.steps, run_.nfev, frames, time.perf_counter() - started, t, reason, run_.y,
+                         run_.stats())
 
     frames_at = frame_times(settings.duration, settings.interval)
     event_times = [e for e in (built.timeline.times if built.timeline else []) if e <= settings.duration]

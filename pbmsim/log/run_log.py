@@ -67,6 +67,7 @@ def run_end_metadata(result) -> dict[str, str]:
         "nfev": str(result.nfev),
         "frames": str(result.frames),
         "t_end": repr(float(result.t_end)),
+        "solver_stats": json.dumps(result.stats, separators=(",", ":"), default=float),
         "wall_seconds": f"{wall:.6f}",
     }
 
