@@ -56,12 +56,14 @@ def simulate(
     solver: str | None = None,
     dt: float | None = None,
     duration: float | None = None,
+    rtol: float | None = None,
+    atol: float | None = None,
 ) -> Result:
     """Run a scene (a path, a loaded Scene or a built one) and return its frames as arrays."""
     if isinstance(scene, (str, Path)):
         scene = load_scene(scene)
     built = scene if isinstance(scene, BuiltScene) else build(scene)
-    settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration)
+    settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol)
     recorder = Recorder()
     outcome = run(built, settings, sinks=[recorder])
     d = built.system.space_dim

@@ -26,3 +26,48 @@ def simulate_text(body: str, *, solver: str | None = None, dt: float | None = No
 
 def build_text(body: str, **head):
     return build(pbmsim.loads(scene_text(body, **head)))
+
+
+#: HARD_CASES S4: a ball dropped from 1 m onto a floor with restitution 0.8.
+BOUNCING_BALL = """
+particles:
+  - {name: ball, x: [0, 1]}
+forces:
+  - {type: gravity}
+walls:
+  - {name: floor, point: [0, 0], normal: [0, 1], restitution: 0.8}
+"""
+
+
+def adaptive_text(body: str, method: str, *, rtol: float = 1e-10, atol: float = 1e-12, **head) -> str:
+    """A complete scene for an adaptive method (tolerances instead of dt)."""
+    text = scene_text(body, method=method, **head)
+    return text.replace(f"solver: {{method: {method}, dt: {head.get('dt', 0.01)!r}}}",
+                        f"solver: {{method: {method}, rtol: {rtol!r}, atol: {atol!r}}}")
+
+
+def run_recorded(text: str):
+    """Run a complete scene text; return the Recorder (frames, diagnostics, events)."""
+    from pbmsim.runner import Recorder, RunSettings, run
+
+    built = build(pbmsim.loads(text))
+    recorder = Recorder()
+    run(built, RunSettings.from_scene(built), sinks=[recorder])
+    return recorder
+
+
+#: A complete small scene for command-line tests: a bob swinging on a spring from a nail.
+SWING = """\
+version: 1
+name: swing
+dim: 2
+duration: 1.0
+solver: {method: verlet, dt: 0.001}
+output: {interval: 0.1}
+particles:
+  - {name: nail, x: [0, 0], fixed: true}
+  - {name: bob, x: [1, 0]}
+forces:
+  - {type: gravity}
+  - {type: spring, a: nail, b: bob, ks: 1000, kd: 0.1}
+"""

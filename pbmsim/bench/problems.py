@@ -401,9 +401,11 @@ def _stiff_chain() -> Problem:
         title=f"§2.4 stiff hanging chain, {CHAIN_N} masses (ks = 1e4, m = 0.01, kd = 20)",
         duration=CHAIN_T,
         make_text=_chain_text,
-        k_range=(9, 16),
-        quick_start={1: 13, 2: 12, 4: 11},
-        error_floor=1e-9,  # the DOP853 reference is good to about 1e-10
+        k_range=(6, 16),  # explicit methods blow up below k = 12; implicit Euler runs at every k
+        quick_start={1: 13, 2: 13, 4: 12},  # stable for every explicit method (|λ|max = 7.4e3 1/s)
+        # rk4 converges onto the DOP853 reference down to ~1e-14 m, so the reference is good to
+        # well below this floor.
+        error_floor=1e-12,
         reference_kind=f"DOP853 rtol = atol = {REFERENCE_TOL:g}",
     )
     problem.exact = _CachedReference(problem.name, problem.build)

@@ -116,6 +116,7 @@ def sweep(
     quick: bool = False,
     max_steps: int = MAX_STEPS,
     point_budget_s: float = POINT_BUDGET_S,
+    repeats: int | None = None,
     on_row: Callable[[Row], None] | None = None,
 ) -> list[Row]:
     """Every row of every problem × solver sweep, in that order."""
@@ -124,13 +125,17 @@ def sweep(
     for problem in problems:
         for name in solvers:
             rows.extend(sweep_one(problem, name, quick=quick, max_steps=max_steps,
-                                  point_budget_s=point_budget_s, on_row=on_row))
+                                  point_budget_s=point_budget_s, repeats=repeats, on_row=on_row))
     return rows
 
 
 def sweep_one(problem: Problem, solver: str, *, quick: bool = False, max_steps: int = MAX_STEPS,
-              point_budget_s: float = POINT_BUDGET_S, on_row: Callable[[Row], None] | None = None) -> list[Row]:
-    """The rows of one problem × solver sweep, with the observed orders filled in."""
+              point_budget_s: float = POINT_BUDGET_S, repeats: int | None = None,
+              on_row: Callable[[Row], None] | None = None) -> list[Row]:
+    """The rows of one problem × solver sweep, with the observed orders filled in.
+
+    ``repeats``: timed runs after the warm-up (default 3, or 1 with ``quick``); fewer for slow
+    points, see the module doc."""
     knob, values = solver_settings(solver, problem, quick=quick)
     emit = on_row or (lambda row: None)
     if knob == "rtol" and not simulate_accepts_tolerances():
@@ -139,7 +144,8 @@ def sweep_one(problem: Problem, solver: str, *, quick: bool = False, max_steps: 
         emit(row)
         return [row]
     target = _Target(problem)
-    repeats = 1 if quick else 3
+    if repeats is None:
+        repeats = 1 if quick else 3
     rows: list[Row] = []
     predicted = 0.0
     # Cost grows ×2 per halving of dt; per decade of rtol an adaptive method's cost grows by

@@ -1,6 +1,6 @@
 """The ``pbmsim`` command line: ``app`` is the typer application, ``main`` the console script."""
 
 from pbmsim.cli.app import app, main
-from pbmsim.cli import scene_commands, log_commands  # noqa: E402,F401  (register the commands)
+from pbmsim.cli import scene_commands, log_commands, bench_commands  # noqa: E402,F401  (register the commands)
 
 __all__ = ["app", "main"]

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from helpers import SWING as SWING_SCENE
 from pbmsim.cli import app
 from pbmsim.engine.forces.gravity import Gravity
 from pbmsim.errors import LogError
@@ -27,20 +28,7 @@ GOLDEN = REPO / "scenes" / "golden"
 PENDULUM = GOLDEN / "spring_pendulum.mcap"
 PROJECTILE = GOLDEN / "projectile_drag.mcap"
 
-SWING = """\
-version: 1
-name: swing
-dim: 2
-duration: 1.0
-solver: {method: verlet, dt: 0.001}
-output: {interval: 0.01}
-particles:
-  - {name: nail, x: [0, 0], fixed: true}
-  - {name: bob, x: [1, 0]}
-forces:
-  - {type: gravity}
-  - {type: spring, a: nail, b: bob, ks: 1000, kd: 0.1}
-"""
+SWING = SWING_SCENE.replace("interval: 0.1", "interval: 0.01")
 
 
 def pbmsim(*args: str | Path, env: dict | None = None):

@@ -11,22 +11,10 @@ from pathlib import Path
 
 import pytest
 
+from helpers import SWING
 from pbmsim.log.reader import read_log
 
-SCENE = """\
-version: 1
-name: swing
-dim: 2
-duration: 1.0
-solver: {method: verlet, dt: 0.001}
-output: {interval: 0.1}
-particles:
-  - {name: nail, x: [0, 0], fixed: true}
-  - {name: bob, x: [1, 0]}
-forces:
-  - {type: gravity}
-  - {type: spring, a: nail, b: bob, ks: 1000, kd: 0.1}
-"""
+SCENE = SWING
 
 BLOW_UP = SCENE.replace("method: verlet, dt: 0.001", "method: euler, dt: 0.1").replace("duration: 1.0", "duration: 1000.0")
 LONG = SCENE.replace("duration: 1.0", "duration: 100000.0").replace("interval: 0.1", "interval: 0.01")

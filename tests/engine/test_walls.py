@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers import FIXED_STEP_SOLVERS, build_text, scene_text, simulate_text
+from helpers import BOUNCING_BALL, FIXED_STEP_SOLVERS, build_text, scene_text, simulate_text
 import pbmsim
 from pbmsim.engine.build import build
 from pbmsim.errors import SceneError
@@ -18,14 +18,7 @@ G, KR = 9.81, 0.8
 T0 = math.sqrt(2 / G)
 SECOND_ORDER = ["midpoint", "rk4", "verlet"]
 
-BALL = """
-particles:
-  - {name: ball, x: [0, 1]}
-forces:
-  - {type: gravity}
-walls:
-  - {name: floor, point: [0, 0], normal: [0, 1], restitution: 0.8}
-"""
+BALL = BOUNCING_BALL
 
 
 def run_with_events(body: str, *, method: str, dt: float, **head):

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers import build_text, scene_text, simulate_text
+from helpers import BOUNCING_BALL, adaptive_text, run_recorded, scene_text, simulate_text
 import pbmsim
 from pbmsim.errors import SceneError
 from pbmsim.solvers import ADAPTIVE, FIXED_STEP, SOLVERS
@@ -21,12 +21,6 @@ forces:
 """
 
 
-def adaptive_scene(body: str, method: str, *, rtol=1e-10, atol=1e-12, **head) -> str:
-    text = scene_text(body, method=method, **head)
-    return text.replace(f"solver: {{method: {method}, dt: {head.get('dt', 0.01)!r}}}",
-                        f"solver: {{method: {method}, rtol: {rtol}, atol: {atol}}}")
-
-
 def test_the_registry_lists_fixed_step_and_adaptive_methods_and_builds_each_lazily():
     assert list(SOLVERS) == list(FIXED_STEP + ADAPTIVE)
     for name in SOLVERS:
@@ -35,7 +29,7 @@ def test_the_registry_lists_fixed_step_and_adaptive_methods_and_builds_each_lazi
 
 @pytest.mark.parametrize("method", ADAPTIVE)
 def test_adaptive_methods_from_a_scene_match_the_damped_oscillator(method):
-    scene = pbmsim.loads(adaptive_scene(OSCILLATOR, method, duration=1.0, interval=0.1))
+    scene = pbmsim.loads(adaptive_text(OSCILLATOR, method, duration=1.0, interval=0.1))
     result = pbmsim.simulate(scene)
     x = result.particle("bob")[0][:, 0]
     for t, expected in ((0.1, 1.284485945), (0.5, 1.049275334), (1.0, 0.831574160)):
@@ -54,24 +48,9 @@ def test_implicit_euler_from_a_scene_is_stable_far_past_the_explicit_limit():
     assert result.diagnostics[-1]["linear_solves"] == 200
 
 
-BALL = """
-particles:
-  - {name: ball, x: [0, 1]}
-forces:
-  - {type: gravity}
-walls:
-  - {name: floor, point: [0, 0], normal: [0, 1], restitution: 0.8}
-"""
-
-
 @pytest.mark.parametrize("method", ["rk45", "dop853", "radau"])
 def test_adaptive_methods_locate_bounces_on_their_own_interpolant(method):
-    from pbmsim.engine.build import build
-    from pbmsim.runner import Recorder, RunSettings, run
-
-    built = build(pbmsim.loads(adaptive_scene(BALL, method, duration=2.0, interval=0.05)))
-    recorder = Recorder()
-    run(built, RunSettings.from_scene(built), sinks=[recorder])
+    recorder = run_recorded(adaptive_text(BOUNCING_BALL, method, duration=2.0, interval=0.05))
     t0, kr = math.sqrt(2 / 9.81), 0.8
     hits = [e["t"] for e in recorder.events if e["kind"] == "collision"][:3]
     expected = [t0 * (1 + 2 * kr * (1 - kr**n) / (1 - kr)) for n in range(3)]
@@ -87,7 +66,7 @@ forces:
 events:
   - {kind: release, at: 0.37, particle: ball}
 """
-    result = pbmsim.simulate(pbmsim.loads(adaptive_scene(body, "dop853", duration=1.0, interval=0.1)))
+    result = pbmsim.simulate(pbmsim.loads(adaptive_text(body, "dop853", duration=1.0, interval=0.1)))
     s = np.clip(result.times - 0.37, 0, None)
     np.testing.assert_allclose(result.particle("ball")[0][:, 1], 2 - 0.5 * 9.81 * s**2, atol=1e-9)
 

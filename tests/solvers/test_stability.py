@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers import build_text, scene_text, simulate_text
+from helpers import BOUNCING_BALL, adaptive_text, run_recorded, scene_text, simulate_text
 import pbmsim
 from pbmsim.engine.build import build
 from pbmsim.runner import Recorder, RunSettings, run
@@ -94,8 +94,7 @@ forces:
 
 @pytest.mark.parametrize("theta0, period", [(5, 2.008016444), (60, 2.155312125)])
 def test_a_stiff_spring_pendulum_has_the_tabulated_period(theta0, period):
-    text = scene_text(stiff_pendulum(theta0, 1e4), method="dop853", duration=2.9, interval=1e-3)
-    text = text.replace("solver: {method: dop853, dt: 0.01}", "solver: {method: dop853, rtol: 1.0e-12, atol: 1.0e-12}")
+    text = adaptive_text(stiff_pendulum(theta0, 1e4), "dop853", rtol=1e-12, duration=2.9, interval=1e-3)
     result = pbmsim.simulate(pbmsim.loads(text))
     x = result.particle("bob")[0][:, 0]
     t = result.times
@@ -119,19 +118,7 @@ forces:
 
 @pytest.mark.parametrize("method", ADAPTIVE)
 def test_every_adaptive_solver_finds_the_first_bounce_times_to_1e9(method):
-    body = """
-particles:
-  - {name: ball, x: [0, 1]}
-forces:
-  - {type: gravity}
-walls:
-  - {name: floor, point: [0, 0], normal: [0, 1], restitution: 0.8}
-"""
-    text = scene_text(body, method=method, duration=2.3, interval=0.05)
-    text = text.replace(f"solver: {{method: {method}, dt: 0.01}}", f"solver: {{method: {method}, rtol: 1.0e-10, atol: 1.0e-12}}")
-    built = build(pbmsim.loads(text))
-    recorder = Recorder()
-    run(built, RunSettings.from_scene(built), sinks=[recorder])
+    recorder = run_recorded(adaptive_text(BOUNCING_BALL, method, duration=2.3, interval=0.05))
     t0, kr = math.sqrt(2 / 9.81), 0.8
     hits = [e["t"] for e in recorder.events if e["kind"] == "collision"][:4]
     expected = [t0 * (1 + 2 * kr * (1 - kr**n) / (1 - kr)) for n in range(4)]

@@ -1,0 +1,104 @@
+"""``pbmsim bench``: work-precision sweeps (error against cost) of the solvers."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from pbmsim.cli.app import app, fail
+from pbmsim.errors import CommandError, Position, Problem, UserError
+
+
+@app.command()
+def bench(
+    scene: Optional[Path] = typer.Argument(
+        None, help="A scene to benchmark against a DOP853 reference (rtol = atol = 1e-12) of itself."),
+    problem: Optional[list[str]] = typer.Option(
+        None, "--problem", "-p", help="A built-in problem (repeatable); default: all of them unless SCENE is given."),
+    solver: Optional[list[str]] = typer.Option(
+        None, "--solver", "-s", help="A solver (repeatable); default: every registered one."),
+    csv: Optional[Path] = typer.Option(None, "--csv", help="Also write every point to this CSV file."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing --csv file."),
+    quick: bool = typer.Option(False, "--quick", help="3 coarse points per solver and 1 timed repeat (a smoke test)."),
+    markdown: bool = typer.Option(False, "--markdown", help="Print Markdown tables instead of plain text."),
+) -> None:
+    """Sweep solvers over dt = T/2^k (rtol for adaptive ones) and report error against cost.
+
+    The built-in problems are damped_oscillator, drag_projectile, kepler, sinusoidal_wind,
+    bouncing_ball and stiff_chain (docs/bench.md). Prints every point, the observed orders and
+    the cost to reach L2 error 1e-3 and 1e-6.
+
+    Example: pbmsim bench --problem kepler --solver rk4 --solver verlet --csv kepler.csv
+    """
+    from pbmsim.bench.problems import PROBLEMS, scene_problem
+    from pbmsim.bench.report import environment, text_report, write_csv
+    from pbmsim.bench.sweep import sweep
+    from pbmsim.scene.messages import did_you_mean
+    from pbmsim.solvers import SOLVERS
+
+    problem_names, solver_names = list(problem or []), list(solver or [])
+    try:
+        mistakes = [
+            Problem(Position(flag), f"unknown {kind} '{name}'{did_you_mean(name, known)}; choose one of: {', '.join(known)}")
+            for flag, kind, names, known in (("--problem", "problem", problem_names, PROBLEMS),
+                                             ("--solver", "solver", solver_names, SOLVERS))
+            for name in names if name not in known
+        ]
+        if mistakes:
+            raise CommandError(mistakes)
+        if csv is not None:
+            _check_output(csv, force=force)
+        chosen = [PROBLEMS[name] for name in dict.fromkeys(problem_names)]
+        if scene is not None:
+            chosen.append(_scene_problem(scene, scene_problem))
+        elif not chosen:
+            chosen = list(PROBLEMS.values())
+        solvers = list(dict.fromkeys(solver_names)) or list(SOLVERS)
+    except UserError as error:
+        fail(error)
+    env = environment()
+    rows = sweep(chosen, solvers, quick=quick, on_row=_progress() if sys.stderr.isatty() else None)
+    if csv is not None:
+        try:
+            with open(csv, "w" if force else "x", encoding="utf-8", newline="") as out:
+                write_csv(rows, out)
+        except FileExistsError:
+            fail(CommandError.at(Position(str(csv)), "the file appeared while the benchmark ran; pass --force to overwrite it"))
+    typer.echo(text_report(rows, env, problems=chosen, markdown=markdown), nl=False)
+
+
+def _check_output(path: Path, *, force: bool) -> None:
+    if path.is_dir():
+        raise CommandError.at(Position(str(path)), "--csv names a directory; give a file name")
+    if path.exists() and not force:
+        raise CommandError.at(Position(str(path)), "the file exists; pass --force to overwrite it")
+    if not path.parent.is_dir():
+        raise CommandError.at(Position(str(path)), f"the directory {path.parent} does not exist")
+
+
+def _scene_problem(path: Path, make):
+    """A user scene as a problem; scenes the smooth reference cannot follow are refused."""
+    from pbmsim.engine.build import build
+    from pbmsim.scene.load import load_scene
+
+    scene = load_scene(path)
+    build(scene)  # report scene mistakes now, before any sweep
+    spec = scene.spec
+    for key, what in (("walls", "walls (collisions)"), ("events", "timeline events")):
+        if getattr(spec, key, None):
+            raise CommandError.at(
+                scene.position(key),
+                f"the scene has {what}: its reference, a smooth DOP853 solve of the equations of motion, "
+                f"cannot follow them; remove '{key}' to benchmark it, or use the built-in bouncing_ball problem",
+            )
+    return make(scene, label=spec.name)
+
+
+def _progress():
+    def show(row) -> None:
+        typer.echo(f"  {row.problem} {row.solver} {row.knob}={row.value:.4g} {row.note}".rstrip(), err=True)
+
+    return show
