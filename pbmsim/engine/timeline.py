@@ -181,9 +181,38 @@ class Timeline:
                 elif change.what == "drag end":
                     dragging.pop(resolve_one(change.event.particle, world.names), None)
                 _, x, v = self.apply(change, world, x, v, check=True)
+                if change.what == "create":
+                    self._check_free_side(b, world, x, change)
             except (SelectorError, _TimelineError) as exc:
                 where = path + ((exc.key,) if isinstance(exc, _TimelineError) and exc.key else _selector_key(change.event))
                 b.problem(where, str(exc) + self._created_later(str(exc), change.t))
+
+    def _check_free_side(self, b, world: World, x: np.ndarray, change: Change) -> None:
+        """A created particle must start on the free side of every wall that stops it."""
+        rows = range(len(x) - self._created_count(change), len(x))
+        for k, wall in enumerate(world.walls):
+            n = np.asarray(wall.normal, float)
+            if len(n) != x.shape[1] or not np.any(n):
+                continue
+            n = n / np.linalg.norm(n)
+            try:
+                stopped = set(int(r) for r in _select(wall.applies_to, world.names))
+            except SelectorError:
+                continue  # reported with the wall itself
+            for row in rows:
+                d = float((x[row] - np.asarray(wall.point, float)) @ n)
+                if row in stopped and d < 0.0:
+                    label = wall.name or f"walls[{k}]"
+                    b.problem(("events", change.order),
+                              f"'{b.names[row]}' would be created behind wall '{label}' ({d:.6g} m); move it to the free side")
+
+    @staticmethod
+    def _created_count(change: Change) -> int:
+        event = change.event
+        if event.particle is not None:
+            return 1
+        g = event.generator
+        return g.n if isinstance(g, S.ChainSpec) else g.nx * g.ny
 
     def _check_creations(self, b) -> dict[str, float]:
         """Each create gives exactly one of particle or generator; returns name -> creation time."""
@@ -308,7 +337,10 @@ def _set(world: World, event: S.SetEvent, order: int) -> None:
             return
     for k, wall in enumerate(world.walls):
         if wall.name == event.target:
-            world.walls[k] = _revalidated(wall, event.values)
+            new = _revalidated(wall, event.values)
+            if not any(new.normal):
+                raise _TimelineError("the wall normal would be zero; give a direction", "values")
+            world.walls[k] = new
             return
     known = sorted(world.force_names() | {w.name for w in world.walls if w.name})
     raise _TimelineError(f"no force or wall named '{event.target}'{did_you_mean(event.target, known)}; named: {', '.join(known) or 'none'}", "target")

@@ -285,3 +285,15 @@ def test_a_create_with_a_name_that_exists_is_refused():
     body = CREATE.replace("name: drop,", "name: a,")
     with pytest.raises(SceneError, match="the name 'a' is already used"):
         build_text(body, duration=2.0)
+
+
+def test_a_particle_created_behind_a_wall_is_refused_at_the_event():
+    body = CREATE.replace("x: [0.5, 2]", "x: [0.5, -2]")
+    with pytest.raises(SceneError, match=r"'drop' would be created behind wall 'floor' \(-2 m\)"):
+        build_text(body, duration=2.0)
+
+
+def test_set_cannot_give_a_wall_a_zero_normal():
+    body = CREATE + "  - {kind: set, at: 1.0, target: floor, values: {normal: [0, 0]}}\n"
+    with pytest.raises(SceneError, match="the wall normal would be zero"):
+        build_text(body, duration=2.0)
