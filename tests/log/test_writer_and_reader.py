@@ -441,7 +441,9 @@ def test_files_that_are_not_pbmsim_logs_give_a_log_error_that_says_why(tmp_path,
 # -- interop -----------------------------------------------------------------------------------
 
 
-def test_the_typescript_mcap_reader_opens_the_log_with_crc_checks(tmp_path):
+@pytest.fixture(scope="module")
+def mcap_core():
+    """Node's @mcap/core, installed from the lock file on first use (a second MCAP implementation)."""
     if not (shutil.which("node") and shutil.which("npm")):
         pytest.skip("node and npm are not installed")
     if not (INTEROP / "node_modules" / "@mcap" / "core").is_dir():
@@ -453,14 +455,34 @@ def test_the_typescript_mcap_reader_opens_the_log_with_crc_checks(tmp_path):
         )
         if install.returncode != 0:
             pytest.skip(f"npm could not install @mcap/core (no registry?): {install.stderr[-500:]}")
+
+    def read(path: Path) -> dict:
+        done = subprocess.run(
+            ["node", str(INTEROP / "read_mcap.mjs"), str(path)], capture_output=True, text=True, timeout=60
+        )
+        assert done.returncode == 0, done.stderr
+        return json.loads(done.stdout)
+
+    return read
+
+
+def test_the_typescript_mcap_reader_opens_the_log_with_crc_checks(tmp_path, mcap_core):
     path = write_log(tmp_path / "run.mcap", chunk_size=4096)
-    done = subprocess.run(
-        ["node", str(INTEROP / "read_mcap.mjs"), str(path)], capture_output=True, text=True, timeout=60
-    )
-    assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout) == {
+    assert mcap_core(path) == {
         "profile": "pbmsim",
         "messages": {"/pbmsim/state": 40, "/pbmsim/diagnostics": 40, "/pbmsim/events": 4},
         "metadata": ["pbmsim.run", "pbmsim.run_end"],
         "attachments": ["scene.yaml"],
     }
+
+
+GOLDEN_LOGS = sorted((Path(__file__).resolve().parents[2] / "scenes" / "golden").glob("*.mcap"))
+
+
+@pytest.mark.parametrize("path", GOLDEN_LOGS, ids=[p.stem for p in GOLDEN_LOGS])
+def test_every_example_log_opens_in_the_typescript_reader_with_crc_checks(path, mcap_core):
+    seen = mcap_core(path)
+    log = read_log(path)
+    assert seen["messages"]["/pbmsim/state"] == len(log.frames)
+    assert seen["messages"].get("/pbmsim/events", 0) == len(log.events)
+    assert seen["metadata"] == ["pbmsim.run", "pbmsim.run_end"]
