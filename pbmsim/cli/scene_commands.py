@@ -66,7 +66,7 @@ def run(
         # Flushing by wall time bounds what a kill loses but makes chunk boundaries timing-
         # dependent; under SOURCE_DATE_EPOCH (reproducible output) chunks end by size only.
         reproducible = "SOURCE_DATE_EPOCH" in os.environ
-        flush = math.inf if reproducible else float(os.environ.get("PBMSIM_FLUSH_SECONDS", "2.0"))
+        flush = math.inf if reproducible else _flush_seconds()
         writer = LogWriter(path, force=force, flush_seconds=flush)
     except UserError as error:
         fail(error)
@@ -123,6 +123,20 @@ def schema(
         typer.echo(text, nl=False)
     else:
         output.write_text(text, encoding="utf-8")
+
+
+def _flush_seconds() -> float:
+    """Seconds of wall time between flushes of the log: PBMSIM_FLUSH_SECONDS, default 2."""
+    text = os.environ.get("PBMSIM_FLUSH_SECONDS", "2.0")
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value >= 0.0:
+        raise CommandError.at(
+            Position("PBMSIM_FLUSH_SECONDS"), f"must be a number of seconds >= 0; got '{text}'"
+        )
+    return value
 
 
 class _progress:

@@ -151,3 +151,9 @@ def test_an_adaptive_solver_runs_from_the_command_line_with_tolerances(scene: Pa
     assert (log.run["solver"], log.run["dt"], log.run["rtol"]) == ("dop853", "adaptive", "1e-09")
     refused = pbmsim("run", scene.name, "--solver", "dop853", "--dt", "0.01", cwd=scene.parent)
     assert refused.returncode == 2 and "give --rtol/--atol instead of --dt" in refused.stderr
+
+
+def test_a_bad_flush_interval_in_the_environment_is_one_clear_message(scene: Path):
+    result = pbmsim("run", scene.name, cwd=scene.parent, env={"PBMSIM_FLUSH_SECONDS": "soon"})
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr.strip() == "PBMSIM_FLUSH_SECONDS: must be a number of seconds >= 0; got 'soon'"
