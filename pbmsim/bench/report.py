@@ -15,14 +15,26 @@ observed_order         slope of log err_l2 vs log dt over the finest 4 usable po
 note                   ``blowup``, ``skipped: …``, ``unsupported: …``, ``timed once`` or empty
 observed_order_final   the same slope from err_final (it can hide the order on periodic problems)
 energy_err             max_t |E − E_ref(t)| / max_t |E_ref| (dimensionless), where E is defined
+pareto                 ``yes`` on the problem's Pareto front (see below), else empty
 =====================  ========================================================================
 
-The first 13 columns are the ones issue 6 names; the last two are extras (HARD_CASES §4).
+The first 13 columns are the ones issue 6 names; the next two are extras (HARD_CASES §4); ``pareto``
+is derived from the others when the CSV is written (``CSV_COLUMNS``).
+
+Pareto front: per problem, across every solver, the points that no other point beats in both wall
+time (``time_min_s``) and ``err_l2``: a point is dominated when another is at least as fast *and*
+at least as accurate, and strictly better in one of the two. Two points equal in both dominate
+neither, so both stay on the front. Only points that ran and were timed take part: blow-ups,
+skipped and unsupported rows are never on the front. The errors are deterministic, the times are
+not, so on a shared machine points of nearly equal time can swap in and out of the front.
 
 Cost to reach a target L2 error: along one sweep, ordered by force evaluations, the first point at
 or below the target is found and log(cost) is interpolated linearly in log(error) between it and
 the point before; ``<=`` marks a target already met at the cheapest point that ran (blow-ups do
-not count), ``not reached`` a target no point met.
+not count), ``not reached`` a target no point met. Per problem and target, ``*`` marks the
+cheapest solver: in the time cells by wall time, in the force-evaluation cells by evaluations (the
+two can differ: an implicit step costs a linear solve that is not a force evaluation). The values
+are compared as shown, a ``<=`` bound included.
 """
 
 from __future__ import annotations
@@ -40,6 +52,10 @@ from typing import Iterable, TextIO
 from pbmsim.bench.sweep import COLUMNS, Row
 
 TARGETS = (1e-3, 1e-6)
+#: The CSV's columns: every field of a Row, then the derived ``pareto``.
+CSV_COLUMNS = [*COLUMNS, "pareto"]
+#: The marker of a Pareto point (points tables) and of the cheapest solver (cost tables).
+MARK = "*"
 
 
 # --- the environment -----------------------------------------------------------------------------
@@ -95,11 +111,12 @@ def _cell(value) -> str:
 
 
 def write_csv(rows: Iterable[Row], out: TextIO) -> None:
-    """Every row with the header line ``COLUMNS``; numbers to 10 significant digits."""
+    """Every row with the header line ``CSV_COLUMNS``; numbers to 10 significant digits."""
+    rows = list(rows)
     writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(COLUMNS)
-    for row in rows:
-        writer.writerow([_cell(v) for v in astuple(row)])
+    writer.writerow(CSV_COLUMNS)
+    for row, front in zip(rows, pareto_front(rows)):
+        writer.writerow([_cell(v) for v in astuple(row)] + ["yes" if front else ""])
 
 
 def csv_text(rows: Iterable[Row]) -> str:
@@ -117,6 +134,41 @@ def _groups(rows: Iterable[Row]) -> dict[tuple[str, str], list[Row]]:
     for row in rows:
         groups.setdefault((row.problem, row.solver), []).append(row)
     return groups
+
+
+def _on_time_and_error(row: Row) -> bool:
+    """Can the row take part in the Pareto front: it ran, and has a finite time and L2 error?"""
+    return (row.measured and row.time_min_s is not None and row.err_l2 is not None
+            and math.isfinite(row.time_min_s) and math.isfinite(row.err_l2))
+
+
+def pareto_front(rows: Iterable[Row]) -> list[bool]:
+    """Per row (in order): is it on its problem's Pareto front of (time_min_s, err_l2)?
+
+    A row is off the front when another row of the same problem (any solver) is at least as fast
+    and at least as accurate, and strictly better in one; rows equal in both stay on together.
+    Rows that did not run or were not timed (blow-ups, skipped, unsupported) are never on it."""
+    rows = list(rows)
+    by_problem: dict[str, list[int]] = {}
+    for i, row in enumerate(rows):
+        if _on_time_and_error(row):
+            by_problem.setdefault(row.problem, []).append(i)
+    front = [False] * len(rows)
+    for indices in by_problem.values():
+        for i in indices:
+            t, e = rows[i].time_min_s, rows[i].err_l2
+            front[i] = not any(
+                rows[j].time_min_s <= t and rows[j].err_l2 <= e and (rows[j].time_min_s < t or rows[j].err_l2 < e)
+                for j in indices)
+    return front
+
+
+def front_rows(rows: Iterable[Row]) -> list[Row]:
+    """The Pareto points, per problem (first-seen order) from the fastest to the most accurate."""
+    rows = list(rows)
+    on = [row for row, front in zip(rows, pareto_front(rows)) if front]
+    problems = list(dict.fromkeys(r.problem for r in rows))
+    return sorted(on, key=lambda r: (problems.index(r.problem), r.time_min_s, -r.err_l2))
 
 
 def cost_to_reach(rows: list[Row], target: float) -> tuple[str, float, float] | None:
@@ -139,6 +191,27 @@ def cost_to_reach(rows: list[Row], target: float) -> tuple[str, float, float] | 
 
         return "", between(before.time_min_s, row.time_min_s), between(before.nfev, row.nfev)
     return None
+
+
+def costs(rows: Iterable[Row], targets: tuple[float, ...] = TARGETS) -> dict:
+    """{(problem, solver): [cost_to_reach(group, target) for target in targets]}."""
+    return {key: [cost_to_reach(group, t) for t in targets] for key, group in _groups(rows).items()}
+
+
+def cheapest(found: dict, n_targets: int) -> dict[tuple[str, int, int], set[str]]:
+    """{(problem, target index, 1 for time or 2 for evaluations): the solvers with the least cost}.
+
+    Ties are all marked; values are compared as reported (an upper bound ``<=`` as its value)."""
+    out: dict[tuple[str, int, int], set[str]] = {}
+    for problem in dict.fromkeys(p for p, _ in found):
+        for k in range(n_targets):
+            for column in (1, 2):
+                values = {s: c[k][column] for (p, s), c in found.items()
+                          if p == problem and c[k] is not None and c[k][column] is not None}
+                if values:
+                    least = min(values.values())
+                    out[problem, k, column] = {s for s, v in values.items() if v == least}
+    return out
 
 
 def orders(rows: Iterable[Row]) -> dict[tuple[str, str], tuple[float | None, float | None]]:
@@ -180,32 +253,42 @@ def _no_runs(group: list[Row]) -> str | None:
     return "/".join(kinds)
 
 
-def _cost_cell(cost, group: list[Row]) -> tuple[str, str]:
+def _cost_cell(cost, group: list[Row], marks: tuple[bool, bool] = (False, False)) -> tuple[str, str]:
     if cost is None:
         return _no_runs(group) or "not reached", ""
     qualifier, seconds, nfev = cost
     mark = "<= " if qualifier else ""
-    return f"{mark}{_ms(seconds)}", f"{mark}{nfev:.0f}"
+    star_time, star_fe = (f" {MARK}" if m else "" for m in marks)
+    return f"{mark}{_ms(seconds)}{star_time}", f"{mark}{nfev:.0f}{star_fe}"
+
+
+def _marks(best: dict, problem: str, solver: str, k: int) -> tuple[bool, bool]:
+    """(cheapest by time, cheapest by evaluations) of this solver for target k."""
+    return tuple(solver in best.get((problem, k, column), ()) for column in (1, 2))
 
 
 def cost_summary(rows: list[Row], targets: tuple[float, ...] = TARGETS) -> str:
-    """The plain-text "cost to reach L2 error 1e-3 | 1e-6" block (HARD_CASES §4's layout)."""
+    """The plain-text "cost to reach L2 error 1e-3 | 1e-6" block (HARD_CASES §4's layout), with
+    ``*`` after the least time and the fewest evaluations of each problem and target."""
     groups = _groups(rows)
+    found = costs(rows, targets)
+    best = cheapest(found, len(targets))
     width_p = max((len(p) for p, _ in groups), default=7)
     width_s = max((len(s) for _, s in groups), default=6)
     lines = [
         f"cost to reach L2 error {' | '.join(target_label(t) for t in targets)}      "
-        '(time_min, force evaluations; "<=" = already met at the cheapest setting that ran)'
+        '(time_min, force evaluations; "<=" = already met at the cheapest setting that ran; '
+        f'"{MARK}" = cheapest of the problem)'
     ]
     for (problem, solver), group in groups.items():
         cells = []
-        for target in targets:
-            cost = cost_to_reach(group, target)
+        for k, cost in enumerate(found[problem, solver]):
             if cost is None:
-                cells.append(f"  {_no_runs(group) or 'not reached':<24s}")
+                cells.append(f"  {_no_runs(group) or 'not reached':<27s}")
             else:
                 mark = "<=" if cost[0] else "  "
-                cells.append(f"{mark}{cost[1] * 1e3:9.2f} ms {mark}{cost[2]:7.0f} fe")
+                star_time, star_fe = (MARK if m else " " for m in _marks(best, problem, solver, k))
+                cells.append(f"{mark}{cost[1] * 1e3:9.2f} ms{star_time} {mark}{cost[2]:7.0f} fe{star_fe}")
         lines.append(f"{problem:<{width_p}s}  {solver:<{width_s}s}  " + " |".join(cells))
     return "\n".join(lines)
 
@@ -221,12 +304,21 @@ def _table(header: list[str], body: list[list[str]], *, markdown: bool) -> str:
 
 
 def points_table(rows: list[Row], *, markdown: bool = False) -> str:
-    """Every point: knob, work, time, errors and notes."""
+    """Every point: knob, work, time, errors, notes, and ``*`` in ``pareto`` for a Pareto point."""
     header = ["problem", "solver", "knob", "value", "steps", "nfev", "time_min", "time_median",
-              "err_final", "err_l2", "err_max", "energy_err", "note"]
+              "err_final", "err_l2", "err_max", "energy_err", "pareto", "note"]
     body = [[r.problem, r.solver, r.knob, _g(r.value, 4), _g(r.steps, 10), _g(r.nfev, 10), _ms(r.time_min_s),
-             _ms(r.time_median_s), _g(r.err_final), _g(r.err_l2), _g(r.err_max), _g(r.energy_err), r.note]
-            for r in rows]
+             _ms(r.time_median_s), _g(r.err_final), _g(r.err_l2), _g(r.err_max), _g(r.energy_err),
+             MARK if front else "", r.note]
+            for r, front in zip(rows, pareto_front(rows))]
+    return _table(header, body, markdown=markdown)
+
+
+def front_table(rows: list[Row], *, markdown: bool = False) -> str:
+    """The Pareto points alone, per problem from the fastest to the most accurate."""
+    header = ["problem", "solver", "knob", "value", "time_min", "err_l2", "nfev"]
+    body = [[r.problem, r.solver, r.knob, _g(r.value, 4), _ms(r.time_min_s), _g(r.err_l2), _g(r.nfev, 10)]
+            for r in front_rows(rows)]
     return _table(header, body, markdown=markdown)
 
 
@@ -241,14 +333,17 @@ def orders_table(rows: list[Row], *, markdown: bool = False) -> str:
 
 
 def costs_table(rows: list[Row], targets: tuple[float, ...] = TARGETS, *, markdown: bool = False) -> str:
+    """One row per problem × solver: time and evaluations to each target, ``*`` on the cheapest."""
     header = ["problem", "solver"]
     for t in targets:
         header += [f"time to L2 {target_label(t)}", f"fe to L2 {target_label(t)}"]
+    found = costs(rows, targets)
+    best = cheapest(found, len(targets))
     body = []
     for (problem, solver), group in _groups(rows).items():
         cells = [problem, solver]
-        for target in targets:
-            cells += list(_cost_cell(cost_to_reach(group, target), group))
+        for k, cost in enumerate(found[problem, solver]):
+            cells += list(_cost_cell(cost, group, _marks(best, problem, solver, k)))
         body.append(cells)
     return _table(header, body, markdown=markdown)
 
@@ -266,16 +361,20 @@ def header_lines(env: dict[str, str], *, markdown: bool = False) -> str:
 
 
 def text_report(rows: list[Row], env: dict[str, str], *, problems=(), markdown: bool = False) -> str:
-    """Header, the problems, every point, the observed orders and the cost to reach each target."""
+    """Header, the problems, every point, the Pareto front, the observed orders and the cost to
+    reach each target."""
     heading = (lambda s: f"## {s}") if markdown else (lambda s: f"{s}\n{'=' * len(s)}")
     parts = [heading("Environment"), header_lines(env, markdown=markdown)]
     if problems:
         parts += [heading("Problems"), problems_table(problems, markdown=markdown)]
     parts += [
-        heading("Points"), points_table(rows, markdown=markdown),
+        heading(f"Points ({MARK} in pareto: on the problem's Pareto front of time_min and err_l2)"),
+        points_table(rows, markdown=markdown),
+        heading("Pareto front (per problem, fastest first; no other point is both faster and more accurate)"),
+        front_table(rows, markdown=markdown),
         heading("Observed order (L2 over frames / final time), finest 4 points above the error floor"),
         orders_table(rows, markdown=markdown),
-        heading("Cost to reach a target L2 error"),
+        heading(f"Cost to reach a target L2 error ({MARK} = cheapest solver of the problem for that target)"),
         costs_table(rows, markdown=markdown) if markdown else cost_summary(rows),
     ]
     return "\n\n".join(parts) + "\n"

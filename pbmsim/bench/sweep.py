@@ -5,7 +5,8 @@
   skipped (a row with a ``skipped:`` note).
 * Adaptive solvers (class attribute ``adaptive = True``): rtol = 1e-3 … 1e-11, atol = rtol·1e-2,
   through ``pbmsim.simulate(..., rtol=, atol=)``; while ``simulate`` has no such keywords they
-  get one ``skipped:`` row each.
+  get one ``skipped:`` row each. ``sweep(rtols={problem: values})`` sets other rtol values per
+  problem (``COARSE_RTOLS``, one per 2 decades, halves the cost of a slow problem).
 
 Per point (HARD_CASES §4):
 
@@ -38,7 +39,7 @@ import math
 import statistics
 import time
 from dataclasses import dataclass, fields
-from typing import Callable, Iterable
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -47,6 +48,8 @@ from pbmsim.bench.problems import Problem
 #: rtol values of the adaptive sweep (atol = rtol·ATOL_FACTOR).
 ADAPTIVE_RTOLS = tuple(10.0**-p for p in range(3, 12))
 QUICK_RTOLS = (1e-3, 1e-5, 1e-7)
+#: rtol one per 2 decades over the full range, for problems whose adaptive runs are slow.
+COARSE_RTOLS = tuple(10.0**-p for p in range(3, 12, 2))
 ATOL_FACTOR = 1e-2
 #: Points of the fixed-step sweep needing more steps than this are skipped.
 MAX_STEPS = 200_000
@@ -94,12 +97,17 @@ def simulate_accepts_tolerances() -> bool:
     return "rtol" in inspect.signature(pbmsim.simulate).parameters
 
 
-def solver_settings(name: str, problem: Problem, *, quick: bool) -> tuple[str, list[float]]:
-    """(knob, values) of the sweep of solver ``name`` on ``problem``, coarsest first."""
+def solver_settings(name: str, problem: Problem, *, quick: bool,
+                    rtols: Sequence[float] | None = None) -> tuple[str, list[float]]:
+    """(knob, values) of the sweep of solver ``name`` on ``problem``, coarsest first.
+
+    ``rtols`` replaces the adaptive sweep's values (``--quick`` or not)."""
     from pbmsim.solvers import SOLVERS
 
     cls = SOLVERS[name]
     if getattr(cls, "adaptive", False):
+        if rtols is not None:
+            return "rtol", sorted(rtols, reverse=True)
         return "rtol", list(QUICK_RTOLS if quick else ADAPTIVE_RTOLS)
     if quick:
         start = problem.quick_start.get(getattr(cls, "order", 1), problem.quick_start[1])
@@ -118,25 +126,30 @@ def sweep(
     point_budget_s: float = POINT_BUDGET_S,
     repeats: int | None = None,
     on_row: Callable[[Row], None] | None = None,
+    rtols: Mapping[str, Sequence[float]] | None = None,
 ) -> list[Row]:
-    """Every row of every problem × solver sweep, in that order."""
+    """Every row of every problem × solver sweep, in that order.
+
+    ``rtols``: adaptive rtol values by problem name, for the problems named (see ``sweep_one``)."""
     rows: list[Row] = []
     solvers = list(solvers)
     for problem in problems:
         for name in solvers:
             rows.extend(sweep_one(problem, name, quick=quick, max_steps=max_steps,
-                                  point_budget_s=point_budget_s, repeats=repeats, on_row=on_row))
+                                  point_budget_s=point_budget_s, repeats=repeats, on_row=on_row,
+                                  rtols=(rtols or {}).get(problem.name)))
     return rows
 
 
 def sweep_one(problem: Problem, solver: str, *, quick: bool = False, max_steps: int = MAX_STEPS,
               point_budget_s: float = POINT_BUDGET_S, repeats: int | None = None,
-              on_row: Callable[[Row], None] | None = None) -> list[Row]:
+              on_row: Callable[[Row], None] | None = None,
+              rtols: Sequence[float] | None = None) -> list[Row]:
     """The rows of one problem × solver sweep, with the observed orders filled in.
 
     ``repeats``: timed runs after the warm-up (default 3, or 1 with ``quick``); fewer for slow
-    points, see the module doc."""
-    knob, values = solver_settings(solver, problem, quick=quick)
+    points, see the module doc. ``rtols``: the adaptive sweep's values instead of the default."""
+    knob, values = solver_settings(solver, problem, quick=quick, rtols=rtols)
     emit = on_row or (lambda row: None)
     if knob == "rtol" and not simulate_accepts_tolerances():
         row = Row(problem.name, solver, knob, math.nan,
@@ -147,11 +160,15 @@ def sweep_one(problem: Problem, solver: str, *, quick: bool = False, max_steps: 
     if repeats is None:
         repeats = 1 if quick else 3
     rows: list[Row] = []
-    predicted = 0.0
-    # Cost grows ×2 per halving of dt; per decade of rtol an adaptive method's cost grows by
-    # 10^(1/order), at most ×2.5 for the low orders.
-    growth = 2.0 if knob == "dt" else 2.5
+    # Cost grows ×2 per halving of dt (∝ 1/dt); per decade of rtol an adaptive method's cost grows
+    # by 10^(1/order), at most ×2.5 for the low orders.
+    def growth(coarser: float, finer: float) -> float:
+        ratio = coarser / finer
+        return ratio if knob == "dt" else 2.5 ** math.log10(ratio)
+
+    last: tuple[float, float] | None = None  # (value, warm-up time [s]) of the last point that ran
     for value in values:
+        predicted = 0.0 if last is None else last[1] * growth(last[0], value)
         steps_needed = math.ceil(problem.duration / value * (1 - 1e-9)) if knob == "dt" else 0
         if steps_needed > max_steps:
             row = Row(problem.name, solver, knob, value, note=f"skipped: {steps_needed} steps > cap {max_steps}")
@@ -160,7 +177,7 @@ def sweep_one(problem: Problem, solver: str, *, quick: bool = False, max_steps: 
                       note=f"skipped: predicted {predicted:.0f} s > budget {point_budget_s:g} s")
         else:
             row, warm = run_point(problem, solver, knob, value, target, repeats=repeats)
-            predicted = warm * growth
+            last = (value, warm)
         rows.append(row)
         emit(row)
     fill_orders(rows, problem.error_floor)

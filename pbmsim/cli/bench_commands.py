@@ -21,17 +21,20 @@ def bench(
     solver: Optional[list[str]] = typer.Option(
         None, "--solver", "-s", help="A solver (repeatable); default: every registered one."),
     csv: Optional[Path] = typer.Option(None, "--csv", help="Also write every point to this CSV file."),
-    force: bool = typer.Option(False, "--force", help="Overwrite an existing --csv file."),
+    plot: Optional[Path] = typer.Option(
+        None, "--plot", help="Also draw the work-precision plot to this PNG file (needs matplotlib: the 'plot' extra)."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing --csv or --plot file."),
     quick: bool = typer.Option(False, "--quick", help="3 coarse points per solver and 1 timed repeat (a smoke test)."),
     markdown: bool = typer.Option(False, "--markdown", help="Print Markdown tables instead of plain text."),
 ) -> None:
     """Sweep solvers over dt = T/2^k (rtol for adaptive ones) and report error against cost.
 
-    The built-in problems are damped_oscillator, drag_projectile, kepler, sinusoidal_wind,
-    bouncing_ball and stiff_chain (docs/bench.md). Prints every point, the observed orders and
-    the cost to reach L2 error 1e-3 and 1e-6.
+    The built-in problems are damped_oscillator, drag_projectile, kepler,
+    sinusoidal_wind, bouncing_ball and stiff_chain (docs/bench.md). Prints every
+    point (* = on the problem's Pareto front of time and error), the observed
+    orders, and the cost to reach L2 error 1e-3 and 1e-6 (* = cheapest solver).
 
-    Example: pbmsim bench --problem kepler --solver rk4 --solver verlet --csv kepler.csv
+    Example: pbmsim bench -p kepler -s rk4 -s verlet --csv kepler.csv --plot kepler.png
     """
     from pbmsim.bench.problems import PROBLEMS, scene_problem
     from pbmsim.bench.report import environment, text_report, write_csv
@@ -49,8 +52,21 @@ def bench(
         ]
         if mistakes:
             raise CommandError(mistakes)
-        if csv is not None:
-            _check_output(csv, force=force)
+        if plot is not None:
+            from pbmsim.bench.plot import PlotUnavailable, check_available
+
+            try:
+                check_available()
+            except PlotUnavailable as missing:
+                typer.echo(str(missing), err=True)
+                raise typer.Exit(2)
+            if plot.suffix.lower() != ".png":
+                raise CommandError.at(Position(str(plot)), "--plot writes a PNG; give a file name ending in .png")
+        outputs = [(flag, path) for flag, path in (("--csv", csv), ("--plot", plot)) if path is not None]
+        if len(outputs) == 2 and csv.resolve() == plot.resolve():
+            raise CommandError.at(Position(str(csv)), "--csv and --plot name the same file")
+        for flag, path in outputs:
+            _check_output(path, flag=flag, force=force)
         chosen = [PROBLEMS[name] for name in dict.fromkeys(problem_names)]
         if scene is not None:
             chosen.append(_scene_problem(scene, scene_problem))
@@ -67,12 +83,19 @@ def bench(
                 write_csv(rows, out)
         except FileExistsError:
             fail(CommandError.at(Position(str(csv)), "the file appeared while the benchmark ran; pass --force to overwrite it"))
+    if plot is not None:
+        from pbmsim.bench.plot import write_plot
+
+        try:
+            write_plot(rows, plot, force=force, footer=f"{env.get('date', '')}; {env.get('machine', '')}")
+        except FileExistsError:
+            fail(CommandError.at(Position(str(plot)), "the file appeared while the benchmark ran; pass --force to overwrite it"))
     typer.echo(text_report(rows, env, problems=chosen, markdown=markdown), nl=False)
 
 
-def _check_output(path: Path, *, force: bool) -> None:
+def _check_output(path: Path, *, flag: str = "--csv", force: bool) -> None:
     if path.is_dir():
-        raise CommandError.at(Position(str(path)), "--csv names a directory; give a file name")
+        raise CommandError.at(Position(str(path)), f"{flag} names a directory; give a file name")
     if path.exists() and not force:
         raise CommandError.at(Position(str(path)), "the file exists; pass --force to overwrite it")
     if not path.parent.is_dir():

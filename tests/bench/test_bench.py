@@ -14,7 +14,8 @@ from typer.testing import CliRunner
 import pbmsim
 import pbmsim.cli.bench_commands  # noqa: F401  (registers `bench` on the app)
 from pbmsim.bench import problems as P
-from pbmsim.bench.report import cost_to_reach, csv_text, text_report
+from pbmsim.bench.report import (CSV_COLUMNS, cost_summary, cost_to_reach, costs_table, csv_text, front_rows,
+                                 pareto_front, points_table, text_report)
 from pbmsim.bench.sweep import COLUMNS, Row, observed_order, sweep_one
 from pbmsim.cli.app import app
 
@@ -189,11 +190,13 @@ def test_the_csv_has_the_documented_columns_in_order():
                   "err_final", "err_l2", "err_max", "observed_order", "note"]
     assert COLUMNS[:13] == documented
     assert COLUMNS[13:] == ["observed_order_final", "energy_err"]
+    assert CSV_COLUMNS == [*COLUMNS, "pareto"]
     rows = [point(0.1, 100, 1e-2, 0.01), point(0.05, 200, None, None, note="blowup")]
     table = list(csv.reader(io.StringIO(csv_text(rows))))
-    assert table[0] == COLUMNS
+    assert table[0] == CSV_COLUMNS
     assert table[1][:4] == ["p", "s", "dt", "0.1"] and float(table[1][9]) == 1e-2
     assert table[2][COLUMNS.index("err_l2")] == "" and table[2][COLUMNS.index("note")] == "blowup"
+    assert [r[-1] for r in table[1:]] == ["yes", ""]
 
 
 def test_the_text_report_records_machine_and_versions():
@@ -202,6 +205,117 @@ def test_the_text_report_records_machine_and_versions():
     for key in env:
         assert f"{key}: " in text
     assert "cost to reach L2 error 1e-3 | 1e-6" in text
+
+
+# --- the Pareto front ------------------------------------------------------------------------------
+
+
+def at(solver, seconds, err, *, problem="p", note="", nfev=100):
+    """A row of ``problem`` with the given time [s] and L2 error [m]."""
+    return Row(problem, solver, "dt", 0.1, steps=nfev, nfev=nfev, time_min_s=seconds, time_median_s=seconds,
+               err_final=err, err_l2=err, err_max=err, note=note)
+
+
+def test_the_pareto_front_keeps_exactly_the_points_no_other_point_beats_in_both_time_and_error():
+    rows = [
+        at("a", 1.0, 1e-2),    # on: nothing is both faster and more accurate
+        at("b", 2.0, 1e-4),    # on
+        at("b", 3.0, 1e-3),    # off: b at 2 s is faster and more accurate
+        at("c", 0.5, 1e-1),    # on: the fastest
+        at("c", 4.0, 1e-6),    # on: the most accurate
+        at("a", 1.5, 1e-2),    # off: a at 1 s has the same error, faster
+        at("c", 2.0, 1e-3),    # off: b at 2 s has the same time, more accurate
+    ]
+    assert pareto_front(rows) == [True, True, False, True, True, False, False]
+    # fastest first, then the rest of the front towards accuracy
+    assert [(r.solver, r.time_min_s) for r in front_rows(rows)] == [("c", 0.5), ("a", 1.0), ("b", 2.0), ("c", 4.0)]
+
+
+def test_points_equal_in_both_time_and_error_are_on_the_front_together():
+    rows = [at("a", 1.0, 1e-3), at("b", 1.0, 1e-3), at("c", 1.0, 1e-2), at("d", 2.0, 1e-3)]
+    assert pareto_front(rows) == [True, True, False, False]
+
+
+def test_blowups_skipped_and_untimed_rows_are_never_on_the_front_and_dominate_nothing():
+    rows = [
+        at("a", 1.0, 1e-3),
+        # impossible numbers on purpose: were they counted, they would beat every point
+        at("b", 1e-6, 1e-20, note="blowup"),
+        at("b", 1e-6, 1e-20, note="skipped: 300000 steps > cap 200000"),
+        at("b", 1e-6, 1e-20, note="unsupported: walls"),
+        Row("p", "b", "dt", 0.05, steps=10, nfev=10, note="blowup"),  # a real blow-up: no time, no error
+        at("c", 2.0, 1e-5, note="timed once"),  # a measured point with a note is still a point
+    ]
+    assert pareto_front(rows) == [True, False, False, False, False, True]
+
+
+def test_the_front_is_taken_per_problem():
+    rows = [at("a", 1.0, 1e-3, problem="p"), at("a", 2.0, 1e-2, problem="q"), at("b", 0.5, 1e-4, problem="p")]
+    assert pareto_front(rows) == [False, True, True]
+
+
+def test_pareto_points_are_marked_in_the_csv_and_the_text_and_markdown_tables():
+    rows = [at("a", 1.0, 1e-2), at("a", 3.0, 1e-3), at("b", 2.0, 1e-4)]
+    table = list(csv.DictReader(io.StringIO(csv_text(rows))))
+    assert [r["pareto"] for r in table] == ["yes", "", "yes"]
+    for markdown in (False, True):
+        text = points_table(rows, markdown=markdown)
+        lines = text.splitlines()[2:]
+        header = [c.strip() for c in text.splitlines()[0].strip("| ").split("|" if markdown else "  ") if c.strip()]
+        assert "pareto" in header
+        assert ["*" in line for line in lines] == [True, False, True]
+
+
+def test_the_cost_summary_marks_the_cheapest_solver_per_target_by_time_and_by_evaluations():
+    # fast needs more evaluations than thrifty (say, an implicit method's linear solves cost time)
+    rows = [at("fast", 0.01, 1e-4, nfev=300), at("thrifty", 0.03, 1e-4, nfev=200), at("slow", 0.05, 1e-4, nfev=900),
+            at("coarse", 0.001, 1e-2, nfev=10), at("coarse", 0.002, 1e-5, nfev=20), at("coarse", 0.004, 1e-7, nfev=40)]
+    markdown = costs_table(rows, markdown=True).splitlines()
+    fast, thrifty, slow, coarse = (line.split(" | ") for line in markdown[2:])
+    # target 1e-3: coarse is interpolated between 1e-2 and 1e-5, cheapest in both
+    assert coarse[2].endswith(" *") and coarse[3].endswith(" *")
+    assert not any(cell.endswith("*") for cell in fast[2:4] + thrifty[2:4] + slow[2:4])
+    # target 1e-6: only coarse reaches it
+    assert coarse[4].endswith(" *") and coarse[5].rstrip(" |").endswith(" *")
+    assert fast[4] == "not reached"
+    plain = cost_summary(rows).splitlines()
+    assert '"*" = cheapest' in plain[0]
+    assert plain[1].count("*") == 0 and plain[4].count("*") == 4
+    # without coarse, fast is cheapest by time and thrifty by evaluations
+    text = cost_summary(rows[:3]).splitlines()
+    assert "ms*" in text[1] and "fe*" not in text[1]
+    assert "fe*" in text[2] and "ms*" not in text[2]
+    assert "*" not in text[3]
+
+
+def test_tied_cheapest_solvers_are_all_marked():
+    rows = [at("a", 0.01, 1e-7, nfev=100), at("b", 0.01, 1e-7, nfev=100)]
+    lines = cost_summary(rows).splitlines()[1:]
+    assert all(line.count("*") == 4 for line in lines)
+
+
+def test_the_text_report_has_the_pareto_front_section():
+    rows = [at("a", 1.0, 1e-2), at("a", 3.0, 1e-3), at("b", 2.0, 1e-4)]
+    text = text_report(rows, {"machine": "x"})
+    assert "Pareto front" in text
+    section = text.split("Pareto front (")[1].split("Observed order")[0]
+    assert section.count("\np ") == 2  # the two front points, one line each
+
+
+# --- adaptive sweeps --------------------------------------------------------------------------------
+
+
+def test_an_adaptive_sweep_runs_at_the_given_rtols_and_stays_within_tolerance_scaling():
+    rows = sweep_one(P.PROBLEMS["damped_oscillator"], "dop853", rtols=(1e-4, 1e-8), repeats=1)
+    assert [(r.knob, r.value) for r in rows] == [("rtol", 1e-4), ("rtol", 1e-8)]
+    assert all(r.measured and r.nfev > 0 for r in rows)
+    assert rows[1].err_l2 < rows[0].err_l2 / 100 and rows[1].nfev > rows[0].nfev
+
+
+def test_the_point_budget_skips_points_predicted_to_be_too_slow():
+    rows = sweep_one(P.PROBLEMS["damped_oscillator"], "euler", quick=True, point_budget_s=0.0)
+    assert rows[0].measured
+    assert all(r.note.startswith("skipped: predicted") for r in rows[1:])
 
 
 # --- the command ----------------------------------------------------------------------------------
@@ -223,7 +337,7 @@ def test_bench_never_overwrites_an_existing_csv_without_force(tmp_path):
     assert out.read_text() == "keep me\n"
     result = bench("--problem", "damped_oscillator", "--solver", "euler", "--quick", "--csv", out, "--force")
     assert result.exit_code == 0
-    assert out.read_text().splitlines()[0] == ",".join(COLUMNS)
+    assert out.read_text().splitlines()[0] == ",".join(CSV_COLUMNS)
 
 
 def test_quick_bench_writes_every_point_and_prints_orders_and_costs(tmp_path):
