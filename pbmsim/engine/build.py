@@ -14,11 +14,39 @@ import numpy as np
 
 from pbmsim.errors import Position, Problem, SceneError
 from pbmsim.scene.load import Scene
+from pbmsim.scene.loader import shown
 from pbmsim.scene.selectors import Group, Names, SelectorError, resolve, resolve_one
 from pbmsim.scene import spec as S
 
 #: Bound that keeps a hostile scene from exhausting memory or time.
 MAX_PARTICLES = 2_000_000
+#: Particle indices all the selectors of a scene may pick in all (each `applies_to`, pin and
+#: event selection costs time and memory in proportion to what it picks).
+MAX_SELECTED = 50_000_000
+
+
+def count_text(count: int) -> str:
+    """A count for a message: 12,345,678, or about 1e+40 for the absurd ones."""
+    return f"{count:,}" if count < 10**15 else f"about 1e+{len(str(count)) - 1}"
+
+
+def generator_size(g) -> int:
+    return g.n if isinstance(g, S.ChainSpec) else g.nx * g.ny
+
+
+def generator_springs(g) -> int:
+    """How many springs a generator makes (known before anything is laid out)."""
+    if isinstance(g, S.ChainSpec):
+        return g.n - 1
+    nx, ny = g.nx, g.ny
+    count = 0
+    if g.structural is not False:
+        count += (nx - 1) * ny + nx * (ny - 1)
+    if g.shear is not False:
+        count += 2 * (nx - 1) * (ny - 1)
+    if g.bend is not False:
+        count += max(nx - 2, 0) * ny + nx * max(ny - 2, 0)
+    return count
 
 
 @dataclass
@@ -48,6 +76,7 @@ class _Builder:
         self.mass: list[np.ndarray] = []
         self.fixed: list[np.ndarray] = []
         self.springs: list[tuple] = []  # (a, b, ks, kd, rest or None) arrays
+        self.selected = 0  # particle indices picked by selectors so far (MAX_SELECTED)
 
     # -- helpers -------------------------------------------------------------------------------
 
@@ -75,14 +104,23 @@ class _Builder:
 
     def select(self, selection, path: tuple, names: Names) -> np.ndarray:
         items = [selection] if isinstance(selection, str) else list(selection)
-        picked = []
+        # A mask, not a sort: many overlapping selectors stay cheap. One entry per row (a name
+        # given twice, already reported, leaves fewer names than rows).
+        mask = np.zeros(max(len(self.names), names.count), bool)
         for k, text in enumerate(items):
             where = path if isinstance(selection, str) else path + (k,)
             try:
-                picked.append(resolve(text, names))
+                picked = resolve(text, names)
             except SelectorError as exc:
                 self.problem(where, str(exc))
-        return np.unique(np.concatenate(picked)) if picked else np.zeros(0, np.int64)
+                continue
+            self.selected += len(picked)
+            if self.selected > MAX_SELECTED:
+                raise SceneError([*self.problems, Problem(self.at(*where), (
+                    f"the scene's selectors pick more than {MAX_SELECTED:,} particles in all; select "
+                    "each group once (e.g. `rope` or `*`) instead of many overlapping selectors"))])
+            mask[picked] = True
+        return np.flatnonzero(mask)
 
     def one(self, text: str, path: tuple, names: Names) -> int | None:
         try:
@@ -93,12 +131,41 @@ class _Builder:
 
     # -- particles and generators --------------------------------------------------------------
 
+    def check_size(self) -> None:
+        """Refuse a scene beyond the particle or spring limit before laying anything out, counting
+        what its generators and `create` events will make."""
+        from pbmsim.engine.forces_build import MAX_SPRINGS
+
+        spec = self.spec
+        made = [(("particles",), len(spec.particles), 0)]
+        made += [(("generators", i), generator_size(g), generator_springs(g)) for i, g in enumerate(spec.generators)]
+        made += [(("forces",), 0, sum(isinstance(f, S.SpringSpec) for f in spec.forces))]
+        for i, event in enumerate(spec.events):
+            if isinstance(event, S.CreateEvent) and event.generator is not None:
+                g = event.generator
+                made.append((("events", i, "generator"), generator_size(g), generator_springs(g)))
+            elif isinstance(event, S.CreateEvent):
+                made.append((("events", i, "particle"), 1, 0))
+            elif isinstance(event, S.AttachEvent):
+                made.append((("events", i), 0, 1))
+        for which, column, limit in (("particles", 1, MAX_PARTICLES), ("springs", 2, MAX_SPRINGS)):
+            total = sum(entry[column] for entry in made)
+            if total <= limit:
+                continue
+            path, *counts = max(made, key=lambda entry: entry[column])
+            biggest = counts[column - 1]
+            if path[0] in ("generators", "events") and biggest > limit:
+                g = spec.generators[path[1]] if path[0] == "generators" else spec.events[path[1]].generator
+                key = "n" if isinstance(g, S.ChainSpec) else ("nx" if g.nx >= g.ny else "ny")
+                raise SceneError.at(self.at(*path, key), (
+                    f"the {g.type} '{g.name}' makes {count_text(biggest)} {which}; the limit is {limit:,} "
+                    f"per scene; make '{key}' smaller"))
+            raise SceneError.at(self.at(*path), (
+                f"the scene makes {count_text(total)} {which} in all (with those its events create); the limit "
+                f"is {limit:,}; use fewer or smaller generators"))
+
     def add_particles(self) -> None:
-        total = len(self.spec.particles) + sum(
-            g.n if isinstance(g, S.ChainSpec) else g.nx * g.ny for g in self.spec.generators
-        )
-        if total > MAX_PARTICLES:
-            raise SceneError.at(self.at("generators"), f"the scene makes {total:,} particles; the limit is {MAX_PARTICLES:,}")
+        self.check_size()
         for i, p in enumerate(self.spec.particles):
             self.add_particle(p, ("particles", i))
         for i, g in enumerate(self.spec.generators):
@@ -191,17 +258,23 @@ class _Builder:
 
     def pin_group(self, g, path: tuple, names: Names, fixed: np.ndarray) -> None:
         """Nail the members a generator's `pin` lists."""
-        members = np.arange(self.groups[g.name].start, self.groups[g.name].start + self.groups[g.name].size)
+        first, size = self.groups[g.name].start, self.groups[g.name].size
         for k, text in enumerate(g.pin):
             picked = self.select(text, path + ("pin", k), names)
-            outside = np.setdiff1d(picked, members)
-            if outside.size:
-                self.problem(path + ("pin", k), f"'{text}' is not a member of '{g.name}'; pin its own particles, e.g. {g.name}[0]")
+            if np.any((picked < first) | (picked >= first + size)):  # members are rows first … first+size-1
+                self.problem(path + ("pin", k), f"'{shown(text, 60)}' is not a member of '{g.name}'; pin its own particles, e.g. {g.name}[0]")
             fixed[picked] = True
 
 
 def build(scene: Scene) -> BuiltScene:
     """Build ``scene`` into a system ready for a solver; raise SceneError with every problem."""
+    # Valid but absurd numbers (a mass of 1e308 under gravity) overflow here; as in the run loop,
+    # a non-finite value is reported by the first step with a name, not by numpy warnings.
+    with np.errstate(all="ignore"):
+        return _build(scene)
+
+
+def _build(scene: Scene) -> BuiltScene:
     from pbmsim.engine.forces_build import build_forces
     from pbmsim.engine.system import ParticleSystem
 
@@ -225,14 +298,14 @@ def build(scene: Scene) -> BuiltScene:
         world = World(builder=b, names=names, x0=x, mass=mass, fixed=fixed.copy())
         timeline = Timeline.checked(world)
     if b.problems:
-        raise SceneError(b.problems)
+        raise SceneError(list(dict.fromkeys(b.problems)))  # one message per mistake, however reached
     system = ParticleSystem(names=b.names, x=x, v=v, mass=mass, fixed=fixed, forces=forces, walls=walls)
     return BuiltScene(scene=scene, system=system, names=names, spring_count=spring_count, timeline=timeline)
 
 
-def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs=None):
+def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs=None, sides=True):
     """The scene's walls (or ``specs``) as one ``WallSet``, or None; particles must start on the
-    free side."""
+    free side (checked when ``sides``)."""
     scene = b.scene
     specs = scene.spec.walls if specs is None else specs
     if not specs:
@@ -264,7 +337,8 @@ def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs
         return None
     point, normal = np.array(points), np.array(normals)
     corners = np.concatenate([x, point]) if len(x) else point
-    size = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0))) or 1.0
+    size = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0)))
+    size = size if 0.0 < size < np.inf else 1.0  # an extent that overflows keeps a finite tolerance
     epsilon = np.array([w.epsilon if w.epsilon is not None else 1e-9 * size for w in specs])
     walls = WallSet(
         names=wall_labels,
@@ -278,6 +352,8 @@ def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs
         applies=np.array(applies),
         contact=np.zeros((len(specs), len(x)), bool),
     )
+    if not sides:
+        return walls
     d = walls.distances(x)
     for w, i in zip(*np.nonzero(walls.applies & (d < -epsilon[:, None]))):
         b.problem(

@@ -7,6 +7,7 @@ import numpy as np
 from pbmsim.engine.forces import fields as F
 from pbmsim.errors import Position, Problem
 from pbmsim.scene import spec as S
+from pbmsim.scene.loader import shown
 from pbmsim.scene.selectors import Names
 
 #: Bound that keeps a hostile scene from exhausting memory.
@@ -19,17 +20,19 @@ def _vector_or(b, value, path, default):
     return default if vec is None else vec
 
 
-def build_forces(b, names: Names, x: np.ndarray, mass: np.ndarray, fixed: np.ndarray, *, entries=None, extra=()):
+def build_forces(b, names: Names, x: np.ndarray, mass: np.ndarray, fixed: np.ndarray, *, entries=None, extra=(),
+                 generated=True):
     """Return (force objects, spring count); problems are recorded on the builder ``b``.
 
     ``entries`` are (index in ``forces:``, spec) pairs, all of the scene's by default (the
-    timeline passes the forces in effect); ``extra`` are force objects to add (mouse springs).
-    ``x`` are the initial positions: default rest lengths are taken from them."""
+    timeline passes the forces in effect); ``extra`` are force objects to add (mouse springs);
+    ``generated`` adds the generators' springs. ``x`` are the initial positions: default rest
+    lengths are taken from them."""
     n, d = x.shape
     weight = None
     drag = None
     fields: dict[str, list] = {}
-    spring_sets = list(b.springs)
+    spring_sets = list(b.springs) if generated else []
     used_names: dict[str, tuple] = {}
     for i, force in (enumerate(b.spec.forces) if entries is None else entries):
         path = ("forces", i)
@@ -81,10 +84,10 @@ def _spring(b, force: S.SpringSpec, path, names, x, spring_sets) -> None:
     if a is None or c is None:
         return
     if a == c:
-        b.problem(path + ("b",), f"a spring joins '{force.a}' to itself; give two different particles")
+        b.problem(path + ("b",), f"a spring joins '{shown(force.a, 60)}' to itself; give two different particles")
         return
     if force.rest is None and not np.any(x[a] != x[c]):
-        b.problem(path, f"the ends '{force.a}' and '{force.b}' start at the same point, so the spring has no "
+        b.problem(path, f"the ends '{shown(force.a, 60)}' and '{shown(force.b, 60)}' start at the same point, so the spring has no "
                   "initial length to rest at; give 'rest' (0 makes it a zero-length spring)")
         return
     b.spring_set([a], [c], force.ks, force.kd, force.rest)

@@ -20,6 +20,7 @@ import numpy as np
 from pydantic import ValidationError
 
 from pbmsim.scene import spec as S
+from pbmsim.scene.loader import shown
 from pbmsim.scene.messages import did_you_mean
 from pbmsim.scene.selectors import Names, SelectorError, resolve, resolve_one
 
@@ -58,17 +59,18 @@ class World:
         b = self.builder
         if (event.particle is None) == (event.generator is None):
             raise _TimelineError("a create event needs exactly one of 'particle' or 'generator'")
-        first = len(b.names)
+        first, blocks = len(b.names), len(b.x)
         path = ("events", order)
         if event.particle is not None:
             b.add_particle(event.particle, path + ("particle",))
         else:
             b.add_generator(event.generator, path + ("generator",))
-        new_x = np.concatenate(b.x)[first:]
-        new_v = np.concatenate(b.v)[first:]
+        # Only the blocks just added: joining all of them at every create would be quadratic.
+        new_x = np.concatenate(b.x[blocks:])
+        new_v = np.concatenate(b.v[blocks:])
         self.x0 = np.concatenate([self.x0, new_x])
-        self.mass = np.concatenate([self.mass, np.concatenate(b.mass)[first:]])
-        self.fixed = np.concatenate([self.fixed, np.concatenate(b.fixed)[first:]])
+        self.mass = np.concatenate([self.mass, *b.mass[blocks:]])
+        self.fixed = np.concatenate([self.fixed, *b.fixed[blocks:]])
         if event.generator is not None:
             b.pin_group(event.generator, path + ("generator",), self.names, self.fixed)
         rows = np.arange(first, len(b.names))
@@ -91,8 +93,12 @@ class World:
                 [(np.array([k.t for k in d.path]), np.array([k.x for k in d.path], float)) for d in self.drags],
             ))
         entries = [(i, f) for i, f in self.forces if not (f.name and f.name in self.disabled)]
+        # Every problem the world can have was reported by the dry run at build time; one left on
+        # the builder now would only make later rebuilds drop the walls (see `_walls`).
+        known = len(b.problems)
         forces, _ = build_forces(b, self.names, self.x0, self.mass, self.fixed, entries=entries, extra=extra)
-        walls = _walls(b, self.names, x, self.fixed, specs=self.walls)
+        walls = _walls(b, self.names, x, self.fixed, specs=self.walls, sides=False)
+        del b.problems[known:]
         if walls is not None and previous is not None and previous.walls is not None:
             kept = previous.walls.contact.shape[1]  # layouts only append: old rows keep their place
             walls.contact[:, :kept] = previous.walls.contact & ~self.fixed[None, :kept]
@@ -115,13 +121,16 @@ class Timeline:
     def __init__(self, world: World, changes: list[Change]):
         self.world = world
         self.changes = sorted(changes, key=lambda c: (c.t, c.order))
+        self._due: dict[float, list[Change]] = {}
+        for change in self.changes:
+            self._due.setdefault(change.t, []).append(change)
 
     @property
     def times(self) -> list[float]:
-        return sorted({c.t for c in self.changes})
+        return sorted(self._due)
 
     def due(self, t: float) -> list[Change]:
-        return [c for c in self.changes if c.t == t]
+        return list(self._due.get(t, ()))
 
     @classmethod
     def checked(cls, world: World) -> "Timeline":
@@ -176,16 +185,43 @@ class Timeline:
                 if change.what == "drag start":
                     i = resolve_one(change.event.particle, world.names)
                     if i in dragging:
-                        b.problem(path + ("particle",), f"'{change.event.particle}' is already dragged until {dragging[i]:g} s; drags of one particle must not overlap")
+                        b.problem(path + ("particle",), f"'{shown(change.event.particle, 60)}' is already dragged until {dragging[i]:g} s; drags of one particle must not overlap")
                     dragging[i] = change.event.until
                 elif change.what == "drag end":
                     dragging.pop(resolve_one(change.event.particle, world.names), None)
                 _, x, v = self.apply(change, world, x, v, check=True)
                 if change.what == "create":
                     self._check_free_side(b, world, x, change)
+                elif change.what == "set":
+                    self._check_set(b, world, change)
             except (SelectorError, _TimelineError) as exc:
-                where = path + ((exc.key,) if isinstance(exc, _TimelineError) and exc.key else _selector_key(change.event))
+                key = exc.key if isinstance(exc, _TimelineError) and exc.key else _selector_key(change.event)
+                where = path + (key if isinstance(key, tuple) else (key,))
                 b.problem(where, str(exc) + self._created_later(str(exc), change.t))
+
+    def _check_set(self, b, world: World, change: Change) -> None:
+        """Build the entry a `set` changed as the run will (the checks that need the scene: vector
+        lengths against dim, selectors, spring ends, expressions, a wall's normal), and report what
+        is wrong at the event's values."""
+        from pbmsim.engine.build import _walls
+        from pbmsim.engine.forces_build import build_forces
+
+        event = change.event
+        known = len(b.problems)
+        forces = [(i, f) for i, f in world.forces if f.name == event.target]
+        walls = [w for w in world.walls if w.name == event.target]
+        if forces:
+            build_forces(b, world.names, world.x0, world.mass, world.fixed, entries=forces, generated=False)
+        elif walls:
+            _walls(b, world.names, world.x0, world.fixed, specs=walls, sides=False)
+        found = list(dict.fromkeys(p.message for p in b.problems[known:]))
+        del b.problems[known:]
+        what = "force" if forces else "wall"
+        for message in found:
+            # At the value that made it wrong when the message names it, else at `values`.
+            keys = [k for k in event.values if f"'{k}'" in message or f"in '{k}'" in message]
+            where = ("events", change.order, "values") + ((keys[0],) if keys else ())
+            b.problem(where, f"with these values the {what} '{event.target}' is not valid: {message}")
 
     def _check_free_side(self, b, world: World, x: np.ndarray, change: Change) -> None:
         """A created particle must start on the free side of every wall that stops it."""
@@ -196,7 +232,8 @@ class Timeline:
                 continue
             n = n / np.linalg.norm(n)
             try:
-                stopped = set(int(r) for r in _select(wall.applies_to, world.names))
+                # `applies_to: []` stops nothing (as when the walls are built)
+                stopped = set(int(r) for r in _select(wall.applies_to, world.names)) if wall.applies_to != [] else set()
             except SelectorError:
                 continue  # reported with the wall itself
             for row in rows:
@@ -241,18 +278,19 @@ class Timeline:
         record: dict = {"kind": kind.replace(" ", "_")}
         if kind == "create":
             x, v, rows = world.create(event, change.order, x, v)
-            record.update(particles=names_of(names, rows), rows=[int(r) for r in rows])
+            record.update(particles=names_of(world.builder.names, rows), rows=[int(r) for r in rows])
             return record, x, v
         if kind == "attach":
             if event.spring in world.force_names():
                 raise _TimelineError(f"a force or spring named '{event.spring}' already exists", "spring")
             a, c = resolve_one(event.a, names), resolve_one(event.b, names)
             if a == c:
-                raise _TimelineError(f"a spring joins '{event.a}' to itself; give two different particles", "b")
+                raise _TimelineError(f"a spring joins '{shown(event.a, 60)}' to itself; give two different particles", "b")
             rest = event.rest if event.rest is not None else float(np.linalg.norm(x[a] - x[c]))
             spring = S.SpringSpec(type="spring", name=event.spring, a=event.a, b=event.b, ks=event.ks, kd=event.kd, rest=rest)
             world.forces.append((-1, spring))
-            record.update(spring=event.spring, a=names_of(names, [a])[0], b=names_of(names, [c])[0], rows=[a, c], rest=rest)
+            labels = world.builder.names
+            record.update(spring=event.spring, a=labels[a], b=labels[c], rows=[a, c], rest=rest)
         elif kind == "detach":
             if event.spring not in world.spring_names():
                 known = sorted(world.spring_names())
@@ -277,7 +315,7 @@ class Timeline:
                 world.fixed[rows] = False
                 if event.v is not None:
                     v[rows] = world.builder.vector(event.v, ("events", change.order, "v"))
-            record.update(particles=names_of(names, rows), rows=[int(r) for r in rows])
+            record.update(particles=names_of(world.builder.names, rows), rows=[int(r) for r in rows])
         elif kind in ("enable", "disable"):
             if event.force not in world.force_names():
                 known = sorted(world.force_names())
@@ -304,6 +342,8 @@ class _TimelineError(ValueError):
 
 def _select(selection, names: Names) -> np.ndarray:
     items = [selection] if isinstance(selection, str) else selection
+    if not items:
+        raise _TimelineError("'particle' is an empty list; give at least one particle", "particle")
     return np.unique(np.concatenate([resolve(text, names) for text in items]))
 
 
@@ -314,9 +354,9 @@ def _selector_key(event) -> tuple:
     return ()
 
 
-def names_of(names: Names, rows) -> list[str]:
-    by_row = {i: n for n, i in names.index.items()}
-    return [by_row[int(r)] for r in rows]
+def names_of(labels: list[str], rows) -> list[str]:
+    """The names of particle rows (``labels`` are the builder's, one per row)."""
+    return [labels[int(r)] for r in rows]
 
 
 def _plain(value):
@@ -347,10 +387,15 @@ def _set(world: World, event: S.SetEvent, order: int) -> None:
 
 
 def _revalidated(model, values: dict):
+    from pbmsim.scene.messages import _label, _Walk, _word
+
     data = {**model.model_dump(by_alias=True, exclude_defaults=False), **values}
     try:
         return type(model).model_validate(data)
     except ValidationError as exc:
         first = exc.errors(include_url=False)[0]
-        where = ".".join(str(p) for p in first["loc"])
-        raise _TimelineError(f"the new value of '{where}' is not valid: {first['msg']}", "values") from None
+        loc = tuple(first["loc"])
+        where = ".".join(shown(p, 64) for p in loc)
+        walk = _Walk(type(model), data, loc)
+        key = ("values", loc[0]) if loc and loc[0] in values else "values"
+        raise _TimelineError(f"the new value of '{where}' is not valid: {_word(first, walk, _label(walk))}", key) from None

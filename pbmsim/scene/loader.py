@@ -15,8 +15,10 @@ turned into data by our own small walk that
 
 from __future__ import annotations
 
+import bisect
 import math
 import re
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,6 +31,8 @@ MAX_FILE_BYTES = 16 * 1024 * 1024
 MAX_NODES = 1_000_000
 #: Nodes reached again through aliases: a few shared anchors are fine, a "billion laughs" is not.
 MAX_ALIAS_NODES = 100_000
+#: Nesting of lists and mappings; a scene needs about 6 levels.
+MAX_DEPTH = 100
 
 Path_ = tuple  # a path into the data: keys (str) and list indices (int)
 
@@ -37,6 +41,26 @@ _ALLOWED_TAGS = {_CORE + t for t in ("str", "int", "float", "bool", "null", "seq
     "tag:pbmsim,2026:plain"
 }
 
+#: The tags each kind of node may carry (`!!seq e` or `!!str [1]` do not fit).
+_FITTING_TAGS = {
+    yaml.ScalarNode: {_CORE + t for t in ("str", "int", "float", "bool", "null")} | {"tag:pbmsim,2026:plain"},
+    yaml.SequenceNode: {_CORE + "seq"},
+    yaml.MappingNode: {_CORE + "map"},
+}
+_KIND_WORDS = {yaml.ScalarNode: "a single value", yaml.SequenceNode: "a list", yaml.MappingNode: "a mapping"}
+
+
+def _tag_problem(node: yaml.Node) -> str | None:
+    """What is wrong with the node's tag, if anything."""
+    if node.tag in _FITTING_TAGS[type(node)]:
+        return None
+    tag = shown(node.tag.replace(_CORE, "!!"), 60)
+    if node.tag not in _ALLOWED_TAGS:
+        return f"the YAML tag '{tag}' is not allowed (scenes are plain data); remove it"
+    return f"the YAML tag '{tag}' does not fit {_KIND_WORDS[type(node)]}; remove the tag"
+
+
+_SURROGATE = re.compile("[\ud800-\udfff]")
 _NULL = re.compile(r"^(?:~|null|Null|NULL|)$")
 _BOOL = {"true": True, "True": True, "TRUE": True, "false": False, "False": False, "FALSE": False}
 _INT = re.compile(r"^[-+]?[0-9]+$|^0o[0-7]+$|^0x[0-9a-fA-F]+$")
@@ -74,19 +98,106 @@ class LoadedDocument:
             path = path[:-1]
 
 
-def _position(file: str, mark: yaml.Mark) -> Position:
-    return Position(file, mark.line + 1, mark.column + 1)
+def shown(value: Any, limit: int = 40) -> str:
+    """User text as it can stand inside a one-line message: characters that are not printable
+    (a newline, a tab, NUL, a right-to-left override …) escaped as ``\\n``, ``\\x00``, ``\\u202e``,
+    and cut to ``limit`` characters with '…'."""
+    text = str(value)
+    cut = len(text) > limit
+    text = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text[:limit])
+    return text + ("…" if cut else "")
 
 
-class _ComposeOnly(yaml.SafeLoader):
+_EDITOR_BREAK = re.compile(r"\r\n|\r|\n")
+_YAML_ONLY_BREAKS = ("\x85", "\u2028", "\u2029")
+
+
+def position_at(file: str, text: str, index: int) -> Position:
+    """The position of ``text[index]`` as editors show it: lines end at \\n, \\r\\n or \\r."""
+    line, start = 1, 0
+    for match in _EDITOR_BREAK.finditer(text, 0, index):
+        line, start = line + 1, match.end()
+    return Position(file, line, index - start + 1)
+
+
+class _Lines:
+    """Positions of YAML marks as editors show them. YAML also ends lines at NEL, LS and PS
+    (U+0085, U+2028, U+2029), which editors show as characters: in a text that has any, marks are
+    placed again from their character index."""
+
+    def __init__(self, file: str, text: str):
+        self.file = file
+        self.starts = None
+        if any(c in text for c in _YAML_ONLY_BREAKS):
+            self.starts = [0] + [m.end() for m in _EDITOR_BREAK.finditer(text)]
+
+    def __call__(self, mark: yaml.Mark) -> Position:
+        if self.starts is None:
+            return Position(self.file, mark.line + 1, mark.column + 1)
+        line = bisect.bisect_right(self.starts, mark.index)
+        return Position(self.file, line, mark.index - self.starts[line - 1] + 1)
+
+
+class _Bounded:
+    """Composing with bounds checked as the nodes arrive, at the place they start: nesting (the
+    composer recurses once per level, so it is kept well below the interpreter's stack; a scene
+    needs about 6 levels) and the number of nodes (so an oversized document is refused before
+    all of it is composed)."""
+
+    depth = 0
+    nodes = 0
+
+    def compose_node(self, parent, index):
+        self.depth += 1
+        # Values are counted, keys are not (as the walk counts): PyYAML composes a key with
+        # index None under its mapping.
+        self.nodes += not (index is None and isinstance(parent, yaml.MappingNode))
+        try:
+            if self.depth > MAX_DEPTH or self.nodes > MAX_NODES:
+                raise _TooLarge(self.peek_event().start_mark, deep=self.depth > MAX_DEPTH)
+            return super().compose_node(parent, index)
+        finally:
+            self.depth -= 1
+
+
+class _TooLarge(Exception):
+    def __init__(self, mark: yaml.Mark, *, deep: bool):
+        super().__init__("too deep" if deep else "too many nodes")
+        self.mark = mark
+        self.deep = deep
+
+
+class _ComposeOnly(_Bounded, yaml.SafeLoader):
     """PyYAML's safe composer with the YAML 1.1 implicit resolvers removed: every plain scalar
     arrives tagged ``str`` and is resolved by the 1.2 core rules in ``_scalar``."""
 
 
+try:  # libyaml's parser, when PyYAML has it, makes the events ~20 times faster
+    from yaml.cyaml import CParser as _CParser
+except ImportError:  # pragma: no cover - PyYAML built without libyaml
+    _CParser = None
+
+if _CParser is not None:
+
+    class _FastComposeOnly(_Bounded, yaml.composer.Composer, yaml.resolver.Resolver, _CParser):
+        """The same composer and resolver (in Python) over libyaml's events."""
+
+        def __init__(self, stream):
+            _CParser.__init__(self, stream)
+            yaml.composer.Composer.__init__(self)
+            yaml.resolver.Resolver.__init__(self)
+
+
 _PLAIN = "tag:pbmsim,2026:plain"
 # Every plain scalar gets a private tag (so an explicit `!!str 123` stays distinguishable).
-_ComposeOnly.yaml_implicit_resolvers = {}
-_ComposeOnly.add_implicit_resolver(_PLAIN, re.compile(r".*", re.DOTALL), None)
+for _loader in (_ComposeOnly, _FastComposeOnly) if _CParser is not None else (_ComposeOnly,):
+    _loader.yaml_implicit_resolvers = {}
+    _loader.add_implicit_resolver(_PLAIN, re.compile(r".*", re.DOTALL), None)
+_COMPOSER = _FastComposeOnly if _CParser is not None else _ComposeOnly
+
+#: Characters YAML does not allow anywhere in a stream (the C0 controls but tab and line
+#: breaks, DEL, the C1 controls but NEL, surrogates, U+FFFE and U+FFFF).
+_NOT_YAML = re.compile("[^\x09\x0A\x0D\x20-\x7E\x85\xA0-\uD7FF\uE000-\uFFFD\U00010000-\U0010FFFF]")
 
 
 def _scalar(node: yaml.ScalarNode) -> Any:
@@ -98,7 +209,7 @@ def _scalar(node: yaml.ScalarNode) -> Any:
         value = _scalar_plain(text)
         wanted = {_CORE + "int": int, _CORE + "float": (int, float), _CORE + "bool": bool, _CORE + "null": type(None)}[node.tag]
         if not isinstance(value, wanted) or (wanted is int and isinstance(value, bool)):
-            raise ValueError(f"'{text}' is not a valid {node.tag.replace(_CORE, '!!')}")
+            raise ValueError(f"'{shown(text)}' is not a valid {node.tag.replace(_CORE, '!!')}; remove the tag or fix the value")
         return float(value) if node.tag == _CORE + "float" else value
     return _scalar_plain(text)
 
@@ -109,9 +220,19 @@ def _scalar_plain(text: str) -> Any:
     if text in _BOOL:
         return _BOOL[text]
     if _INT.match(text):
-        return int(text, 0) if text.startswith(("0o", "0x")) else int(text)
+        # Every number of a scene ends up a float64: refuse one beyond its range here, before a
+        # decimal literal of thousands of digits even reaches int() (which refuses those itself).
+        if len(text.lstrip("+-0")) > _MAX_DIGITS:
+            raise _OutOfRange(text)
+        value = int(text, 0) if text.startswith(("0o", "0x")) else int(text)
+        if abs(value) > _FLOAT_MAX:
+            raise _OutOfRange(text)
+        return value
     if _FLOAT.match(text):
-        return float(text)
+        value = float(text)
+        if math.isinf(value):
+            raise _OutOfRange(text)
+        return value
     if _INF.match(text):
         return -math.inf if text.startswith("-") else math.inf
     if _NAN.match(text):
@@ -119,12 +240,26 @@ def _scalar_plain(text: str) -> Any:
     return text
 
 
+_FLOAT_MAX = int(sys.float_info.max)
+_MAX_DIGITS = 400  # hexadecimal digits of the largest float64 are 256, decimal ones 309
+
+
+class _OutOfRange(ValueError):
+    def __init__(self, text: str):
+        super().__init__(
+            f"the number {shown(text)} is out of range: scene numbers are float64 (at most about 1.8e308 "
+            "in size); write a smaller number"
+        )
+
+
 class _Walker:
-    def __init__(self, doc: LoadedDocument):
+    def __init__(self, doc: LoadedDocument, lines: _Lines):
         self.doc = doc
+        self.lines = lines
         self.count = 0
         self.aliased = 0
         self.seen: set[int] = set()
+        self.inside: set[int] = set()  # the collections being walked, from the root down
         self.problems: list[Problem] = []
 
     def walk(self, node: yaml.Node, path: Path_, *, via_alias: bool = False) -> Any:
@@ -135,30 +270,53 @@ class _Walker:
         if self.count > MAX_NODES or self.aliased > MAX_ALIAS_NODES:
             limit = f"{MAX_NODES:,} nodes" if self.count > MAX_NODES else f"{MAX_ALIAS_NODES:,} nodes through aliases"
             raise SceneError.at(
-                _position(self.doc.file, node.start_mark),
+                self.lines(node.start_mark),
                 f"the document expands to more than {limit}; a scene this large is refused "
                 "— use generators (chain, grid) instead of long lists",
             )
-        here = _position(self.doc.file, node.start_mark)
+        here = self.lines(node.start_mark)
         self.doc.values[path] = here
-        if node.tag not in _ALLOWED_TAGS:
-            self.problems.append(Problem(here, f"the YAML tag '{node.tag.replace(_CORE, '!!')}' is not allowed (scenes are plain data); remove it"))
+        wrong_tag = _tag_problem(node)
+        if wrong_tag:
+            self.problems.append(Problem(here, wrong_tag))
             return None
         if isinstance(node, yaml.ScalarNode):
             if node.style in ("'", '"'):
                 self.doc.quoted[path] = 1
+            if node.style == '"' and _SURROGATE.search(node.value):  # an escape such as "\udfff"
+                self.problems.append(Problem(here, (
+                    "the text holds a lone surrogate (an escape \\ud800 … \\udfff), which is not a character; "
+                    "remove it or escape the whole character, e.g. \\U0001F600")))
+                return None
             try:
                 return _scalar(node)
             except ValueError as exc:
-                self.problems.append(Problem(here, f"{exc}; remove the tag or fix the value"))
+                self.problems.append(Problem(here, str(exc)))
                 return None
+        if len(path) > MAX_DEPTH:  # deeper than the text itself through aliases of nested anchors
+            raise SceneError.at(here, f"the data is nested more than {MAX_DEPTH} levels deep through aliases; flatten it")
+        if id(node) in self.inside:
+            raise SceneError.at(
+                here, "this anchored value contains an alias of itself (a recursive structure); remove the alias"
+            )
+        self.inside.add(id(node))
+        try:
+            return self._collection(node, path, via_alias)
+        finally:
+            self.inside.discard(id(node))
+
+    def _collection(self, node: yaml.Node, path: Path_, via_alias: bool) -> Any:
         if isinstance(node, yaml.SequenceNode):
             return [self.walk(item, path + (i,), via_alias=via_alias) for i, item in enumerate(node.value)]
         result: dict[str, Any] = {}
         for key_node, value_node in node.value:
-            key_pos = _position(self.doc.file, key_node.start_mark)
+            key_pos = self.lines(key_node.start_mark)
             if not isinstance(key_node, yaml.ScalarNode):
                 self.problems.append(Problem(key_pos, "a mapping key must be a plain name"))
+                continue
+            wrong_tag = _tag_problem(key_node)
+            if wrong_tag:
+                self.problems.append(Problem(key_pos, wrong_tag))
                 continue
             # Keys are names, never numbers or booleans: keep their text (YAML 1.1 reads `on:` as True).
             key = key_node.value
@@ -168,7 +326,7 @@ class _Walker:
             if key in result:
                 first = self.doc.keys[path + (key,)]
                 self.problems.append(
-                    Problem(key_pos, f"duplicate key '{key}' (first given at line {first.line}); keep one")
+                    Problem(key_pos, f"duplicate key '{shown(key, 64)}' (first given at line {first.line}); keep one")
                 )
                 continue
             self.doc.keys[path + (key,)] = key_pos
@@ -176,27 +334,81 @@ class _Walker:
         return result
 
 
+#: Text up to a syntax error that libyaml found which PyYAML parses again for its wording
+#: (PyYAML's parser is ~20 times slower: past this, libyaml's own wording is kept).
+_REPARSE_CHARS = 64 * 1024
+
+
+def _compose(text: str) -> yaml.Node | None:
+    """The document's node tree. A syntax error found by libyaml is found again by PyYAML's own
+    parser in the text up to it (when that is short), whose messages are the ones we word."""
+    if _COMPOSER is _ComposeOnly:
+        return yaml.compose(text, Loader=_ComposeOnly)
+    try:
+        return yaml.compose(text, Loader=_COMPOSER)
+    except yaml.MarkedYAMLError as fast:
+        mark = fast.problem_mark or fast.context_mark
+        cut = len(text)
+        if mark is not None:  # the lines up to the error, and a few after it for look-ahead
+            cut, line = 0, 0
+            while line < mark.line + 20 and cut < len(text) and cut <= _REPARSE_CHARS:
+                found = text.find("\n", cut)
+                cut = len(text) if found < 0 else found + 1
+                line += 1
+        if cut > _REPARSE_CHARS:
+            raise
+        try:
+            yaml.compose(text[:cut], Loader=_ComposeOnly)
+        except yaml.MarkedYAMLError as slow:
+            raise slow from None
+        raise
+
+
 def load_text(text: str, file: str) -> LoadedDocument:
     """Compose ``text`` (YAML) into data with positions; raise SceneError listing every problem."""
     doc = LoadedDocument(file=file, data=None, text=text)
+    lines = _Lines(file, text)
+    bad = _NOT_YAML.search(text)
+    if bad:
+        raise SceneError.at(
+            position_at(file, text, bad.start()),
+            f"the character U+{ord(bad.group()):04X} is not allowed in YAML (a control character or a "
+            "non-character); remove it, or write it as an escape inside a double-quoted string",
+        )
     try:
-        node = yaml.compose(text, Loader=_ComposeOnly)
+        node = _compose(text)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
-        where = _position(file, mark) if mark else Position(file, 1, 1)
-        what = (exc.problem or exc.context or "invalid YAML").strip()
+        where = lines(mark) if mark else Position(file, 1, 1)
+        what = shown((exc.problem or exc.context or "invalid YAML").strip(), 200)
         if exc.context and exc.context_mark and exc.context_mark is not mark:
-            what += f" ({exc.context} at line {exc.context_mark.line + 1}, column {exc.context_mark.column + 1})"
-        if "got '['" in what or "got ']'" in what:
+            context = lines(exc.context_mark)
+            what += f" ({exc.context} at line {context.line}, column {context.col})"
+        at = text[mark.index] if mark is not None and 0 <= mark.index < len(text) else ""
+        if at in ("[", "]") and "flow" in (exc.context or ""):  # `[rope[0]]`: an unquoted selector
             what += " (inside [ ], a selector such as rope[0] must be quoted: ['rope[0]', 'rope[-1]'], or write a block list)"
         raise SceneError.at(where, f"YAML syntax error: {what}; fix the YAML at this place") from None
-    except yaml.YAMLError as exc:  # e.g. a second document or a reader error on odd characters
-        raise SceneError.at(Position(file, 1, 1), f"YAML error: {exc}".replace("\n", " ")) from None
+    except yaml.reader.ReaderError as exc:  # a character YAML does not allow, such as U+0007
+        index = exc.position if isinstance(exc.position, int) else 0
+        code = exc.character if isinstance(exc.character, int) else ord(str(exc.character)[:1] or "?")
+        raise SceneError.at(
+            position_at(file, text, index),
+            f"the character U+{code:04X} is not allowed in YAML (a control or non-character); remove it",
+        ) from None
+    except yaml.YAMLError as exc:  # anything else PyYAML refuses
+        raise SceneError.at(Position(file, 1, 1), f"YAML error: {shown(exc, 300)}; fix the YAML") from None
+    except _TooLarge as exc:
+        if exc.deep:
+            message = f"the YAML is nested more than {MAX_DEPTH} levels deep here; a scene needs a few levels, flatten it"
+        else:
+            message = (f"the document has more than {MAX_NODES:,} nodes; a scene this large is refused "
+                       "— use generators (chain, grid) instead of long lists")
+        raise SceneError.at(lines(exc.mark), message) from None
     except RecursionError:
         raise SceneError.at(Position(file, 1, 1), "the YAML is nested too deeply; flatten it") from None
     if node is None:
         raise SceneError.at(Position(file, 1, 1), "the scene file is empty; see the scene format reference for a minimal scene")
-    walker = _Walker(doc)
+    walker = _Walker(doc, lines)
     try:
         doc.data = walker.walk(node, ())
     except RecursionError:
@@ -237,18 +449,19 @@ def read_scene_bytes(path: Path, *, max_bytes: int = MAX_FILE_BYTES) -> bytes:
 
 def decode_scene_text(data: bytes, file: str) -> str:
     """Decode UTF-8 scene bytes, pointing at the first undecodable byte."""
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise SceneError.at(
+            Position(file, 1, 1), "the file is UTF-16 text (it starts with a UTF-16 byte order mark); save it as UTF-8"
+        )
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        before = data[: exc.start]
-        line = before.count(b"\n") + 1
-        col = exc.start - (before.rfind(b"\n") + 1) + 1
+        before = data[: exc.start].decode("utf-8")  # the text before the first bad byte is UTF-8
         raise SceneError.at(
-            Position(file, line, col), "the file is not UTF-8 text; save it as UTF-8"
+            position_at(file, before, len(before)), "the file is not UTF-8 text; save it as UTF-8"
         ) from None
     if "\x00" in text:
-        index = text.index("\x00")
-        line = text.count("\n", 0, index) + 1
-        col = index - (text.rfind("\n", 0, index) + 1) + 1
-        raise SceneError.at(Position(file, line, col), "the file contains a NUL byte; it is not a text file")
+        raise SceneError.at(
+            position_at(file, text, text.index("\x00")), "the file contains a NUL byte; it is not a text file"
+        )
     return text.removeprefix("\ufeff")

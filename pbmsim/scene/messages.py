@@ -16,7 +16,7 @@ from typing import Any, Literal, Union
 from pydantic import BaseModel, ValidationError
 
 from pbmsim.errors import Problem
-from pbmsim.scene.loader import LoadedDocument
+from pbmsim.scene.loader import LoadedDocument, shown
 
 
 def did_you_mean(word: str, choices: typing.Iterable[str]) -> str:
@@ -136,8 +136,10 @@ def _describe(value: Any) -> str:
     if isinstance(value, list):
         return f"a list of {len(value)}"
     if isinstance(value, str):
-        return f"the text '{value[:40]}'"
-    return repr(value)
+        return f"the text '{shown(value)}'"
+    if isinstance(value, int) and abs(value) >= 10**16:
+        return f"{float(value):.6g}"
+    return shown(repr(value))
 
 
 _EXPECTED = {
@@ -164,7 +166,7 @@ def _word(error: dict, walk: _Walk, field_label: str) -> str:
         allowed = sorted(walk.owner.model_fields) if walk.owner else []
         hint = did_you_mean(walk.field, allowed)
         listing = f" (allowed: {', '.join(allowed)})" if allowed else ""
-        return f"unknown field '{walk.field}'{hint}{listing}"
+        return f"unknown field '{shown(walk.field, 64)}'{hint}{listing}"
     if kind in ("union_tag_invalid", "union_tag_not_found"):
         tag = ctx.get("discriminator", "'type'").strip("'")
         expected = [t.strip().strip("'") for t in str(ctx.get("expected_tags", "")).split(",") if t.strip()]
@@ -172,7 +174,7 @@ def _word(error: dict, walk: _Walk, field_label: str) -> str:
         if kind == "union_tag_not_found":
             return f"missing '{tag}'; give one of: {', '.join(expected)}"
         got = ctx.get("tag")
-        return f"unknown {tag} '{got}'{did_you_mean(got, expected)}; give one of: {', '.join(expected)}"
+        return f"unknown {tag} '{shown(got)}'{did_you_mean(got, expected)}; give one of: {', '.join(expected)}"
     if kind == "literal_error":
         choices = _literal_choices(walk.annotation) or [ctx.get("expected", "")]
         hint = did_you_mean(given, choices) if isinstance(given, str) else ""
@@ -199,11 +201,13 @@ def _word(error: dict, walk: _Walk, field_label: str) -> str:
                 return f"{field_label} must have 2 or 3 components (`dim` of them); got {len(given)}"
             if kind == "too_short" and ctx.get("min_length") == 2 and len(given) < 2:
                 return f"{field_label} must have 2 or 3 components (`dim` of them); got {len(given)}"
+            if hi is None:
+                return f"{field_label} has {len(given)} items; give at least {lo}"
             return f"{field_label} has {len(given)} items; expected between {lo} and {hi}"
         return f"{field_label} is too {'short' if kind == 'too_short' else 'long'}: {error['msg']}"
     if kind == "string_pattern_mismatch":
         return (
-            f"'{given}' is not a valid name: start with a letter or '_', then letters, digits, "
+            f"'{shown(given, 64)}' is not a valid name: start with a letter or '_', then letters, digits, "
             "'_' or '-' (at most 64 characters)"
         )
     if kind == "string_too_long":
@@ -227,6 +231,8 @@ def problems_from_validation(
         # One union, one message: a branch that looked inside the value (the mapping form's `ks`)
         # says more than "expected a boolean" from the branch that did not fit at all.
         inner = [(w, e) for w, e in branches if len(w.path) > len(union_path)]
+        # A branch of the value's own type refused its value (a selector too long): say that.
+        inner = inner or [(w, e) for w, e in branches if not e["type"].endswith("_type")]
         if inner:
             for walk, error in inner:
                 problems[(tuple(walk.path), error["type"], str(walk.field))] = _problem(error, walk, doc)
@@ -241,8 +247,8 @@ def problems_from_validation(
 
 def _label(walk: _Walk) -> str:
     if walk.path and isinstance(walk.path[-1], int) and isinstance(walk.field, str):
-        return f"entry {walk.path[-1] + 1} of '{walk.field}'"
-    return f"'{walk.field}'" if isinstance(walk.field, str) else "this value"
+        return f"entry {walk.path[-1] + 1} of '{shown(walk.field, 64)}'"
+    return f"'{shown(walk.field, 64)}'" if isinstance(walk.field, str) else "this value"
 
 
 def _problem(error: dict, walk: _Walk, doc: LoadedDocument) -> Problem:

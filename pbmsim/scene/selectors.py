@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pbmsim.scene.loader import shown
 from pbmsim.scene.messages import did_you_mean
 
 _SELECTOR = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_\-]*)\s*(?:\[([^\[\]]*)\])?\s*$")
@@ -54,21 +55,22 @@ class Names:
 
 def _axis(part: str, length: int, text: str) -> list[int]:
     part = part.strip()
+    quoted = shown(text, 60)  # selectors are user text: one line in a message, and not too long
     if part == "*":
         return list(range(length))
     if _INDEX.match(part):
         i = int(part)
         if not -length <= i < length:
-            raise SelectorError(f"index {i} in '{text}' is out of range: valid are 0 … {length - 1} (or -{length} … -1)")
+            raise SelectorError(f"index {shown(i)} in '{quoted}' is out of range: valid are 0 … {length - 1} (or -{length} … -1)")
         return [i % length]
     match = _SLICE.match(part)
     if match:
         lo, hi = (int(g) if g is not None else None for g in match.groups())
         picked = list(range(length))[slice(lo, hi)]
         if not picked:
-            raise SelectorError(f"the slice '{part}' in '{text}' selects no particle")
+            raise SelectorError(f"the slice '{shown(part)}' in '{quoted}' selects no particle")
         return picked
-    raise SelectorError(f"'{part}' in '{text}' is not an index: write an integer, a slice i:j or *")
+    raise SelectorError(f"'{shown(part)}' in '{quoted}' is not an index: write an integer, a slice i:j or *")
 
 
 def resolve(text: str, names: Names) -> np.ndarray:
@@ -78,9 +80,10 @@ def resolve(text: str, names: Names) -> np.ndarray:
     match = _SELECTOR.match(text)
     if not match:
         raise SelectorError(
-            f"'{text}' is not a selector: write a name, NAME[i], NAME[i,j], NAME[*] or *"
+            f"'{shown(text, 60)}' is not a selector: write a name, NAME[i], NAME[i,j], NAME[*] or *"
         )
     name, inside = match.groups()
+    label = shown(name, 64)
     if name in names.groups:
         group = names.groups[name]
         if inside is None or inside.strip() == "*":
@@ -89,23 +92,23 @@ def resolve(text: str, names: Names) -> np.ndarray:
         if len(parts) != len(group.shape):
             form = "NAME[i]" if len(group.shape) == 1 else "NAME[i,j]"
             raise SelectorError(
-                f"'{name}' has {len(group.shape)} index{'es' if len(group.shape) > 1 else ''} "
-                f"(shape {'x'.join(map(str, group.shape))}); write {form.replace('NAME', name)}"
+                f"'{label}' has {len(group.shape)} index{'es' if len(group.shape) > 1 else ''} "
+                f"(shape {'x'.join(map(str, group.shape))}); write {form.replace('NAME', label)}"
             )
         axes = [_axis(p, n, text) for p, n in zip(parts, group.shape)]
         flat = np.ravel_multi_index(np.ix_(*axes), group.shape).ravel()
         return group.start + flat.astype(np.int64)
     if name in names.index:
         if inside is not None:
-            raise SelectorError(f"'{name}' is a single particle, not a group; write '{name}' without [ ]")
+            raise SelectorError(f"'{label}' is a single particle, not a group; write '{label}' without [ ]")
         return np.array([names.index[name]], dtype=np.int64)
     known = list(names.groups) + [n for n in names.index if "[" not in n]
-    raise SelectorError(f"unknown particle or group '{name}'{did_you_mean(name, known)}")
+    raise SelectorError(f"unknown particle or group '{label}'{did_you_mean(name, known)}")
 
 
 def resolve_one(text: str, names: Names) -> int:
     """The single particle selected by ``text``; an error if it selects none or several."""
     picked = resolve(text, names)
     if len(picked) != 1:
-        raise SelectorError(f"'{text}' selects {len(picked)} particles; a spring end must be exactly one")
+        raise SelectorError(f"'{shown(text, 60)}' selects {len(picked)} particles; a spring end must be exactly one")
     return int(picked[0])
