@@ -71,3 +71,14 @@ forces:
   - {type: gravity}
   - {type: spring, a: nail, b: bob, ks: 1000, kd: 0.1}
 """
+
+
+#: HARD_CASES S2: a bob on a damped spring (ks = 100, rest 1) to a nail, released at 1.5 m.
+def oscillator_body(kd: float) -> str:
+    return f"""
+particles:
+  - {{name: nail, x: [0, 0], fixed: true}}
+  - {{name: bob, x: [1.5, 0], mass: 1}}
+forces:
+  - {{type: spring, a: bob, b: nail, ks: 100, kd: {kd}, rest: 1.0}}
+"""

@@ -380,32 +380,19 @@ class AdaptiveSolver:
         return (pattern != 0).astype(np.int8).tocsc()
 
 
-class RK45Solver(AdaptiveSolver):
-    name: ClassVar[str] = "rk45"
+def _named(method: str, class_name: str) -> type[AdaptiveSolver]:
+    """The registry's class for one method: ``cls(system, rtol=..., atol=..., **options)``."""
 
     def __init__(self, system, rtol: float = 1e-6, atol: float = 1e-9, **options):
-        super().__init__(system, "rk45", rtol, atol, **options)
+        AdaptiveSolver.__init__(self, system, method, rtol, atol, **options)
+
+    return type(class_name, (AdaptiveSolver,), {"name": method, "__init__": __init__, "__module__": __name__})
 
 
-class DOP853Solver(AdaptiveSolver):
-    name: ClassVar[str] = "dop853"
-
-    def __init__(self, system, rtol: float = 1e-6, atol: float = 1e-9, **options):
-        super().__init__(system, "dop853", rtol, atol, **options)
-
-
-class RadauSolver(AdaptiveSolver):
-    name: ClassVar[str] = "radau"
-
-    def __init__(self, system, rtol: float = 1e-6, atol: float = 1e-9, **options):
-        super().__init__(system, "radau", rtol, atol, **options)
-
-
-class BDFSolver(AdaptiveSolver):
-    name: ClassVar[str] = "bdf"
-
-    def __init__(self, system, rtol: float = 1e-6, atol: float = 1e-9, **options):
-        super().__init__(system, "bdf", rtol, atol, **options)
+RK45Solver = _named("rk45", "RK45Solver")
+DOP853Solver = _named("dop853", "DOP853Solver")
+RadauSolver = _named("radau", "RadauSolver")
+BDFSolver = _named("bdf", "BDFSolver")
 
 
 #: The registry form: ``ADAPTIVE_SOLVERS[name](system, rtol=..., atol=..., jacobian=...)``.

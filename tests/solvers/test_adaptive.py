@@ -16,7 +16,7 @@ import pytest
 import scipy.integrate
 import scipy.sparse
 
-from helpers import build_text
+from helpers import build_text, oscillator_body
 from pbmsim.errors import SimulationFailure
 from pbmsim.runner import frame_times
 from pbmsim.solvers.adaptive import ADAPTIVE_SOLVERS, AdaptiveSolver
@@ -41,14 +41,6 @@ def drive(solver, y0, times):
 # --- S2: the damped oscillator ------------------------------------------------------------------
 
 
-def oscillator_body(kd: float) -> str:
-    return f"""
-particles:
-  - {{name: nail, x: [0, 0], fixed: true}}
-  - {{name: bob, x: [1.5, 0], mass: 1}}
-forces:
-  - {{type: spring, a: bob, b: nail, ks: 100, kd: {kd}, rest: 1.0}}
-"""
 
 
 def oscillator_exact(t, kd):

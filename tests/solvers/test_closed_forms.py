@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers import FIXED_STEP_SOLVERS, simulate_text
+from helpers import FIXED_STEP_SOLVERS, oscillator_body, simulate_text
 
 G = 9.81
 
@@ -51,14 +51,6 @@ def test_projectile_error_at_dt_1e2_is_what_each_method_promises(solver, bound):
 # --- S2: damped oscillator, all four regimes --------------------------------------------------
 
 
-def oscillator_body(kd: float) -> str:
-    return f"""
-particles:
-  - {{name: nail, x: [0, 0], fixed: true}}
-  - {{name: bob, x: [1.5, 0], mass: 1}}
-forces:
-  - {{type: spring, a: bob, b: nail, ks: 100, kd: {kd}, rest: 1.0}}
-"""
 
 
 def oscillator_exact(t, kd, *, ks=100.0, m=1.0, r=1.0, x0=1.5, v0=0.0):
