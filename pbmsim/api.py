@@ -47,7 +47,14 @@ def load(path: str | Path) -> Scene:
 
 def loads(text: str, *, file: str = "<scene>") -> Scene:
     """Validate a scene given as YAML text (``file`` names it in error messages)."""
-    return parse_scene(text.encode("utf-8"), file)
+    try:
+        source = text.encode("utf-8")
+    except UnicodeEncodeError as exc:  # a lone surrogate: no file could hold it
+        from pbmsim.errors import SceneError
+        from pbmsim.scene.loader import position_at
+
+        raise SceneError.at(position_at(file, text, exc.start), "the text holds a lone surrogate character, which is not valid Unicode; remove it") from None
+    return parse_scene(source, file)
 
 
 def simulate(

@@ -221,7 +221,8 @@ class Timeline:
             # At the value that made it wrong when the message names it, else at `values`.
             keys = [k for k in event.values if f"'{k}'" in message or f"in '{k}'" in message]
             where = ("events", change.order, "values") + ((keys[0],) if keys else ())
-            b.problem(where, f"with these values the {what} '{event.target}' is not valid: {message}")
+            b.problem(where, f"with these values the {what} '{event.target}' is not valid: {message}"
+                             + self._created_later(message, change.t))
 
     def _check_free_side(self, b, world: World, x: np.ndarray, change: Change) -> None:
         """A created particle must start on the free side of every wall that stops it."""
