@@ -22,7 +22,6 @@ import numpy as np
 
 import pbmsim
 from pbmsim.engine.build import build
-from pbmsim.runner import RunSettings
 from pbmsim.solvers import SOLVERS
 
 CHAIN = textwrap.dedent("""\
@@ -116,11 +115,13 @@ def main() -> None:
         for _ in range(10):
             y = solver.step(0.0, y, 1e-3)
         print(f"| {method} | {cost * 1e6:.1f} | {solver.nfev / 10:g} |")
-    print("\n| cloth N×N (structural + shear) | springs | symplectic Euler [ns/spring/step] |\n|---|---|---|")
+    print("\n| cloth N×N (structural + shear) | springs | symplectic Euler [ns/spring/step] | implicit Euler [ms/step] |")
+    print("|---|---|---|---|")
     for n in (32, 100):
         built = build(pbmsim.loads(cloth(n)))
         cost = step_cost(cloth(n), "symplectic_euler", 200 if n == 32 else 20)
-        print(f"| {n} | {built.spring_count} | {cost / built.spring_count * 1e9:.0f} |")
+        implicit = step_cost(cloth(n), "implicit_euler", 10 if n == 32 else 3)
+        print(f"| {n} | {built.spring_count} | {cost / built.spring_count * 1e9:.0f} | {implicit * 1e3:.0f} |")
 
 
 if __name__ == "__main__":

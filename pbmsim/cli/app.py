@@ -39,10 +39,6 @@ def _terminate(signum, frame):
 
 
 def main() -> None:
-    import pbmsim.cli.scene_commands  # noqa: F401  (registers the commands)
-    import pbmsim.cli.log_commands  # noqa: F401
-    import pbmsim.cli.bench_commands  # noqa: F401
-
     signal.signal(signal.SIGTERM, _terminate)
     try:
         app()

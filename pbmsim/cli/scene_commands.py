@@ -34,7 +34,7 @@ def run(
     from pbmsim.engine.build import build
     from pbmsim.log.run_log import default_command, record_run
     from pbmsim.log.writer import LogWriter
-    from pbmsim.runner import RunSettings, run as run_scene
+    from pbmsim.runner import RunSettings
     from pbmsim.scene.load import load_scene
     from pbmsim.solvers import SOLVERS
 

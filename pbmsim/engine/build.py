@@ -9,6 +9,7 @@ velocity, expressions. All problems are collected and raised together.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +18,10 @@ from pbmsim.scene.load import Scene
 from pbmsim.scene.loader import shown
 from pbmsim.scene.selectors import Group, Names, SelectorError, resolve, resolve_one
 from pbmsim.scene import spec as S
+
+if TYPE_CHECKING:  # imported lazily at run time: building must not pay for what it does not use
+    from pbmsim.engine.system import ParticleSystem
+    from pbmsim.engine.timeline import Timeline
 
 #: Bound that keeps a hostile scene from exhausting memory or time.
 MAX_PARTICLES = 2_000_000
@@ -55,10 +60,10 @@ class BuiltScene:
     timeline (None when the scene has no events)."""
 
     scene: Scene
-    system: "ParticleSystem"  # noqa: F821 (imported lazily below)
+    system: "ParticleSystem"
     names: Names
     spring_count: int
-    timeline: "Timeline | None" = None  # noqa: F821
+    timeline: "Timeline | None" = None
 
 
 class _Builder:
