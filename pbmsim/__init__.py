@@ -2,12 +2,12 @@
 what the scene needs) → chosen solver → MCAP log → replay, diff, golden checks.
 
 The particle-system design of Witkin & Baraff's SIGGRAPH course notes *Physically Based Modeling*.
-The public API (``load``, ``loads``, ``simulate``) is imported on first use so that ``pbmsim``
-itself imports nothing heavy.
+The public API (``load``, ``loads``, ``simulate``, ``read_log``; docs/python-api.md) is imported
+on first use so that ``pbmsim`` itself imports nothing heavy.
 """
 
 __version__ = "0.1.0"
-__all__ = ["load", "loads", "simulate"]
+__all__ = ["load", "loads", "simulate", "read_log"]
 
 
 def __getattr__(name):

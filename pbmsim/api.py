@@ -5,7 +5,9 @@
     result.times, result.x, result.v     # (frames,), (frames, n, d), (frames, n, d)
 
 User mistakes raise the same errors the CLI prints (``pbmsim.errors.SceneError`` …), each with
-its file:line:col position in ``error.problems``.
+its file:line:col position in ``error.problems``. ``limits=`` bounds what a scene may hold
+(``pbmsim.limits.Limits``; by default the defaults with the ``PBMSIM_MAX_*`` environment
+variables applied); a scene keeps its limits for building and running it.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from pbmsim.engine.build import BuiltScene, build
+from pbmsim.engine.build import BuiltScene, build, frames_problem
+from pbmsim.limits import Limits, current, using
+from pbmsim.log.arrays import LogData, stack_frames
 from pbmsim.runner import Recorder, RunResult, RunSettings, run
 from pbmsim.scene.load import Scene, load_scene, parse_scene
 
@@ -40,13 +44,18 @@ class Result:
         return self.x[:, i], self.v[:, i]
 
 
-def load(path: str | Path) -> Scene:
+def load(path: str | Path, *, limits: Limits | None = None) -> Scene:
     """Read and validate a scene file."""
-    return load_scene(path)
+    return load_scene(path, limits=limits)
 
 
-def loads(text: str, *, file: str = "<scene>") -> Scene:
+def loads(text: str, *, file: str = "<scene>", limits: Limits | None = None) -> Scene:
     """Validate a scene given as YAML text (``file`` names it in error messages)."""
+    limits = current() if limits is None else limits
+    if len(text) > limits.file_bytes:  # no encoding can make it shorter: refuse before copying it
+        from pbmsim.scene.loader import check_scene_size
+
+        check_scene_size(text, file, limits)
     try:
         source = text.encode("utf-8")
     except UnicodeEncodeError as exc:  # a lone surrogate: no file could hold it
@@ -54,7 +63,7 @@ def loads(text: str, *, file: str = "<scene>") -> Scene:
         from pbmsim.scene.loader import position_at
 
         raise SceneError.at(position_at(file, text, exc.start), "the text holds a lone surrogate character, which is not valid Unicode; remove it") from None
-    return parse_scene(source, file)
+    return parse_scene(source, file, limits=limits)
 
 
 def simulate(
@@ -65,22 +74,39 @@ def simulate(
     duration: float | None = None,
     rtol: float | None = None,
     atol: float | None = None,
+    backend: str | None = None,
+    log: str | Path | None = None,
+    force: bool = False,
+    viz: bool | None = None,
 ) -> Result:
-    """Run a scene (a path, a loaded Scene or a built one) and return its frames as arrays."""
+    """Run a scene (a path, a loaded Scene or a built one) and return its frames as arrays.
+
+    ``solver``, ``dt`` [s], ``duration`` [s], ``rtol``, ``atol`` and ``backend`` ("auto", "numpy"
+    or "compiled") override the scene's ``solver`` and ``duration`` entries. With ``log``, the run
+    is also written to that MCAP file (never over an existing one unless ``force``; ``viz`` adds
+    the Foxglove channels, None: as the scene's ``output.viz`` says). A run that becomes
+    non-finite raises ``pbmsim.errors.SimulationFailure``; its log, if any, is kept, marked failed."""
     if isinstance(scene, (str, Path)):
         scene = load_scene(scene)
     built = scene if isinstance(scene, BuiltScene) else build(scene)
-    settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol)
+    settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol,
+                                      backend=backend)
+    if duration is not None and frames_problem(settings.duration, settings.interval, built.scene.limits):
+        from pbmsim.errors import CommandError, Position
+
+        raise CommandError.at(Position("duration"), frames_problem(settings.duration, settings.interval,
+                                                                   built.scene.limits))
     recorder = Recorder()
-    outcome = run(built, settings, sinks=[recorder])
+    with using(built.scene.limits):  # the adaptive solvers' step guard reads them
+        if log is None:
+            outcome = run(built, settings, sinks=[recorder])
+        else:
+            outcome = _run_logged(built, settings, recorder, Path(log), force=force, viz=viz)
     d = built.system.space_dim
     n = max(s.size for s in recorder.states) // (2 * d)
-    x = np.full((len(recorder.times), n, d), np.nan)
-    v = np.full_like(x, np.nan)
-    for k, state in enumerate(recorder.states):
-        rows = state.size // (2 * d)  # layouts only append, so a frame fills the first rows
-        x[k, :rows] = state[: rows * d].reshape(rows, d)
-        v[k, :rows] = state[rows * d :].reshape(rows, d)
+    # Layouts only append, so a frame fills the first rows.
+    x = stack_frames([s[: s.size // 2] for s in recorder.states], n, d)
+    v = stack_frames([s[s.size // 2 :] for s in recorder.states], n, d)
     names = recorder.names or list(built.system.particle_names)
     return Result(
         names=names,
@@ -90,3 +116,24 @@ def simulate(
         diagnostics=recorder.diagnostics,
         run=outcome,
     )
+
+
+def read_log(path: str | Path) -> LogData:
+    """Read a log written by ``pbmsim run`` into arrays: ``names``, ``times`` [s], ``x`` [m] and
+    ``v`` [m/s] of shape (frames, n, d) as ``simulate`` returns them (NaN before a particle is
+    created), ``diagnostics``, ``events``, the ``run`` / ``run_end`` metadata and ``status``.
+    Raises ``pbmsim.errors.LogError`` if the file is not a readable pbmsim log."""
+    from pbmsim.log.arrays import read_log as read_arrays
+
+    return read_arrays(path)
+
+
+def _run_logged(built: BuiltScene, settings: RunSettings, recorder: Recorder, path: Path, *, force: bool, viz) -> RunResult:
+    """Run with ``recorder`` and an MCAP log at ``path``, finished however the run ends."""
+    import math
+
+    from pbmsim.log.run_log import record_run
+    from pbmsim.log.writer import LogWriter
+
+    writer = LogWriter(path, force=force, flush_seconds=math.inf)
+    return record_run(built, settings, writer, command=["pbmsim.simulate"], viz=viz, sinks=[recorder])[0]

@@ -25,7 +25,10 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-MAX_LENGTH = 500
+from pbmsim.limits import DEFAULT_LIMITS, how_to_raise
+
+#: The default of ``max_length`` (the limit ``expression_chars``, see ``pbmsim.limits``).
+MAX_LENGTH = DEFAULT_LIMITS.expression_chars
 MAX_NODES = 300
 MAX_DEPTH = 50
 MAX_EXPONENT = 64.0
@@ -346,8 +349,10 @@ def _check_params(params: Mapping[str, float], variables: list[str]) -> dict[str
 
 
 def compile_expression(source: str, *, variables: Collection[str],
-                       params: Mapping[str, float] | None = None) -> CompiledExpression:
-    """Check `source` against the allow-list and compile it; raises ExpressionError if refused."""
+                       params: Mapping[str, float] | None = None,
+                       max_length: int = MAX_LENGTH) -> CompiledExpression:
+    """Check `source` against the allow-list and compile it; raises ExpressionError if refused.
+    ``max_length`` [characters] bounds the source (the scene's limit ``expression_chars``)."""
     variables = sorted(variables) if isinstance(variables, (set, frozenset)) else list(variables)
     for name in variables:  # the caller's own list: a clash here is a bug, not a user mistake
         if not name.isidentifier() or name in CONSTANTS or name in FUNCTIONS or name in ALIASES:
@@ -356,8 +361,9 @@ def compile_expression(source: str, *, variables: Collection[str],
     if not isinstance(source, str):
         raise ExpressionError(f"expression must be text, got {type(source).__name__}")
     # Length first: it bounds the time and memory everything after it (the parser included) can take.
-    if len(source) > MAX_LENGTH:
-        raise ExpressionError(f"expression is {len(source)} characters long; the limit is {MAX_LENGTH}")
+    if len(source) > max_length:
+        raise ExpressionError(f"expression is {len(source)} characters long; the limit is {max_length}: "
+                              f"shorten it (move constants into params), or {how_to_raise('expression_chars')}")
     for index, char in enumerate(source):
         if char == "\0" or "\ud800" <= char <= "\udfff":  # NUL or a lone surrogate (not UTF-8)
             raise ExpressionError(f"expression contains the invalid character {char!r}", index)

@@ -8,6 +8,7 @@ k is at k·interval (computed by multiplication, so no drift accumulates), and a
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
@@ -34,9 +35,15 @@ class RunSettings:
     rtol: float = 1e-6
     atol: float = 1e-9
     max_step: float | None = None
+    #: "numpy" or "compiled": the backend that runs (``auto`` resolved, see pbmsim.engine.compiled).
+    backend: str = "numpy"
+    #: Why the requested backend is not the one that runs ("" when it is), for a warning.
+    backend_note: str = ""
 
     @classmethod
-    def from_scene(cls, built: BuiltScene, *, method=None, dt=None, duration=None, rtol=None, atol=None) -> "RunSettings":
+    def from_scene(cls, built: BuiltScene, *, method=None, dt=None, duration=None, rtol=None, atol=None,
+                   backend=None) -> "RunSettings":
+        from pbmsim.engine.compiled import resolve_backend
         from pbmsim.solvers import is_adaptive
 
         spec = built.scene.spec
@@ -46,15 +53,21 @@ class RunSettings:
         elif dt is None:
             # A fixed-step override of an adaptive scene keeps the frame interval as its step.
             dt = spec.solver.dt if spec.solver.dt is not None else spec.output.interval
+        duration = duration if duration is not None else spec.duration
+        steps = duration / (dt if dt is not None else spec.output.interval)
+        choice = resolve_backend(backend or spec.solver.backend, particles=built.system.n_particles,
+                                 springs=built.spring_count, steps=steps)
         return cls(
             method=method,
             dt=dt,
-            duration=duration if duration is not None else spec.duration,
+            duration=duration,
             interval=spec.output.interval,
             diagnostics=spec.output.diagnostics,
             rtol=rtol if rtol is not None else spec.solver.rtol,
             atol=atol if atol is not None else spec.solver.atol,
             max_step=spec.solver.max_step,
+            backend=choice.name,
+            backend_note=choice.note,
         )
 
     @property
@@ -140,6 +153,10 @@ class _Integration:
             for key in self.totals:
                 self.totals[key] += getattr(self.solver, key, 0)
         s = self.settings
+        if s.backend == "compiled" or self.system.compiled is not None:
+            from pbmsim.engine.compiled import attach
+
+            attach(self.system, s.backend)
         solver = make_solver(s.method, self.system, rtol=s.rtol, atol=s.atol, max_step=s.max_step, t_bound=s.duration)
         if self.system.walls is not None:
             from pbmsim.engine.collisions import CollidingStepper
@@ -148,6 +165,11 @@ class _Integration:
             self.y = solver.start(self.system.time, self.y, s.dt or s.interval)
         self.solver = solver
         self.mouse = next((f for f in self.system.forces if f.kind == "mouse"), None)
+        #: The solver's many-steps-in-one-call method, when this run can use it (compiled backend,
+        #: fixed step, no mouse spring whose work is summed step by step).
+        compiled = self.system.compiled
+        usable = s.dt is not None and self.mouse is None and compiled is not None and compiled.complete
+        self.advance = getattr(solver, "advance", None) if usable else None
 
     @property
     def steps(self) -> int:
@@ -251,6 +273,15 @@ def run(
     try:
         for target in targets:
             while t < target:
+                # The compiled backend takes all the steps to the target in one call.
+                taken = run_.advance(t, run_.y, dt, target, _TIME_SLACK) if run_.advance is not None else None
+                if taken is not None:
+                    y_new, t_new, count, bad = taken
+                    run_.y, t, step = y_new, t_new, step + count
+                    if bad is not None:
+                        h = dt if target - t > dt * (1 + _TIME_SLACK) else target - t
+                        raise _non_finite(run_.system, settings, t, h, run_.y, bad, result)
+                    continue
                 remaining = target - t
                 # Adaptive methods choose their own steps and land on the target themselves.
                 last = dt is None or remaining <= dt * (1 + _TIME_SLACK)
@@ -261,7 +292,7 @@ def run(
                     failure.result = result("failed", failure.reason)
                     raise
                 # A sum is a cheap finiteness screen; confirm element-wise only when it trips.
-                if not np.isfinite(y_new.sum()) and not np.isfinite(y_new).all():
+                if not math.isfinite(y_new.sum()) and not np.isfinite(y_new).all():
                     raise _non_finite(run_.system, settings, t, h, run_.y, y_new, result)
                 t = target if last else t + h
                 run_.y = y_new

@@ -82,3 +82,18 @@ particles:
 forces:
   - {{type: spring, a: bob, b: nail, ks: 100, kd: {kd}, rest: 1.0}}
 """
+
+
+def nudge_gravity(monkeypatch) -> None:
+    """Make every gravity built from now on one ulp stronger: a change of code that a replay,
+    diff or golden check must notice, whichever backend or code path adds gravity in."""
+    import numpy as np
+
+    from pbmsim.engine.forces.gravity import Gravity
+
+    built = Gravity.__init__
+
+    def nudged(self, weight, free):
+        built(self, np.nextafter(weight, np.inf), free)
+
+    monkeypatch.setattr(Gravity, "__init__", nudged)

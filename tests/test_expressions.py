@@ -114,6 +114,25 @@ def test_each_attack_in_the_table_is_refused_with_a_message_and_an_offset(source
         assert error.offset == offset
 
 
+IN_A_SCENE = [a for a in ATTACKS if a[1] is not None and "'" not in a[0] and '"' not in a[0]]
+
+
+@pytest.mark.parametrize(("source", "offset", "words"), IN_A_SCENE, ids=[a[0][:30] for a in IN_A_SCENE])
+def test_each_attack_in_a_scene_is_refused_at_its_line_and_column(source, offset, words):
+    import pbmsim
+    from pbmsim.engine.build import build
+    from pbmsim.errors import SceneError
+
+    head = "version: 1\nname: t\ndim: 2\nduration: 1.0\nsolver: {method: rk4, dt: 0.01}\n"
+    line = f"  - {{type: field, kind: expression, params: {{k: 2}}, fx: '{source}'}}"
+    text = head + "particles:\n  - {name: a, x: [0, 0]}\nforces:\n" + line + "\n"
+    with pytest.raises(SceneError) as caught:
+        build(pbmsim.loads(text, file="s.yaml"))
+    (problem,) = caught.value.problems
+    assert (problem.position.line, problem.position.col) == (9, line.index("'") + 2 + offset)
+    assert problem.message.startswith("in 'fx': ") and words in problem.message
+
+
 def test_attribute_calls_such_as_tofile_are_refused_with_a_column():
     error = refuse("1 + x.tofile()")
     assert error.message == "attribute access '.tofile' is not allowed in expressions"
@@ -165,7 +184,16 @@ def test_long_sources_are_refused_before_parsing(monkeypatch):
 
     monkeypatch.setattr(expressions.ast, "parse", parse)
     error = refuse("x" + " " * 611)
-    assert error.message == "expression is 612 characters long; the limit is 500"
+    monkeypatch.undo()
+    assert error.message.startswith("expression is 612 characters long; the limit is 500: ")
+    assert error.message.endswith("raise it with --limit expression_chars=N or PBMSIM_MAX_EXPRESSION_CHARS=N")
+    assert error.offset == 0
+
+
+def test_the_length_limit_is_a_parameter():
+    source = "+".join(["x"] * 40)  # 79 characters
+    assert "the limit is 50:" in refuse(source, max_length=50).message
+    assert compile_expression(source, variables=VARIABLES, max_length=79).source == source
 
 
 def test_deep_parentheses_are_refused_quickly_and_never_crash():

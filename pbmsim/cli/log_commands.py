@@ -14,7 +14,7 @@ from typing import Optional
 
 import typer
 
-from pbmsim.cli.app import app, fail
+from pbmsim.cli.app import app, check_backend_option, fail
 from pbmsim.errors import CommandError, Position, UserError
 
 
@@ -111,6 +111,9 @@ def check(
         None, "--golden", help="Directory of golden logs; default: golden/ next to each scene."
     ),
     update: bool = typer.Option(False, "--update", help="Write the golden logs instead of checking them."),
+    backend: Optional[str] = typer.Option(
+        None, "--backend", help="Run on this backend (auto, numpy, compiled) instead of each scene's own."
+    ),
 ) -> None:
     """Run scenes and compare each log with its golden log (scenes/golden/<stem>.mcap).
 
@@ -126,12 +129,13 @@ def check(
         if not paths:
             raise CommandError.at(Position("scenes"), "no scenes given and no scenes/*.yaml here; name the scene files")
         _check_distinct_goldens(paths, golden, golden_path)
+        check_backend_option(backend)
     except UserError as error:
         fail(error)
     results, problems = [], []
     for scene in paths:
         try:
-            result = check_scene(scene, golden_dir=golden, update=update)
+            result = check_scene(scene, golden_dir=golden, update=update, backend=backend)
         except UserError as error:
             problems.extend(error.problems)
             continue

@@ -10,9 +10,17 @@ from typing import Optional
 
 import typer
 
-from pbmsim.cli.app import app, fail
+from pbmsim.cli.app import app, check_backend_option, fail
 from pbmsim.errors import CommandError, Position, SimulationFailure, Terminated, UserError
+from pbmsim.limits import Limits, using
 
+_LIMIT_HELP = ("Raise or lower a limit, e.g. --limit particles=5000000 (repeatable; names and defaults: "
+               "docs/limits.md). Also PBMSIM_MAX_<NAME> in the environment.")
+
+
+def _limits(options: list[str]) -> Limits:
+    """The defaults, then PBMSIM_MAX_* from the environment, then the --limit options."""
+    return Limits.from_environment().with_options(options)
 
 
 @app.command()
@@ -24,14 +32,21 @@ def run(
     duration: Optional[float] = typer.Option(None, "--duration", help="Override duration [s]."),
     rtol: Optional[float] = typer.Option(None, "--rtol", help="Override solver.rtol (adaptive methods)."),
     atol: Optional[float] = typer.Option(None, "--atol", help="Override solver.atol (adaptive methods)."),
+    backend: Optional[str] = typer.Option(
+        None, "--backend", help="Override solver.backend: auto, numpy or compiled (numba, pbmsim[fast])."
+    ),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing log."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary."),
+    viz: bool = typer.Option(
+        False, "--viz", help="Add Foxglove channels (particles, springs, walls, mouse springs; docs/logs.md)."),
+    viz_every: int = typer.Option(1, "--viz-every", help="With --viz: draw every Nth frame only."),
+    limit: list[str] = typer.Option([], "--limit", help=_LIMIT_HELP, metavar="NAME=VALUE"),
 ) -> None:
     """Simulate SCENE and write an MCAP log.
 
-    Example: pbmsim run scenes/hanging_cloth.yaml -o cloth.mcap --solver rk4 --dt 0.001
+    Example: pbmsim run scenes/hanging_cloth.yaml -o cloth.mcap --solver rk4 --dt 0.001 --viz
     """
-    from pbmsim.engine.build import build
+    from pbmsim.engine.build import build, frames_problem
     from pbmsim.log.run_log import default_command, record_run
     from pbmsim.log.writer import LogWriter
     from pbmsim.runner import RunSettings
@@ -46,14 +61,23 @@ def run(
                 Position("--solver"),
                 f"unknown solver '{solver}'{did_you_mean(solver, SOLVERS)}; choose one of: {', '.join(SOLVERS)}",
             )
+        check_backend_option(backend)
         for flag, value in (("--dt", dt), ("--duration", duration), ("--rtol", rtol), ("--atol", atol)):
             if value is not None and not (math.isfinite(value) and value > 0):
                 unit = " of seconds" if flag in ("--dt", "--duration") else ""
                 raise CommandError.at(Position(flag), f"{flag} must be a positive number{unit}; got {value}")
-        built = build(load_scene(scene))
-        settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol)
+        if viz_every < 1:
+            raise CommandError.at(Position("--viz-every"), f"must be a whole number >= 1 (1 draws every frame); got {viz_every}")
+        limits = _limits(limit)
+        built = build(load_scene(scene, limits=limits))
+        settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol,
+                                          backend=backend)
+        if settings.backend_note:
+            typer.echo(f"{scene}: warning: {settings.backend_note}", err=True)
         if settings.adaptive and dt is not None:
             raise CommandError.at(Position("--dt"), f"'{settings.method}' is adaptive: give --rtol/--atol instead of --dt")
+        if duration is not None and frames_problem(settings.duration, settings.interval, limits):
+            raise CommandError.at(Position("--duration"), frames_problem(settings.duration, settings.interval, limits))
         path = output if output is not None else Path.cwd() / f"{built.scene.spec.name}.mcap"
         if path.exists() and path.resolve() == scene.resolve():
             raise CommandError.at(Position(str(path)), "the output would overwrite the scene file itself; choose another -o")
@@ -71,8 +95,9 @@ def run(
     except UserError as error:
         fail(error)
     try:
-        with _progress(settings.duration, enabled=not quiet) as on_progress:
-            result, final = record_run(built, settings, writer, command=default_command(), on_progress=on_progress)
+        with _progress(settings.duration, enabled=not quiet) as on_progress, using(limits):
+            result, final = record_run(built, settings, writer, command=default_command(), on_progress=on_progress,
+                                       viz=viz or None, viz_every=viz_every)
     except SimulationFailure as failure:
         typer.echo(f"{scene}: simulation failed: {failure.reason}; the log {path} is kept, marked failed", err=True)
         raise typer.Exit(3)
@@ -89,18 +114,25 @@ def run(
 
 
 @app.command()
-def validate(scenes: list[Path] = typer.Argument(..., help="Scene files to check.")) -> None:
+def validate(
+    scenes: list[Path] = typer.Argument(..., help="Scene files to check."),
+    limit: list[str] = typer.Option([], "--limit", help=_LIMIT_HELP, metavar="NAME=VALUE"),
+) -> None:
     """Check scenes without running them; print every problem as file:line:col: message.
 
-    Example: pbmsim validate scenes/*.yaml
+    Example: pbmsim validate scenes/*.yaml --limit particles=5000000
     """
     from pbmsim.engine.build import build
     from pbmsim.scene.load import load_scene
 
+    try:
+        limits = _limits(limit)
+    except UserError as error:
+        fail(error)
     problems = []
     for path in scenes:
         try:
-            build(load_scene(path))
+            build(load_scene(path, limits=limits))
         except UserError as error:
             problems.extend(error.problems)
     if problems:

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pbmsim.errors import Position, Problem, SceneError
+from pbmsim.limits import how_to_raise
 from pbmsim.scene.load import Scene
 from pbmsim.scene.loader import shown
 from pbmsim.scene.selectors import Group, Names, SelectorError, resolve, resolve_one
@@ -22,12 +23,6 @@ from pbmsim.scene import spec as S
 if TYPE_CHECKING:  # imported lazily at run time: building must not pay for what it does not use
     from pbmsim.engine.system import ParticleSystem
     from pbmsim.engine.timeline import Timeline
-
-#: Bound that keeps a hostile scene from exhausting memory or time.
-MAX_PARTICLES = 2_000_000
-#: Particle indices all the selectors of a scene may pick in all (each `applies_to`, pin and
-#: event selection costs time and memory in proportion to what it picks).
-MAX_SELECTED = 50_000_000
 
 
 def count_text(count: int) -> str:
@@ -81,7 +76,11 @@ class _Builder:
         self.mass: list[np.ndarray] = []
         self.fixed: list[np.ndarray] = []
         self.springs: list[tuple] = []  # (a, b, ks, kd, rest or None) arrays
-        self.selected = 0  # particle indices picked by selectors so far (MAX_SELECTED)
+        #: Bounds that keep a hostile scene from exhausting memory or time (``pbmsim.limits``).
+        self.limits = scene.limits
+        # Particle indices picked by selectors so far: each `applies_to`, pin and event selection
+        # costs time and memory in proportion to what it picks (the limit `selected`).
+        self.selected = 0
 
     # -- helpers -------------------------------------------------------------------------------
 
@@ -120,10 +119,11 @@ class _Builder:
                 self.problem(where, str(exc))
                 continue
             self.selected += len(picked)
-            if self.selected > MAX_SELECTED:
+            if self.selected > self.limits.selected:
                 raise SceneError([*self.problems, Problem(self.at(*where), (
-                    f"the scene's selectors pick more than {MAX_SELECTED:,} particles in all; select "
-                    "each group once (e.g. `rope` or `*`) instead of many overlapping selectors"))])
+                    f"the scene's selectors pick more than {self.limits.selected:,} particles in all; select "
+                    "each group once (e.g. `rope` or `*`) instead of many overlapping selectors, "
+                    f"or {how_to_raise('selected')}"))])
             mask[picked] = True
         return np.flatnonzero(mask)
 
@@ -139,8 +139,6 @@ class _Builder:
     def check_size(self) -> None:
         """Refuse a scene beyond the particle or spring limit before laying anything out, counting
         what its generators and `create` events will make."""
-        from pbmsim.engine.forces_build import MAX_SPRINGS
-
         spec = self.spec
         made = [(("particles",), len(spec.particles), 0)]
         made += [(("generators", i), generator_size(g), generator_springs(g)) for i, g in enumerate(spec.generators)]
@@ -153,7 +151,8 @@ class _Builder:
                 made.append((("events", i, "particle"), 1, 0))
             elif isinstance(event, S.AttachEvent):
                 made.append((("events", i), 0, 1))
-        for which, column, limit in (("particles", 1, MAX_PARTICLES), ("springs", 2, MAX_SPRINGS)):
+        for which, column in (("particles", 1), ("springs", 2)):
+            limit = getattr(self.limits, which)
             total = sum(entry[column] for entry in made)
             if total <= limit:
                 continue
@@ -164,10 +163,10 @@ class _Builder:
                 key = "n" if isinstance(g, S.ChainSpec) else ("nx" if g.nx >= g.ny else "ny")
                 raise SceneError.at(self.at(*path, key), (
                     f"the {g.type} '{g.name}' makes {count_text(biggest)} {which}; the limit is {limit:,} "
-                    f"per scene; make '{key}' smaller"))
+                    f"per scene: make '{key}' smaller, or {how_to_raise(which)}"))
             raise SceneError.at(self.at(*path), (
                 f"the scene makes {count_text(total)} {which} in all (with those its events create); the limit "
-                f"is {limit:,}; use fewer or smaller generators"))
+                f"is {limit:,}: use fewer or smaller generators, or {how_to_raise(which)}"))
 
     def add_particles(self) -> None:
         self.check_size()
@@ -296,6 +295,9 @@ def _build(scene: Scene) -> BuiltScene:
     forces, spring_count = build_forces(b, names, x, mass, fixed)
     walls = _walls(b, names, x, fixed)
     _check_solver(b)
+    too_many = frames_problem(scene.spec.duration, scene.spec.output.interval, b.limits)
+    if too_many:
+        b.problem(("output", "interval"), too_many)
     timeline = None
     if scene.spec.events and not b.problems:
         from pbmsim.engine.timeline import Timeline, World
@@ -367,6 +369,18 @@ def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs
             "move it to the free side or flip the normal",
         )
     return walls
+
+
+def frames_problem(duration: float, interval: float, limits) -> str | None:
+    """What is wrong with a run of ``duration`` [s] with a frame every ``interval`` [s] when it
+    writes more frames than the limit ``frames`` (the run loop lays every frame time out before
+    the first step), else None."""
+    frames = duration / interval
+    if frames <= limits.frames:
+        return None
+    return (f"the run would write {count_text(int(min(frames, 1e300)))} frames ({duration:g} s, one every "
+            f"{interval:g} s); the limit is {limits.frames:,}: make 'output.interval' longer or the duration "
+            f"shorter, or {how_to_raise('frames')}")
 
 
 def _check_solver(b: _Builder) -> None:

@@ -93,7 +93,13 @@ class CollidingStepper:
 
     def start(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
         """Put particles that begin on a wall, at rest across it and pushed in, in contact."""
-        y = y.copy()
+        # Called when a solver is made, before the run loop silences numpy: an absurd but valid
+        # scene (a mass of 1e-300 under a force of 1e300) overflows here, and the run loop then
+        # reports it by name on the first step, so numpy's warnings would only repeat it.
+        with np.errstate(all="ignore"):
+            return self._start(t, y.copy(), h)
+
+    def _start(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
         x, v = self.system.split(y)
         a = self.system.acceleration(t, y).reshape(x.shape)
         d = self.walls.distances(x)

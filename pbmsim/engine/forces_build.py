@@ -6,12 +6,11 @@ import numpy as np
 
 from pbmsim.engine.forces import fields as F
 from pbmsim.errors import Position, Problem
+from pbmsim.limits import how_to_raise
 from pbmsim.scene import spec as S
 from pbmsim.scene.loader import shown
 from pbmsim.scene.selectors import Names
 
-#: Bound that keeps a hostile scene from exhausting memory.
-MAX_SPRINGS = 8_000_000
 STANDARD_GRAVITY = 9.81  # [m/s²], along −y when a gravity entry gives no g
 
 
@@ -68,8 +67,9 @@ def build_forces(b, names: Names, x: np.ndarray, mass: np.ndarray, fixed: np.nda
 
         objects.append(Drag(drag))
     spring_count = sum(len(s[0]) for s in spring_sets)
-    if spring_count > MAX_SPRINGS:
-        b.problem(("generators",), f"the scene makes {spring_count:,} springs; the limit is {MAX_SPRINGS:,}")
+    if spring_count > b.limits.springs:  # counted before layout by the builder; a last guard
+        b.problem(("generators",), f"the scene makes {spring_count:,} springs; the limit is {b.limits.springs:,}: "
+                                   f"use fewer springs, or {how_to_raise('springs')}")
     elif spring_count:
         objects.append(_springs(spring_sets, x))
     for kind, field_entries in fields.items():
@@ -102,11 +102,18 @@ def _springs(spring_sets, x):
     ks = np.concatenate([s[2] for s in spring_sets])
     kd = np.concatenate([s[3] for s in spring_sets])
     # A spring without a rest length rests at its initial length.
-    rest = np.concatenate(
-        [np.linalg.norm(x[s[0]] - x[s[1]], axis=1) if s[4] is None else s[4] for s in spring_sets]
-    )
+    rest = np.concatenate([_distances(x, s[0], s[1]) if s[4] is None else s[4] for s in spring_sets])
     extent = float(np.linalg.norm(x.max(axis=0) - x.min(axis=0))) if len(x) else 0.0
     return Springs(a, c, ks, kd, rest, length_epsilon=1e-12 * (extent or 1.0))
+
+
+def _distances(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """|x[a] − x[b]| [m] with one (m, d) temporary (np.linalg.norm of the difference makes
+    four; on a 316×316 cloth that was the build's peak memory). Same sums, same values."""
+    dx = np.take(x, a, axis=0)
+    dx -= np.take(x, b, axis=0)
+    np.multiply(dx, dx, out=dx)
+    return np.sqrt(dx.sum(axis=1))
 
 
 def _field(b, force, path, index, n, mass):
@@ -153,7 +160,8 @@ def _expressions(b, force: S.ExpressionFieldSpec, path):
     compiled, ok = [], True
     for key, source in sources:
         try:
-            compiled.append(compile_expression(source, variables=variables, params=force.params))
+            compiled.append(compile_expression(source, variables=variables, params=force.params,
+                                               max_length=b.limits.expression_chars))
         except ExpressionError as exc:
             ok = False
             where = b.at(*path, key) if (*path, key) in b.scene.document.values else b.at(*path)

@@ -73,7 +73,8 @@ def stability_advice(system, method: str, dt: float) -> str | None:
     """One line of advice when ``dt`` [s] exceeds ``method``'s stability limit, else None."""
     if method not in UNDAMPED_LIMIT or system.n_particles == 0:
         return None
-    stiffness, damping = stiffest_modes(system)
+    with np.errstate(all="ignore"):  # an absurd stiffness overflows to inf: the advice says so
+        stiffness, damping = stiffest_modes(system)
     spring_i, damp_i = int(np.argmax(stiffness)), int(np.argmax(damping))
     omega, rate = math.sqrt(stiffness[spring_i]), float(damping[damp_i])
     problems = []  # (suggested dt, message)
@@ -97,4 +98,6 @@ def stability_advice(system, method: str, dt: float) -> str | None:
     if not problems:
         return None
     suggested, what = min(problems)
+    if not suggested > 0.0:  # ω or the rate overflowed float64: no step is small enough
+        return f"{what}; no dt is small enough: make the springs softer, the damping smaller or the masses larger"
     return f"{what}; use dt ≤ {suggested:.3g} s or the implicit_euler solver"

@@ -48,6 +48,8 @@ class ParticleSystem:
         )
         #: The force accumulator [N], reused by every evaluation.
         self.particle_f = np.zeros((n, d))
+        #: The compiled backend's kernels (``pbmsim.engine.compiled.attach``), or None for numpy.
+        self.compiled = None
         self._state = np.concatenate([np.asarray(x, np.float64).ravel(), np.asarray(v, np.float64).ravel()])
         self.time = 0.0
 
@@ -75,8 +77,17 @@ class ParticleSystem:
     def accumulate(self, t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Clear the accumulator and let every force object add in; returns the accumulator."""
         f = self.particle_f
-        f.fill(0.0)
-        for force in self.forces:
+        if self.compiled is None:
+            rest = self.forces
+            if rest and hasattr(rest[0], "start_forces"):  # f = 0 + its force: one call, not two
+                rest[0].start_forces(t, x, v, f)
+                rest = rest[1:]
+            else:
+                f.fill(0.0)
+        else:
+            self.compiled.accumulate(x, v, f)
+            rest = self.compiled.rest
+        for force in rest:
             force.add_forces(t, x, v, f)
         return f
 

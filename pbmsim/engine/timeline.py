@@ -10,6 +10,13 @@ object as simple as it is without events.
 ``Timeline.checked`` replays the timeline once at build time, without integrating, so that every
 reference (a spring detached before it is attached, a particle released that is not nailed, a
 force that does not exist) is reported with its position before anything runs.
+
+Walls and events: a `create` behind a wall, and a `set` of a wall or a `release` that leaves a
+particle behind one, are refused at build time whenever the dry run knows where the particle is
+(at time 0, for a particle created then, and for a particle nailed in place since such a time).
+Where only the run can know (a free particle that a `set` at t > 0 moves a wall past), the
+particle is put back onto the wall's plane when the event is applied, its velocity into the wall
+removed, and the event's log record lists it under ``projected``.
 """
 
 from __future__ import annotations
@@ -179,8 +186,13 @@ class Timeline:
         v = np.zeros_like(x)
         self.created_at = self._check_creations(b)
         dragging: dict[int, float] = {}
+        known = np.ones(len(x), bool)  # rows whose position the dry run knows: all at t = 0
+        now = 0.0
         for change in self.changes:
             path = ("events", change.order)
+            if change.t > now:  # time passes: only nailed particles are still where they were
+                known &= world.fixed
+                now = change.t
             try:
                 if change.what == "drag start":
                     i = resolve_one(change.event.particle, world.names)
@@ -190,10 +202,13 @@ class Timeline:
                 elif change.what == "drag end":
                     dragging.pop(resolve_one(change.event.particle, world.names), None)
                 _, x, v = self.apply(change, world, x, v, check=True)
-                if change.what == "create":
-                    self._check_free_side(b, world, x, change)
-                elif change.what == "set":
+                known = np.concatenate([known, np.ones(len(x) - len(known), bool)])  # created rows
+                if change.what == "nail" and change.event.point is not None:
+                    known[_select(change.event.particle, world.names)] = True
+                if change.what == "set":
                     self._check_set(b, world, change)
+                if change.what in ("create", "set", "release"):
+                    self._check_free_side(b, world, x, known, change)
             except (SelectorError, _TimelineError) as exc:
                 key = exc.key if isinstance(exc, _TimelineError) and exc.key else _selector_key(change.event)
                 where = path + (key if isinstance(key, tuple) else (key,))
@@ -224,33 +239,21 @@ class Timeline:
             b.problem(where, f"with these values the {what} '{event.target}' is not valid: {message}"
                              + self._created_later(message, change.t))
 
-    def _check_free_side(self, b, world: World, x: np.ndarray, change: Change) -> None:
-        """A created particle must start on the free side of every wall that stops it."""
-        rows = range(len(x) - self._created_count(change), len(x))
-        for k, wall in enumerate(world.walls):
-            n = np.asarray(wall.normal, float)
-            if len(n) != x.shape[1] or not np.any(n):
-                continue
-            n = n / np.linalg.norm(n)
-            try:
-                # `applies_to: []` stops nothing (as when the walls are built)
-                stopped = set(int(r) for r in _select(wall.applies_to, world.names)) if wall.applies_to != [] else set()
-            except SelectorError:
-                continue  # reported with the wall itself
-            for row in rows:
-                d = float((x[row] - np.asarray(wall.point, float)) @ n)
-                if row in stopped and d < 0.0:
-                    label = wall.name or f"walls[{k}]"
-                    b.problem(("events", change.order),
-                              f"'{b.names[row]}' would be created behind wall '{label}' ({d:.6g} m); move it to the free side")
-
-    @staticmethod
-    def _created_count(change: Change) -> int:
-        event = change.event
-        if event.particle is not None:
-            return 1
-        g = event.generator
-        return g.n if isinstance(g, S.ChainSpec) else g.nx * g.ny
+    def _check_free_side(self, b, world: World, x: np.ndarray, known: np.ndarray, change: Change) -> None:
+        """After a create, a `set` or a release: every particle whose position is ``known`` must
+        be on the free side of every wall that stops it."""
+        if not world.walls:
+            return
+        walls, behind = _behind_walls(world, x)
+        what = {"create": "would be created", "set": "would be left", "release": "would be released"}[change.what]
+        todo = {"create": "move it to the free side",
+                "set": "move the wall so that the particle stays on its free side",
+                "release": "nail it on the free side first (a nail with `point`), or move the wall"}[change.what]
+        key = {"create": (), "set": ("values",), "release": ("particle",)}[change.what]
+        for w, i, d in behind:
+            if known[i]:
+                b.problem(("events", change.order) + key,
+                          f"'{b.names[i]}' {what} behind wall '{walls.names[w]}' ({d:.6g} m) at {change.t:g} s; {todo}")
 
     def _check_creations(self, b) -> dict[str, float]:
         """Each create gives exactly one of particle or generator; returns name -> creation time."""
@@ -332,6 +335,10 @@ class Timeline:
         elif kind == "drag end":
             world.drags = [d for d in world.drags if d is not event]
             record.update(particle=event.particle)
+        if kind in ("set", "release") and world.walls and not check:
+            projected = _project_onto_walls(world, x, v)
+            if projected:
+                record.update(projected=names_of(world.builder.names, projected))
         return record, x, v
 
 
@@ -339,6 +346,46 @@ class _TimelineError(ValueError):
     def __init__(self, message: str, key: str | None = None):
         super().__init__(message)
         self.key = key
+
+
+def _behind_walls(world: World, x: np.ndarray):
+    """The world's walls as built, and (wall, row, distance [m]) for every particle behind one
+    that stops it, by more than the wall's ε."""
+    from pbmsim.engine.build import _walls
+
+    b = world.builder
+    # `_walls` gives up when the builder holds any problem: hide those it has, and drop the ones
+    # it finds (a wall in error is reported where the walls are checked). The walls' selectors
+    # were counted against the limit `selected` when they were first checked: not again.
+    saved, selected, b.problems = b.problems, b.selected, []
+    try:
+        walls = _walls(b, world.names, x, world.fixed, specs=world.walls, sides=False)
+    finally:
+        b.problems, b.selected = saved, selected
+    if walls is None:
+        return None, []
+    d = walls.distances(x)
+    found = np.nonzero(walls.applies & (d < -walls.epsilon[:, None]))
+    return walls, [(int(w), int(i), float(d[w, i])) for w, i in zip(*found)]
+
+
+def _project_onto_walls(world: World, x: np.ndarray, v: np.ndarray) -> list[int]:
+    """Put every particle an event left behind a wall onto its plane, without velocity into it
+    (in place); return the rows moved. A particle behind two walls (a corner) is put back onto
+    each in turn."""
+    moved: list[int] = []
+    for _ in range(len(world.walls)):
+        walls, behind = _behind_walls(world, x)
+        if not behind:
+            break
+        for w, i, d in behind:
+            n = walls.normal[w]
+            x[i] -= d * n
+            inward = float(v[i] @ n)
+            if inward < 0.0:
+                v[i] -= inward * n
+            moved.append(i)
+    return sorted(set(moved))
 
 
 def _select(selection, names: Names) -> np.ndarray:

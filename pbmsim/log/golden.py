@@ -52,7 +52,7 @@ def default_scenes(root: Path) -> list[Path]:
     return sorted((root / "scenes").glob("*.yaml"))
 
 
-def run_to_log(built, path: Path, *, command: list[str]) -> Path:
+def run_to_log(built, path: Path, *, command: list[str], backend: str | None = None) -> Path:
     """Run a built scene with its own settings and write a complete log at ``path``. Chunks end
     by size only (no wall-time flushes), so the container does not depend on machine speed. A
     run that fails (non-finite state) is logged as failed, just as ``pbmsim run`` keeps it."""
@@ -62,14 +62,15 @@ def run_to_log(built, path: Path, *, command: list[str]) -> Path:
 
     writer = LogWriter(path, force=True, flush_seconds=math.inf)
     try:
-        return record_run(built, RunSettings.from_scene(built), writer, command=command)[1]
+        return record_run(built, RunSettings.from_scene(built, backend=backend), writer, command=command)[1]
     except SimulationFailure:
         return path
 
 
-def check_scene(scene: Path, *, golden_dir: Path | None = None, update: bool = False) -> SceneCheck:
-    """Run ``scene`` and compare it with its golden log; with ``update``, (re)write the golden
-    instead unless no frame differs bitwise. Raises SceneError for a bad scene and LogError for
+def check_scene(scene: Path, *, golden_dir: Path | None = None, update: bool = False,
+                backend: str | None = None) -> SceneCheck:
+    """Run ``scene`` (on ``backend``, the scene's own by default) and compare it with its golden
+    log; with ``update``, (re)write the golden instead unless no frame differs bitwise. Raises SceneError for a bad scene and LogError for
     an unreadable golden (without ``update``) or one that cannot be written."""
     from pbmsim.engine.build import build
     from pbmsim.scene.load import load_scene
@@ -80,7 +81,7 @@ def check_scene(scene: Path, *, golden_dir: Path | None = None, update: bool = F
     # The command is recorded in the log; the file name alone keeps machine paths out of goldens.
     command = ["pbmsim", "check", *(["--update"] if update else []), scene.name]
     with tempfile.TemporaryDirectory(prefix="pbmsim-check-") as tmp:
-        fresh_path = run_to_log(built, Path(tmp) / f"{scene.stem}.mcap", command=command)
+        fresh_path = run_to_log(built, Path(tmp) / f"{scene.stem}.mcap", command=command, backend=backend)
         fresh = read_log(fresh_path)
         existing = _read_golden(golden, update)
         if update:

@@ -40,7 +40,15 @@ def truncation_note(log: Log) -> str | None:
     """``<path>: truncated after t = … s; …`` for a log of a killed run, else None."""
     if not log.truncated:
         return None
-    return f"{log.path}: {_truncated(log)} (the run was killed or the file was cut); showing the frames it has"
+    return f"{log.path}: {_truncated(log)} ({_why_cut(log)}); showing the frames it has"
+
+
+def _why_cut(log: Log) -> str:
+    """Why a log has no end: a ``.partial`` file is one that `pbmsim run` never finished."""
+    if log.path.name.endswith(".partial"):
+        return ("an unfinished log: the .partial file of a run that was killed or is still running; "
+                "a finished run renames it")
+    return "the run was killed or the file was cut"
 
 
 def _truncated(log: Log) -> str:
@@ -71,7 +79,7 @@ def summary(log: Log) -> list[tuple[str, str]]:
         ("scene", f"{run.get('scene_name', '?')} ({log.scene_name})"),
         ("scene sha256", run.get("scene_sha256", "?")),
         ("pbmsim", f"{run.get('pbmsim', '?')} (numpy {run.get('numpy', '?')}, python {run.get('python', '?')})"),
-        ("solver", f"{run.get('solver', '?')}, dt = {run.get('dt', '?')} s"),
+        ("solver", f"{run.get('solver', '?')}, dt = {run.get('dt', '?')} s, {run.get('backend', 'numpy')} backend"),
         ("output", f"every {run.get('output_interval', '?')} s for {run.get('duration', '?')} s"),
         ("frames", f"{len(times)} ({time_range(times)})"),
         ("particles", f"{particles.count} in {particles.dim}-D{at_end}{fixed}"),
@@ -82,7 +90,7 @@ def summary(log: Log) -> list[tuple[str, str]]:
         lines.append(("groups", ", ".join(_group(name, g) for name, g in particles.groups.items())))
     status = status_text(log)
     if log.truncated:
-        status += " (the file ends early: the run was killed or the file was cut)"
+        status += f" (the file ends early: {_why_cut(log)})"
     lines.append(("status", status))
     if log.run_end is not None:
         end = log.run_end
@@ -399,6 +407,8 @@ def verify(log: Log) -> Verification:
 
     if hashlib.sha256(log.scene_bytes).hexdigest() != meta.get("scene_sha256", ""):
         raise error("the attached scene does not match the SHA-256 in pbmsim.run; the log is corrupt")
+    from pbmsim.engine.compiled import available as compiled_available
+
     method = meta.get("solver", "")
     if method not in SOLVERS:
         raise error(f"the log's solver '{method}' is not one this pbmsim knows ({', '.join(SOLVERS)})")
@@ -419,6 +429,8 @@ def verify(log: Log) -> Verification:
     settings = RunSettings(
         method=method, dt=dt, duration=duration, interval=interval, diagnostics=scene.spec.output.diagnostics,
         rtol=rtol, atol=atol, max_step=scene.spec.solver.max_step,
+        # The backends agree bit for bit, so a compiled log verifies on numpy where numba is absent.
+        backend="compiled" if meta.get("backend") == "compiled" and compiled_available() else "numpy",
     )
     incomplete = log.status != "ok"
     if incomplete and not log.frames:

@@ -47,6 +47,7 @@ def run_metadata(built, settings, *, command: list[str]) -> dict[str, str]:
         "groups": json.dumps(groups, separators=(",", ":")),
         "fixed": json.dumps([int(i) for i in system.particle_fixed.nonzero()[0]], separators=(",", ":")),
         "solver": settings.method,
+        "backend": settings.backend,
         "dt": repr(settings.dt) if settings.dt is not None else "adaptive",
         "rtol": repr(settings.rtol),
         "atol": repr(settings.atol),
@@ -73,14 +74,17 @@ def run_end_metadata(result) -> dict[str, str]:
 
 
 class LogSink:
-    """Writes each frame's state (and diagnostics) into a ``LogWriter``."""
+    """Writes each frame's state (and diagnostics, and the viz channels if given) into a
+    ``LogWriter``."""
 
     #: The run loop passes the layout id (which particle table the frame's rows follow).
     layouts = True
 
-    def __init__(self, writer: LogWriter, system):
+    def __init__(self, writer: LogWriter, system, *, viz=None):
         self.writer = writer
         self.dim = system.space_dim
+        #: A ``pbmsim.log.viz.VizChannels``, or None for a log without viz channels.
+        self.viz = viz
 
     def event(self, t, event):
         self.writer.write_event(t, event)
@@ -91,31 +95,44 @@ class LogSink:
         self.writer.write_state(t, step, layout, x, v)
         if diagnostics is not None:
             self.writer.write_diagnostics(t, diagnostics)
+        if self.viz is not None:
+            self.viz.frame(t, x, v)
 
 
 def default_command() -> list[str]:
     return ["pbmsim", *sys.argv[1:]]
 
 
-def record_run(built, settings, writer: LogWriter, *, command: list[str], on_progress=None):
+def record_run(built, settings, writer: LogWriter, *, command: list[str], on_progress=None,
+               viz: bool | None = None, viz_every: int = 1, sinks=()):
     """Start the log, run, and finish the log however the run ends; return (result, path).
 
-    A failed run (SimulationFailure) and an interrupted one (KeyboardInterrupt, Terminated) are
-    re-raised after their log is finished, marked failed or interrupted; anything else removes
-    the partial log."""
+    ``viz`` adds the Foxglove channels of :mod:`pbmsim.log.viz` on every ``viz_every``-th frame
+    (None: as the scene's ``output.viz`` says); ``sinks`` also get every frame and event (e.g. a
+    ``Recorder``). A failed run (SimulationFailure) and an interrupted one (KeyboardInterrupt,
+    Terminated) are re-raised after their log is finished, marked failed or interrupted;
+    anything else removes the partial log."""
     from pbmsim.runner import RunResult, run
 
+    if viz is None:
+        viz = bool(getattr(built.scene.spec.output, "viz", False))
     try:
         writer.start(
             run=run_metadata(built, settings, command=command),
             scene_name=built.scene.path.name,
             scene_bytes=built.scene.source,
         )
+        channels = None
+        if viz:
+            from pbmsim.log.viz import VizChannels
+
+            channels = VizChannels(writer, built, every=viz_every)
     except BaseException:
         writer.abort()
         raise
     try:
-        result = run(built, settings, sinks=[LogSink(writer, built.system)], on_progress=on_progress)
+        sink = LogSink(writer, built.system, viz=channels)
+        result = run(built, settings, sinks=[sink, *sinks], on_progress=on_progress)
     except SimulationFailure as failure:
         writer.finish(run_end_metadata(failure.result))
         raise

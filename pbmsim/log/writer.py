@@ -60,7 +60,9 @@ EVENT_SCHEMA = {
     "additionalProperties": True,
 }
 
-_DISK_FULL = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)}
+#: No room for the log: a full disk, a quota, or a file-size limit (ulimit -f, a filesystem's
+#: largest file). The partial log ends in a torn write, so it is removed (which frees the room).
+_DISK_FULL = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EFBIG}
 
 
 def partial_path(path: Path) -> Path:
@@ -121,8 +123,10 @@ class LogWriter:
         except OSError as exc:
             raise self._error(f"cannot create {self.partial}: {exc.strerror}; check the directory") from exc
         # Data-section CRCs let the reader detect a flipped byte anywhere, not only inside chunks.
+        # LZ4, not zstd: on the 316×316 cloth zstd cost 12 % of the run against LZ4's ≈ 0 %
+        # (benchmarks/performance.py); float64 states barely compress either way.
         self._mcap = Writer(
-            self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD, enable_data_crcs=True
+            self._file, chunk_size=chunk_size, compression=CompressionType.LZ4, enable_data_crcs=True
         )
         self._state = "open"  # -> started -> finished | aborted | failed | left
         self._channels: dict[str, int] = {}
@@ -230,6 +234,8 @@ class LogWriter:
         if path.is_dir():
             raise self._error("is a directory; give a file name for the log, e.g. run.mcap")
         if not parent.is_dir():
+            if parent.exists():
+                raise self._error(f"{parent} is a file, not a directory; choose another place for the log")
             raise self._error(f"the directory {parent} does not exist; create it first")
         if not os.access(parent, os.W_OK | os.X_OK):
             raise self._error(f"the directory {parent} is not writable; choose another place")
@@ -260,8 +266,8 @@ class LogWriter:
                 with suppress(OSError):
                     self.partial.unlink()
                 raise self._error(
-                    f"disk full while {doing} ({reason}); the partial log was removed; "
-                    "free some space or write elsewhere, then run again"
+                    f"disk full or file too large while {doing} ({reason}); the partial log was removed; "
+                    "free some space or choose another place (-o), then run again"
                 ) from exc
             raise self._error(
                 f"cannot write the log while {doing} ({reason}); what was written so far is in "

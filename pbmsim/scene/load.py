@@ -3,25 +3,28 @@
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pydantic import ValidationError
 
 from pbmsim.errors import Position, SceneError
-from pbmsim.scene.loader import LoadedDocument, decode_scene_text, load_text, read_scene_bytes
+from pbmsim.limits import Limits, current, how_to_raise
+from pbmsim.scene.loader import LoadedDocument, check_scene_size, decode_scene_text, load_text, read_scene_bytes
 from pbmsim.scene.messages import problems_from_validation
 from pbmsim.scene.spec import SceneSpec
 
 
 @dataclass(frozen=True)
 class Scene:
-    """A validated scene: what the user wrote (``spec``), its exact bytes and where each value is."""
+    """A validated scene: what the user wrote (``spec``), its exact bytes and where each value is,
+    and the limits it was read with (building and running it keep to them)."""
 
     path: Path
     source: bytes
     document: LoadedDocument
     spec: SceneSpec
+    limits: Limits = field(default_factory=current)
 
     @property
     def sha256(self) -> str:
@@ -32,22 +35,31 @@ class Scene:
         return self.document.position(tuple(path))
 
 
-def parse_scene(source: bytes, file: str, *, path: Path | None = None) -> Scene:
-    """Validate scene bytes; raise SceneError with every problem found at once."""
+def parse_scene(source: bytes, file: str, *, path: Path | None = None, limits: Limits | None = None) -> Scene:
+    """Validate scene bytes; raise SceneError with every problem found at once. ``limits``:
+    ``pbmsim.limits.current()`` when not given."""
+    limits = current() if limits is None else limits
+    check_scene_size(source, file, limits)
     text = decode_scene_text(source, file)
-    document = load_text(text, file)
+    document = load_text(text, file, limits=limits)
     if not isinstance(document.data, dict):
         raise SceneError.at(
             Position(file, 1, 1), "a scene must be a mapping of fields (version, name, duration, …)"
         )
+    events = document.data.get("events")
+    if isinstance(events, list) and len(events) > limits.events:  # before validating them all
+        raise SceneError.at(document.position(("events", limits.events)), (
+            f"the scene has {len(events):,} events; the limit is {limits.events:,}: "
+            f"merge or remove events, or {how_to_raise('events')}"))
     try:
         spec = SceneSpec.model_validate(document.data)
     except ValidationError as exc:
         raise SceneError(problems_from_validation(exc, document, SceneSpec)) from None
-    return Scene(path=path or Path(file), source=source, document=document, spec=spec)
+    return Scene(path=path or Path(file), source=source, document=document, spec=spec, limits=limits)
 
 
-def load_scene(path: str | Path) -> Scene:
+def load_scene(path: str | Path, *, limits: Limits | None = None) -> Scene:
     """Read and validate the scene file at ``path`` (schema checks only; see ``build`` for the rest)."""
     path = Path(path)
-    return parse_scene(read_scene_bytes(path), str(path), path=path)
+    limits = current() if limits is None else limits
+    return parse_scene(read_scene_bytes(path, limits=limits), str(path), path=path, limits=limits)

@@ -9,14 +9,16 @@ turned into data by our own small walk that
   including ``1e3``, ``.inf``, ``.nan``); anything else is a string;
 * refuses explicit tags other than the core ones (``!!python/object`` …), duplicate keys and
   non-scalar keys, with the position of the offender;
-* bounds the input: file size, and the number of nodes after alias expansion (a "billion laughs"
-  file is refused instead of exhausting memory).
+* bounds the input (``pbmsim.limits``): file size, nesting, and the number of nodes, counted as they
+  are composed and again after alias expansion (a "billion laughs" file is refused instead of
+  exhausting memory).
 """
 
 from __future__ import annotations
 
 import bisect
 import math
+import os
 import re
 import sys
 from dataclasses import dataclass, field
@@ -26,13 +28,7 @@ from typing import Any
 import yaml
 
 from pbmsim.errors import Position, Problem, SceneError
-
-MAX_FILE_BYTES = 16 * 1024 * 1024
-MAX_NODES = 1_000_000
-#: Nodes reached again through aliases: a few shared anchors are fine, a "billion laughs" is not.
-MAX_ALIAS_NODES = 100_000
-#: Nesting of lists and mappings; a scene needs about 6 levels.
-MAX_DEPTH = 100
+from pbmsim.limits import Limits, current, how_to_raise
 
 Path_ = tuple  # a path into the data: keys (str) and list indices (int)
 
@@ -141,23 +137,37 @@ class _Lines:
 class _Bounded:
     """Composing with bounds checked as the nodes arrive, at the place they start: nesting (the
     composer recurses once per level, so it is kept well below the interpreter's stack; a scene
-    needs about 6 levels) and the number of nodes (so an oversized document is refused before
-    all of it is composed)."""
+    needs about 6 levels) and the number of nodes, keys included (so an oversized document is
+    refused before all of it is composed). Composing costs about 4 µs a node, which is what
+    ``yaml_nodes`` bounds; the resolver is cut to what the walk needs, for speed."""
 
     depth = 0
     nodes = 0
+    max_depth = 0
+    max_nodes = 0
 
     def compose_node(self, parent, index):
+        self.nodes += 1
+        if self.depth >= self.max_depth or self.nodes > self.max_nodes:
+            raise _TooLarge(self.peek_event().start_mark, deep=self.depth >= self.max_depth)
         self.depth += 1
-        # Values are counted, keys are not (as the walk counts): PyYAML composes a key with
-        # index None under its mapping.
-        self.nodes += not (index is None and isinstance(parent, yaml.MappingNode))
         try:
-            if self.depth > MAX_DEPTH or self.nodes > MAX_NODES:
-                raise _TooLarge(self.peek_event().start_mark, deep=self.depth > MAX_DEPTH)
             return super().compose_node(parent, index)
         finally:
             self.depth -= 1
+
+    # Every plain scalar gets a private tag (so an explicit `!!str 123` stays distinguishable)
+    # and is resolved by the 1.2 core rules in ``_scalar``; there are no path resolvers.
+    def resolve(self, kind, value, implicit):
+        if kind is yaml.ScalarNode:
+            return _PLAIN if implicit[0] else _CORE + "str"
+        return _CORE + ("seq" if kind is yaml.SequenceNode else "map")
+
+    def descend_resolver(self, current_node, current_index):
+        pass
+
+    def ascend_resolver(self):
+        pass
 
 
 class _TooLarge(Exception):
@@ -168,8 +178,7 @@ class _TooLarge(Exception):
 
 
 class _ComposeOnly(_Bounded, yaml.SafeLoader):
-    """PyYAML's safe composer with the YAML 1.1 implicit resolvers removed: every plain scalar
-    arrives tagged ``str`` and is resolved by the 1.2 core rules in ``_scalar``."""
+    """PyYAML's safe composer with our resolver: no YAML 1.1 implicit types."""
 
 
 try:  # libyaml's parser, when PyYAML has it, makes the events ~20 times faster
@@ -189,10 +198,6 @@ if _CParser is not None:
 
 
 _PLAIN = "tag:pbmsim,2026:plain"
-# Every plain scalar gets a private tag (so an explicit `!!str 123` stays distinguishable).
-for _loader in (_ComposeOnly, _FastComposeOnly) if _CParser is not None else (_ComposeOnly,):
-    _loader.yaml_implicit_resolvers = {}
-    _loader.add_implicit_resolver(_PLAIN, re.compile(r".*", re.DOTALL), None)
 _COMPOSER = _FastComposeOnly if _CParser is not None else _ComposeOnly
 
 #: Characters YAML does not allow anywhere in a stream (the C0 controls but tab and line
@@ -253,9 +258,10 @@ class _OutOfRange(ValueError):
 
 
 class _Walker:
-    def __init__(self, doc: LoadedDocument, lines: _Lines):
+    def __init__(self, doc: LoadedDocument, lines: _Lines, limits: Limits):
         self.doc = doc
         self.lines = lines
+        self.limits = limits
         self.count = 0
         self.aliased = 0
         self.seen: set[int] = set()
@@ -263,18 +269,27 @@ class _Walker:
         self.problems: list[Problem] = []
 
     def walk(self, node: yaml.Node, path: Path_, *, via_alias: bool = False) -> Any:
-        self.count += 1
+        # Nodes as the composer counts them, a mapping's keys included, but now with what aliases
+        # expand to: only an alias can make this count pass the limit.
+        size = 1 + len(node.value) if isinstance(node, yaml.MappingNode) else 1
+        self.count += size
         via_alias = via_alias or id(node) in self.seen
         self.seen.add(id(node))
-        self.aliased += via_alias
-        if self.count > MAX_NODES or self.aliased > MAX_ALIAS_NODES:
-            limit = f"{MAX_NODES:,} nodes" if self.count > MAX_NODES else f"{MAX_ALIAS_NODES:,} nodes through aliases"
+        self.aliased += size if via_alias else 0
+        limits = self.limits
+        if self.count > limits.yaml_nodes or self.aliased > limits.yaml_aliases:
+            name = "yaml_nodes" if self.count > limits.yaml_nodes else "yaml_aliases"
             raise SceneError.at(
                 self.lines(node.start_mark),
-                f"the document expands to more than {limit}; a scene this large is refused "
-                "— use generators (chain, grid) instead of long lists",
+                f"the document expands to more than {getattr(limits, name):,} nodes through aliases; "
+                f"write the values out, use generators (chain, grid) instead of "
+                f"long lists, or {how_to_raise(name)}",
             )
         here = self.lines(node.start_mark)
+        depth = self.limits.yaml_depth
+        if len(path) >= depth:  # deeper than the text itself, through aliases of nested anchors
+            raise SceneError.at(here, f"the data is nested more than {depth} levels deep through aliases; flatten it, "
+                                      f"or {how_to_raise('yaml_depth')}")
         self.doc.values[path] = here
         wrong_tag = _tag_problem(node)
         if wrong_tag:
@@ -293,8 +308,6 @@ class _Walker:
             except ValueError as exc:
                 self.problems.append(Problem(here, str(exc)))
                 return None
-        if len(path) > MAX_DEPTH:  # deeper than the text itself through aliases of nested anchors
-            raise SceneError.at(here, f"the data is nested more than {MAX_DEPTH} levels deep through aliases; flatten it")
         if id(node) in self.inside:
             raise SceneError.at(
                 here, "this anchored value contains an alias of itself (a recursive structure); remove the alias"
@@ -339,13 +352,22 @@ class _Walker:
 _REPARSE_CHARS = 64 * 1024
 
 
-def _compose(text: str) -> yaml.Node | None:
+def _compose_with(loader_class, text: str, limits: Limits) -> yaml.Node | None:
+    loader = loader_class(text)
+    loader.max_nodes, loader.max_depth = limits.yaml_nodes, limits.yaml_depth
+    try:
+        return loader.get_single_node()
+    finally:
+        loader.dispose()
+
+
+def _compose(text: str, limits: Limits) -> yaml.Node | None:
     """The document's node tree. A syntax error found by libyaml is found again by PyYAML's own
     parser in the text up to it (when that is short), whose messages are the ones we word."""
     if _COMPOSER is _ComposeOnly:
-        return yaml.compose(text, Loader=_ComposeOnly)
+        return _compose_with(_ComposeOnly, text, limits)
     try:
-        return yaml.compose(text, Loader=_COMPOSER)
+        return _compose_with(_COMPOSER, text, limits)
     except yaml.MarkedYAMLError as fast:
         mark = fast.problem_mark or fast.context_mark
         cut = len(text)
@@ -358,14 +380,16 @@ def _compose(text: str) -> yaml.Node | None:
         if cut > _REPARSE_CHARS:
             raise
         try:
-            yaml.compose(text[:cut], Loader=_ComposeOnly)
+            _compose_with(_ComposeOnly, text[:cut], limits)
         except yaml.MarkedYAMLError as slow:
             raise slow from None
         raise
 
 
-def load_text(text: str, file: str) -> LoadedDocument:
-    """Compose ``text`` (YAML) into data with positions; raise SceneError listing every problem."""
+def load_text(text: str, file: str, *, limits: Limits | None = None) -> LoadedDocument:
+    """Compose ``text`` (YAML) into data with positions; raise SceneError listing every problem.
+    ``limits`` bound nodes and nesting (``pbmsim.limits.current()`` when not given)."""
+    limits = current() if limits is None else limits
     doc = LoadedDocument(file=file, data=None, text=text)
     lines = _Lines(file, text)
     bad = _NOT_YAML.search(text)
@@ -376,7 +400,7 @@ def load_text(text: str, file: str) -> LoadedDocument:
             "non-character); remove it, or write it as an escape inside a double-quoted string",
         )
     try:
-        node = _compose(text)
+        node = _compose(text, limits)
     except yaml.MarkedYAMLError as exc:
         mark = exc.problem_mark or exc.context_mark
         where = lines(mark) if mark else Position(file, 1, 1)
@@ -399,16 +423,17 @@ def load_text(text: str, file: str) -> LoadedDocument:
         raise SceneError.at(Position(file, 1, 1), f"YAML error: {shown(exc, 300)}; fix the YAML") from None
     except _TooLarge as exc:
         if exc.deep:
-            message = f"the YAML is nested more than {MAX_DEPTH} levels deep here; a scene needs a few levels, flatten it"
+            message = (f"the YAML is nested more than {limits.yaml_depth} levels deep here; "
+                       f"a scene needs about 6: flatten it, or {how_to_raise('yaml_depth')}")
         else:
-            message = (f"the document has more than {MAX_NODES:,} nodes; a scene this large is refused "
-                       "— use generators (chain, grid) instead of long lists")
+            message = (f"the document has more than {limits.yaml_nodes:,} YAML nodes; use "
+                       f"generators (chain, grid) instead of long lists, or {how_to_raise('yaml_nodes')}")
         raise SceneError.at(lines(exc.mark), message) from None
     except RecursionError:
         raise SceneError.at(Position(file, 1, 1), "the YAML is nested too deeply; flatten it") from None
     if node is None:
         raise SceneError.at(Position(file, 1, 1), "the scene file is empty; see the scene format reference for a minimal scene")
-    walker = _Walker(doc, lines)
+    walker = _Walker(doc, lines, limits)
     try:
         doc.data = walker.walk(node, ())
     except RecursionError:
@@ -418,33 +443,66 @@ def load_text(text: str, file: str) -> LoadedDocument:
     return doc
 
 
-def read_scene_bytes(path: Path, *, max_bytes: int = MAX_FILE_BYTES) -> bytes:
-    """Read a scene file's bytes, refusing directories, FIFOs, devices and oversized files."""
-    where = Position(str(path))
-    try:
-        stat = path.stat()
-    except FileNotFoundError:
-        raise SceneError.at(where, "no such file; check the path") from None
-    except OSError as exc:
-        raise SceneError.at(where, f"cannot read the file ({exc.strerror}); check the path") from None
+def read_scene_bytes(path: Path, *, limits: Limits | None = None) -> bytes:
+    """Read a scene file's bytes, refusing directories, FIFOs, devices and files larger than
+    ``limits.file_bytes`` (from their size, without reading them).
+
+    The file is opened non-blocking and checked through its descriptor, so a FIFO (even one
+    swapped in after a check of the path) never blocks, and at most the limit + 1 bytes are read
+    whatever the size says (files in /proc report 0)."""
     import stat as stat_mod
 
-    if stat_mod.S_ISDIR(stat.st_mode):
-        raise SceneError.at(where, "this is a directory, not a scene file; give a .yaml file")
-    if not stat_mod.S_ISREG(stat.st_mode):
-        raise SceneError.at(where, "this is not a regular file (a FIFO or device?); give a .yaml file")
-    if stat.st_size > max_bytes:
-        raise SceneError.at(
-            where, f"the file is {stat.st_size:,} bytes; scenes are limited to {max_bytes:,} bytes"
-        )
+    limit = (current() if limits is None else limits).file_bytes
+    where = Position(str(path))
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
     try:
-        with path.open("rb") as stream:
-            data = stream.read(max_bytes + 1)
+        fd = os.open(path, flags)
+    except FileNotFoundError:
+        raise SceneError.at(where, "no such file; check the path") from None
+    except IsADirectoryError:  # Windows; elsewhere a directory opens and fstat tells
+        raise SceneError.at(where, "this is a directory, not a scene file; give a .yaml file") from None
+    except OSError as exc:
+        raise SceneError.at(where, f"cannot read the file ({exc.strerror}); check the path and its permissions") from None
+    try:
+        info = os.fstat(fd)
+        if stat_mod.S_ISDIR(info.st_mode):
+            raise SceneError.at(where, "this is a directory, not a scene file; give a .yaml file")
+        if not stat_mod.S_ISREG(info.st_mode):
+            raise SceneError.at(where, "this is not a regular file (a FIFO or device?); give a .yaml file")
+        if info.st_size > limit:
+            raise SceneError.at(where, _too_big(f"is {info.st_size:,} bytes", limit))
+        data = _read_up_to(fd, limit + 1)
     except OSError as exc:
         raise SceneError.at(where, f"cannot read the file ({exc.strerror}); check its permissions") from None
-    if len(data) > max_bytes:
-        raise SceneError.at(where, f"the file is larger than the limit of {max_bytes:,} bytes")
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise SceneError.at(where, _too_big(f"is more than {limit:,} bytes", limit))
     return data
+
+
+def _too_big(what: str, limit: int) -> str:
+    return (f"the file {what}; scenes are limited to {limit:,} bytes: "
+            f"use generators (chain, grid) instead of long lists, or {how_to_raise('file_bytes')}")
+
+
+def check_scene_size(data: bytes | str, file: str, limits: Limits) -> None:
+    """A scene that did not come from a file (``loads``, a log's attachment) is held to the same
+    size limit (text of more characters than the limit has more bytes too)."""
+    if len(data) > limits.file_bytes:
+        unit = "characters" if isinstance(data, str) else "bytes"
+        raise SceneError.at(Position(file), _too_big(f"is {len(data):,} {unit}", limits.file_bytes))
+
+
+def _read_up_to(fd: int, size: int) -> bytes:
+    chunks, left = [], size
+    while left > 0:
+        chunk = os.read(fd, min(left, 1 << 20))
+        if not chunk:
+            break
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)
 
 
 def decode_scene_text(data: bytes, file: str) -> str:

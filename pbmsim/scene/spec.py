@@ -87,6 +87,15 @@ class SolverSpec(Spec):
     rtol: Positive = Field(1e-6, description="Relative tolerance of an adaptive method.")
     atol: Positive = Field(1e-9, description="Absolute tolerance of an adaptive method [m, m/s].")
     max_step: Positive | None = Field(None, description="Largest internal step of an adaptive method [s].")
+    backend: Literal["auto", "numpy", "compiled"] = Field(
+        "auto",
+        description=(
+            "Where forces are evaluated: `numpy` (always available), `compiled` (numba kernels, "
+            "`pip install \"pbmsim[fast]\"`; falls back to numpy with a warning when numba is "
+            "missing), or `auto`: compiled when numba is installed and (particles + springs) x steps "
+            "exceeds 3e7, numpy otherwise. Both give bit-identical results; the log records which ran."
+        ),
+    )
 
 
 class OutputSpec(Spec):
@@ -100,6 +109,7 @@ class OutputSpec(Spec):
         ),
     )
     diagnostics: bool = Field(True, description="Write energies and momentum with every frame.")
+    viz: bool = Field(False, description="Also write Foxglove visualization channels, as `pbmsim run --viz` does.")
 
 
 class SpringDefaultsSpec(Spec):
@@ -292,9 +302,11 @@ class ExpressionFieldSpec(FieldBase):
     sign hypot minimum maximum where clip. `**` takes a number or a param (|p| <= 64) as exponent."""
 
     kind: Literal["expression"]
-    fx: str = Field("0", max_length=500, description="Force along x [N].")
-    fy: str = Field("0", max_length=500, description="Force along y [N].")
-    fz: str | None = Field(None, max_length=500, description="Force along z [N] (3-D only).")
+    # The length is checked when the scene is built, against the limit `expression_chars`
+    # (500 characters by default, configurable: see docs/limits.md), so it is not in the schema.
+    fx: str = Field("0", description="Force along x [N]; at most 500 characters unless the limit expression_chars is raised.")
+    fy: str = Field("0", description="Force along y [N]; at most 500 characters unless the limit expression_chars is raised.")
+    fz: str | None = Field(None, description="Force along z [N] (3-D only); at most 500 characters unless the limit expression_chars is raised.")
     params: dict[Identifier, Finite] = Field(
         default_factory=dict, description="Named constants the expressions may use."
     )

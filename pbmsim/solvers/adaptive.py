@@ -86,6 +86,20 @@ Errors: a scipy failure (status 'failed', e.g. "Required step size is less than 
 numbers", or an exactly singular Newton matrix) raises ``pbmsim.errors.SimulationFailure`` with
 scipy's message and the time reached.
 
+The step guard
+--------------
+A scene far too stiff for the method (a spring with kd = 1e12 under rk45) makes scipy take
+steps of picoseconds: it never fails, it just never finishes. ``max_steps`` (the limit
+``adaptive_steps`` of ``pbmsim.limits``, read when the solver is made) bounds the internal step
+attempts, accepted and rejected, of one call of ``step`` (the run loop makes one call per output
+frame or event). Past it the call raises ``SimulationFailure`` (exit 3 from ``pbmsim run``) naming
+the step size, the time and what to try instead. A call that is hopeless is stopped at once:
+after ``GUARD_AFTER`` accepted steps (since the call began or the solver restarted) the attempts
+so far plus the time left over the average step predict the call's total, and a prediction past
+``PREDICTED_MARGIN`` times the bound stops it (the margin because step sizes often grow after a
+start: radau on ks = 1e12 is 150 times faster later than its first 100 steps say). Counting
+steps, not wall time, keeps runs deterministic.
+
 scipy.integrate and scipy.sparse are imported on first use, never at pbmsim import time.
 """
 
@@ -104,6 +118,11 @@ IMPLICIT = frozenset({"radau", "bdf"})
 NOMINAL_ORDER = {"rk45": 5, "dop853": 8, "radau": 5, "bdf": 5}
 #: Two times within this many ulps are the same time (see the module doc, "Continuing").
 _ULPS = 4.0
+#: Accepted steps after a (re)start before the step guard predicts (the first steps of a start
+#: are small while scipy finds its step size).
+GUARD_AFTER = 100
+#: A call predicted to need this many times ``max_steps`` is stopped before it gets there.
+PREDICTED_MARGIN = 10
 
 
 def _scipy_integrate():
@@ -131,6 +150,7 @@ class AdaptiveSolver:
         max_step: float = np.inf,
         jacobian: Callable | None = None,
         keep_dense: bool = True,
+        max_steps: int | None = None,
     ):
         if method not in SCIPY_CLASS:
             raise ValueError(f"unknown adaptive method {method!r}; one of {sorted(SCIPY_CLASS)}")
@@ -140,6 +160,15 @@ class AdaptiveSolver:
         self.rtol, self.atol, self.max_step = rtol, atol, max_step
         self.jacobian = jacobian
         self.keep_dense = keep_dense
+        if max_steps is None:
+            from pbmsim.limits import current
+
+            max_steps = current().adaptive_steps
+        #: Bound on internal step attempts (see the module doc, "The step guard").
+        self.max_steps = int(max_steps)
+        self._since = (np.nan, 0)  # (time, accepted steps) when the call began or the solver restarted
+        self._call_attempts = 0  # step attempts (steps + rejected) when the call began
+        self._call_end = np.nan
         self._t_bound = np.inf
         self.nfev = 0
         self.steps = 0
@@ -204,6 +233,8 @@ class AdaptiveSolver:
                 raise ValueError(f"step to t = {t_end!r} s past the solver's t_bound = {self._t_bound!r} s")
             t_end = self._t_bound
         self.calls += 1
+        self._call_attempts, self._call_end = self.steps + self.rejected, t_end
+        self._since = (t, self.steps)  # a restart below moves it to the restart's time
         continuing = self._continues(t, y)
         if not continuing:
             self._start(t, y)
@@ -296,6 +327,7 @@ class AdaptiveSolver:
         self._ode = getattr(integrate, SCIPY_CLASS[self.name])(self.fun, t, y0, self._t_bound, **options)
         self._interp = None
         self.restarts += 1
+        self._since = (t, self.steps)
 
     def _bank(self) -> None:
         """Add the counters of the scipy solver about to be replaced to the totals."""
@@ -334,6 +366,35 @@ class AdaptiveSolver:
         else:
             attempts = calls // ode.n_stages
         self.rejected += max(attempts - 1, 0)
+        self._guard(float(ode.t))
+
+    def _guard(self, t: float) -> None:
+        """Stop a call that takes, or clearly will take, more than ``max_steps`` attempts."""
+        attempts = self.steps + self.rejected - self._call_attempts
+        started, steps_then = self._since
+        taken = self.steps - steps_then
+        average = (t - started) / taken if taken else np.nan
+        predicted = float(attempts)
+        if taken >= GUARD_AFTER and average > 0:
+            predicted += (self._call_end - t) / average
+        if attempts <= self.max_steps and predicted <= PREDICTED_MARGIN * self.max_steps:
+            return
+        from pbmsim.limits import how_to_raise
+
+        if self.name in IMPLICIT:
+            advice = "try implicit_euler with a fixed dt, looser tolerances, or softer springs and dampers"
+        else:
+            advice = "try radau, bdf or implicit_euler"
+        step = f"steps of {average:.3g} s on average" if np.isfinite(average) else "tiny steps"
+        if attempts > self.max_steps:
+            what = f"took more than {self.max_steps:,} steps to get from one frame to the next, at t = {t:.9g} s ({step})"
+        else:
+            what = (f"is taking {step} at t = {t:.9g} s: reaching the next frame at {self._call_end:.9g} s would "
+                    f"take about {predicted:.3g} steps, and the limit is {self.max_steps:,}")
+        reason = (f"the adaptive solver {self.name} {what}; the scene is too stiff for {self.name}: {advice}, "
+                  f"or {how_to_raise('adaptive_steps')}")
+        raise SimulationFailure(reason=reason, time=t, details={"method": self.name, "steps": attempts,
+                                                                "predicted_steps": predicted})
 
     def _dense_of_last_step(self):
         if self._interp is None:

@@ -65,9 +65,9 @@ class ImplicitEuler(FixedStepSolver):
         K, D = self.jacobians.fill(t, x0, v0, definite=True)
         self.njev += 1
         A = self._A
-        np.multiply(D.data, -h, out=A.data)
-        A.data -= (h * h) * K.data
-        A.data += self._mass_data
+        np.multiply(K.data, -(h * h), out=A.data)
+        A.data -= h * D.data
+        A.data[self._diagonal_pos] += self._mass  # M is diagonal: touch only those entries
         v_flat = y[half:]
         b = h * (self._mass * a0 + h * (K @ v_flat))
         dv = self._conjugate_gradients(A, b, t=t, h=h)

@@ -19,9 +19,29 @@ class SymplecticEuler(FixedStepSolver):
     def _step_impl(self, t, y, h):
         half = y.size // 2
         out = np.empty_like(y)
-        out[half:] = y[half:] + h * self.acceleration(t, y)
-        out[:half] = y[:half] + h * out[half:]
+        x_new, v_new = out[:half], out[half:]
+        # In place, without temporaries the size of the state (the same sums: + is commutative).
+        np.multiply(self.acceleration(t, y), h, out=v_new)
+        v_new += y[half:]
+        np.multiply(v_new, h, out=x_new)
+        x_new += y[:half]
         return out
+
+    def advance(self, t, y, dt, target, slack):
+        """The run loop's steps from ``t`` to ``target`` (dt, then one shortened step landing on
+        ``target``) in one compiled call, when the system's forces are all compiled and there
+        are no walls; None otherwise.
+
+        Returns (y, t, steps, bad): the last finite state and its time, the steps taken, and the
+        non-finite state of the step after them (None when all were finite)."""
+        compiled = self.system.compiled
+        if compiled is None or not compiled.complete or self.system.walls is not None:
+            return None
+        y, t, steps, bad = compiled.symplectic_euler(y, t, dt, target, slack, self.system.particle_f)
+        # A failing step counts, as it does in ``step``.
+        self.steps += steps + (bad is not None)
+        self.nfev += steps + (bad is not None)
+        return y, t, steps, bad
 
 
 class VelocityVerlet(FixedStepSolver):

@@ -13,13 +13,11 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from helpers import SWING as SWING_SCENE
+from helpers import nudge_gravity, SWING as SWING_SCENE
 from pbmsim.cli import app
-from pbmsim.engine.forces.gravity import Gravity
 from pbmsim.errors import LogError
 from pbmsim.log import read_log
 
@@ -100,7 +98,7 @@ def test_replay_verify_re_runs_the_scene_and_reports_bit_identical_frames():
 
 
 def test_replay_verify_exits_1_with_the_first_differing_frame(monkeypatch):
-    monkeypatch.setattr(Gravity, "add_forces", lambda self, t, x, v, f: f.__iadd__(np.nextafter(self.weight, np.inf)))
+    nudge_gravity(monkeypatch)
     result = pbmsim("replay", PROJECTILE, "--verify")
     assert result.exit_code == 1
     assert "verification failed after" in result.stdout
@@ -126,7 +124,7 @@ def test_diff_exits_1_and_names_the_first_divergence(tmp_path, monkeypatch):
     from pbmsim.log.golden import run_to_log
     from pbmsim.scene.load import load_scene
 
-    monkeypatch.setattr(Gravity, "add_forces", lambda self, t, x, v, f: f.__iadd__(np.nextafter(self.weight, np.inf)))
+    nudge_gravity(monkeypatch)
     changed = run_to_log(build(load_scene(REPO / "scenes" / "projectile_drag.yaml")), tmp_path / "p.mcap", command=["t"])
     result = pbmsim("diff", changed, PROJECTILE)
     assert result.exit_code == 1
@@ -167,7 +165,7 @@ def test_check_without_arguments_checks_every_scene_in_scenes(tmp_path, monkeypa
 
 
 def test_check_of_a_changed_physics_exits_1_with_a_first_divergence_report(monkeypatch):
-    monkeypatch.setattr(Gravity, "add_forces", lambda self, t, x, v, f: f.__iadd__(np.nextafter(self.weight, np.inf)))
+    nudge_gravity(monkeypatch)
     result = pbmsim("check", REPO / "scenes" / "projectile_drag.yaml", REPO / "scenes" / "kepler_orbit.yaml")
     assert result.exit_code == 1
     assert "projectile_drag.yaml: differ from " in result.stdout
@@ -219,9 +217,9 @@ def frames_flushed(partial: Path) -> int:
         return 0
 
 
-def test_a_run_killed_with_sigkill_is_still_readable_by_replay_and_diff(tmp_path):
+def test_a_run_killed_with_sigkill_is_readable_by_replay_and_diff_and_replaced_only_with_force(tmp_path):
     scene = tmp_path / "swing.yaml"
-    scene.write_text(SWING.replace("duration: 1.0", "duration: 100000.0"))
+    scene.write_text(SWING.replace("duration: 1.0", "duration: 10000.0"))  # a million frames
     complete = tmp_path / "short.yaml"
     complete.write_text(SWING.replace("duration: 1.0", "duration: 0.5"))
     assert pbmsim("run", complete, "-o", tmp_path / "short.mcap", "-q").exit_code == 0
@@ -248,6 +246,19 @@ def test_a_run_killed_with_sigkill_is_still_readable_by_replay_and_diff(tmp_path
     assert verified.exit_code == 0 and "bit-identical (the log is truncated after t = " in verified.stdout
     state = pbmsim("replay", partial, "--at", "0.5", "--format", "csv")
     assert state.exit_code == 0 and "truncated after t = " in state.stderr and state.stdout.startswith("t,particle,")
+    # Never mistaken for a finished log: replay says what the .partial file is.
+    assert "an unfinished log: the .partial file of a run that was killed or is still running" in summary.stdout
+    assert not (tmp_path / "swing.mcap").exists()
+    # A new run to the same log refuses while the partial exists, and says what to do ...
+    again = pbmsim_process("run", scene.name, "--duration", "0.5", "-q", cwd=tmp_path)
+    assert again.returncode == 2 and again.stdout == ""
+    assert again.stderr == (f"{tmp_path / 'swing.mcap'}: a partial log from an interrupted run exists at "
+                            f"{partial}; pass --force to replace it, or recover it with `pbmsim replay`\n")
+    assert partial.exists() and not (tmp_path / "swing.mcap").exists()
+    # ... and with --force replaces it: the stale partial is gone, the new log is finished.
+    forced = pbmsim_process("run", scene.name, "--duration", "0.5", "-q", "--force", cwd=tmp_path)
+    assert forced.returncode == 0, forced.stderr
+    assert not partial.exists() and read_log(tmp_path / "swing.mcap").status == "ok"
 
 
 def test_a_log_cut_at_random_offsets_is_read_up_to_its_last_complete_chunk_or_refused(swing_log, tmp_path):

@@ -17,7 +17,7 @@ from pbmsim.log.reader import read_log
 SCENE = SWING
 
 BLOW_UP = SCENE.replace("method: verlet, dt: 0.001", "method: euler, dt: 0.1").replace("duration: 1.0", "duration: 1000.0")
-LONG = SCENE.replace("duration: 1.0", "duration: 100000.0").replace("interval: 0.1", "interval: 0.01")
+LONG = SCENE.replace("duration: 1.0", "duration: 10000.0").replace("interval: 0.1", "interval: 0.01")
 
 
 def pbmsim(*args: str, cwd: Path, env: dict | None = None, timeout: float = 60) -> subprocess.CompletedProcess:
@@ -126,15 +126,33 @@ def test_the_same_scene_and_solver_give_bit_identical_frames_across_processes(sc
     assert a.diagnostics == b.diagnostics
 
 
-def test_with_source_date_epoch_two_runs_give_byte_identical_files(scene: Path, tmp_path: Path):
+def test_with_source_date_epoch_two_processes_write_byte_identical_logs_that_hold_what_reproduces_them(
+        scene: Path, tmp_path: Path):
+    import hashlib
+    import platform
+
+    import numpy
+
     env = {"SOURCE_DATE_EPOCH": "0"}
     outputs = []
     for folder in ("first", "second"):
         (tmp_path / folder).mkdir()
-        result = pbmsim("run", str(scene), "-o", "log.mcap", "-q", cwd=tmp_path / folder, env=env)
+        result = pbmsim("run", str(scene), "-o", "log.mcap", "-q", "--solver", "rk4", "--dt", "0.002",
+                        cwd=tmp_path / folder, env=env)
         assert result.returncode == 0, result.stderr
         outputs.append((tmp_path / folder / "log.mcap").read_bytes())
     assert outputs[0] == outputs[1]
+    # The log holds everything needed to run it again: versions, settings and the scene's bytes.
+    log = read_log(tmp_path / "first" / "log.mcap")
+    assert log.scene_bytes == scene.read_bytes() and log.scene_name == scene.name
+    assert log.run["scene_sha256"] == hashlib.sha256(scene.read_bytes()).hexdigest()
+    assert (log.run["python"], log.run["numpy"]) == (platform.python_version(), numpy.__version__)
+    assert all(log.run[key] for key in ("pbmsim", "mcap", "platform", "format"))
+    assert (log.run["solver"], log.run["dt"], log.run["duration"], log.run["output_interval"]) == ("rk4", "0.002", "1.0", "0.1")
+    assert log.run["command"].endswith("--solver rk4 --dt 0.002")
+    assert log.run_end["wall_seconds"] == "0.000000"
+    verified = pbmsim("replay", "log.mcap", "--verify", cwd=tmp_path / "first")
+    assert verified.returncode == 0 and "bit-identical" in verified.stdout, verified.stdout + verified.stderr
 
 
 def test_a_step_past_the_stability_limit_is_warned_about_before_the_run(scene: Path):
@@ -157,3 +175,79 @@ def test_a_bad_flush_interval_in_the_environment_is_one_clear_message(scene: Pat
     result = pbmsim("run", scene.name, cwd=scene.parent, env={"PBMSIM_FLUSH_SECONDS": "soon"})
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert result.stderr.strip() == "PBMSIM_FLUSH_SECONDS: must be a number of seconds >= 0; got 'soon'"
+
+
+def _file_size_limit(limit: int):
+    """For preexec_fn: files the child writes may grow to ``limit`` bytes; a write past it fails
+    with EFBIG (SIGXFSZ, which would kill the child, is ignored) — a disk that fills up."""
+    import resource
+
+    def apply():
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+
+    return apply
+
+
+@pytest.mark.skipif(not hasattr(signal, "SIGXFSZ"), reason="no file size limits on this platform")
+def test_a_log_that_runs_out_of_room_is_one_clear_message_and_leaves_nothing_behind(tmp_path: Path):
+    # 100,000 frames: far more than the 30 kB the log may grow to (LONG's million frames take
+    # the run loop a while to lay out before the first step).
+    (tmp_path / "long.yaml").write_text(LONG.replace("duration: 10000.0", "duration: 1000.0"))
+    result = subprocess.run(
+        [sys.executable, "-m", "pbmsim", "run", "long.yaml", "-o", "long.mcap", "-q"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=120, preexec_fn=_file_size_limit(30_000),
+        env={**os.environ, "PBMSIM_FLUSH_SECONDS": "0"},
+    )
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.startswith("long.mcap: disk full or file too large while writing ")
+    assert result.stderr.endswith("(File too large); the partial log was removed; free some space or choose "
+                                  "another place (-o), then run again\n")
+    assert result.stderr.count("\n") == 1 and "Traceback" not in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.yaml"]
+
+
+@pytest.mark.parametrize(("output", "message"), [
+    ("notes.txt/run.mcap", "notes.txt is a file, not a directory; choose another place for the log"),
+    ("missing/run.mcap", "the directory missing does not exist; create it first"),
+    ("logs", "is a directory; give a file name for the log, e.g. run.mcap"),
+    ("locked/run.mcap", "the directory locked is not writable; choose another place"),
+], ids=["parent-is-a-file", "missing-parent", "a-directory", "unwritable-directory"])
+def test_an_output_path_that_cannot_be_written_is_refused_with_exit_2_and_nothing_written(tmp_path, output, message):
+    (tmp_path / "swing.yaml").write_text(SCENE)
+    (tmp_path / "notes.txt").write_text("keep me")
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "locked").mkdir(mode=0o500)
+    if output.startswith("locked") and os.access(tmp_path / "locked", os.W_OK):
+        pytest.skip("running as root: permissions do not stop writing")
+    before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
+    result = pbmsim("run", "swing.yaml", "-o", output, cwd=tmp_path)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    assert result.stderr == f"{output}: {message}\n"
+    assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
+    assert (tmp_path / "notes.txt").read_text() == "keep me"
+
+
+def test_limit_options_and_variables_change_what_validate_and_run_accept(scene: Path):
+    from typer.testing import CliRunner
+
+    from pbmsim.cli import app
+
+    def invoke(*args, env=None):
+        return CliRunner().invoke(app, [str(a) for a in args], env=env)
+
+    tight = invoke("validate", scene, "--limit", "particles=1")
+    assert tight.exit_code == 2 and "Traceback" not in tight.output
+    assert tight.stderr.endswith("the limit is 1: use fewer or smaller generators, or raise it with "
+                                 "--limit particles=N or PBMSIM_MAX_PARTICLES=N\n")
+    assert invoke("validate", scene, "--limit", "particles=2").exit_code == 0
+    assert invoke("validate", scene, env={"PBMSIM_MAX_PARTICLES": "1"}).exit_code == 2
+    assert invoke("validate", scene, "--limit", "particles=2", env={"PBMSIM_MAX_PARTICLES": "1"}).exit_code == 0
+    frames = invoke("run", scene, "-o", scene.parent / "f.mcap", "--limit", "frames=3", "--limit", "events=9")
+    assert frames.exit_code == 2 and "the run would write 10 frames (1 s, one every 0.1 s); the limit is 3" in frames.stderr
+    unknown = invoke("run", scene, "--limit", "frame=3")
+    assert unknown.exit_code == 2 and unknown.stderr.startswith("--limit: unknown limit 'frame' (did you mean 'frames'?)")
+    bad = invoke("validate", scene, env={"PBMSIM_MAX_FRAMES": "-3"})
+    assert bad.exit_code == 2 and bad.stderr == (
+        "PBMSIM_MAX_FRAMES: the limit frames must be a whole number >= 1 (e.g. 5000000 or 5e6); got '-3'\n")
+    assert not list(scene.parent.glob("*.mcap*"))

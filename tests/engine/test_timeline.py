@@ -297,3 +297,50 @@ def test_set_cannot_give_a_wall_a_zero_normal():
     body = CREATE + "  - {kind: set, at: 1.0, target: floor, values: {normal: [0, 0]}}\n"
     with pytest.raises(SceneError, match="the wall normal would be zero"):
         build_text(body, duration=2.0)
+
+
+# -- walls moved by `set`, particles released behind them ----------------------------------------
+
+WALLED = """
+particles:
+  - {name: ball, x: [0, 0], v: [1, 0]}
+  - {name: pin, x: [3, 0.5], fixed: true}
+walls:
+  - {name: floor, point: [0, -1], normal: [0, 1]}
+events:
+"""
+
+
+@pytest.mark.parametrize(("events", "message"), [
+    pytest.param("  - {kind: set, at: 0, target: floor, values: {point: [0, 0.25]}}\n",
+                 "14:47: 'ball' would be left behind wall 'floor' (-0.25 m) at 0 s; move the wall so that the particle "
+                 "stays on its free side", id="set-at-time-0"),
+    pytest.param("  - {kind: set, at: 0.5, target: floor, values: {point: [0, 1]}}\n"
+                 "  - {kind: release, at: 0.75, particle: pin}\n",
+                 "15:41: 'pin' would be released behind wall 'floor' (-0.5 m) at 0.75 s; nail it on the free side first",
+                 id="release-of-a-nail-the-wall-passed"),
+    pytest.param("  - {kind: nail, at: 0.5, particle: ball, point: [0, -2]}\n"
+                 "  - {kind: release, at: 0.75, particle: ball}\n",
+                 "15:41: 'ball' would be released behind wall 'floor' (-1 m) at 0.75 s; nail it on the free side first (a nail with `point`), or move the wall", id="nailed-behind-then-released"),
+])
+def test_an_event_that_leaves_a_known_particle_behind_a_wall_is_refused_at_build_time(events, message):
+    with pytest.raises(SceneError) as caught:
+        build_text(WALLED + events, duration=1.0)
+    assert str(caught.value).startswith(f"<scene>:{message}")
+
+
+def test_a_nail_behind_a_wall_is_allowed_while_it_stays_nailed():
+    build_text(WALLED + "  - {kind: set, at: 0.5, target: floor, values: {point: [0, 1]}}\n", duration=1.0)
+
+
+def test_a_wall_moved_past_a_moving_particle_puts_it_back_onto_the_plane_and_logs_it():
+    # Where the ball is at 0.5 s is known only by running: it is projected, not refused.
+    body = WALLED.replace("v: [1, 0]}", "v: [1, -1]}") + (
+        "  - {kind: set, at: 0.5, target: floor, values: {point: [0, 0.5]}}\n")
+    recorder, times, x, v = run_events(body, duration=1.0, interval=0.25)
+    (event,) = [e for e in recorder.events if e["kind"] == "set"]
+    assert event["t"] == 0.5 and event["projected"] == ["ball"]
+    at = list(times).index(0.5)
+    assert x[at, 0, 1] == 0.5 and x[at, 0, 0] == pytest.approx(0.5)  # onto the plane, where it was along it
+    assert v[at, 0].tolist() == [1.0, 0.0]  # the velocity into the wall is gone, the rest kept
+    assert np.all(x[at:, 0, 1] >= 0.5 - 1e-12)

@@ -293,3 +293,34 @@ def test_a_particle_that_starts_behind_a_wall_is_refused_with_a_position():
         build_text(body)
     assert "particle 'ball' starts behind wall 'floor' (-0.5 m)" in str(caught.value)
     assert ":13:5:" in str(caught.value)  # the wall's entry
+
+
+#: Valid but absurd numbers next to walls: the first step is non-finite.
+ABSURD = """
+particles:
+  - {name: a, x: [0, 0], fixed: true}
+  - {name: b, x: [1, -1], v: [1e308, 0], mass: 1e-300}
+forces:
+  - {type: gravity, g: [1e308, -1e308]}
+  - {type: spring, a: a, b: b, ks: 1e308}
+walls:
+  - {name: floor, point: [0, -1], normal: [0, 1], friction: 0.3, static_friction: 0.5}
+  - {name: side, point: [5, 0], normal: [-1, 0]}
+"""
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+@pytest.mark.parametrize("solver", ["euler", "verlet", "implicit_euler", "rk45"])
+def test_a_blow_up_against_walls_is_reported_by_name_without_numpy_warnings(solver):
+    from pbmsim.engine.stability import stability_advice
+    from pbmsim.errors import SimulationFailure
+
+    from helpers import adaptive_text
+
+    text = adaptive_text(ABSURD, solver) if solver == "rk45" else scene_text(ABSURD, method=solver, dt=0.1)
+    built = build(pbmsim.loads(text))
+    if solver not in ("rk45", "implicit_euler"):
+        assert "no dt is small enough" in stability_advice(built.system, solver, 0.1)
+    with pytest.raises(SimulationFailure) as caught:
+        pbmsim.simulate(built, dt=None if solver == "rk45" else 0.1)
+    assert ("at particle '" if solver != "rk45" else "the adaptive solver rk45") in caught.value.reason

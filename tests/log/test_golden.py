@@ -8,10 +8,10 @@ import re
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from pbmsim.engine.forces.gravity import Gravity
+from helpers import nudge_gravity
+
 from pbmsim.errors import LogError
 from pbmsim.log import read_log
 from pbmsim.log.golden import check_scene, default_scenes, format_check, golden_path, summary_line
@@ -24,7 +24,7 @@ GOLDEN = REPO / "scenes" / "golden"
 
 def one_ulp_heavier_gravity(monkeypatch) -> None:
     """A deliberate one-ulp change in a force law (the weight m·g nudged towards +inf)."""
-    monkeypatch.setattr(Gravity, "add_forces", lambda self, t, x, v, f: f.__iadd__(np.nextafter(self.weight, np.inf)))
+    nudge_gravity(monkeypatch)
 
 
 @pytest.fixture

@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 
 import pbmsim
-from helpers import scene_text
+from helpers import nudge_gravity, scene_text
 from pbmsim.engine.build import build
-from pbmsim.engine.forces.gravity import Gravity
 from pbmsim.errors import CommandError
 from pbmsim.log import LogWriter, read_log
 from pbmsim.log.golden import run_to_log
@@ -175,7 +174,7 @@ def test_verify_re_runs_the_attached_scene_and_finds_every_frame_bit_identical(l
 
 
 def test_verify_reports_the_first_frame_that_a_one_ulp_change_makes_differ(log_path, monkeypatch):
-    monkeypatch.setattr(Gravity, "add_forces", lambda self, t, x, v, f: f.__iadd__(np.nextafter(self.weight, np.inf)))
+    nudge_gravity(monkeypatch)
     result = verify(read_log(log_path))
     assert not result.ok and result.compared >= 1
     assert result.mismatch.startswith(f"frame {result.compared} at t = ")

@@ -243,6 +243,12 @@ def test_a_directory_or_a_missing_parent_directory_is_refused(tmp_path, where):
         LogWriter(path)
 
 
+def test_a_parent_that_is_a_file_is_refused_as_such(tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(LogError, match="notes.txt is a file, not a directory; choose another place"):
+        LogWriter(tmp_path / "notes.txt" / "run.mcap")
+
+
 def test_a_parent_directory_without_write_permission_is_refused(tmp_path, monkeypatch):
     monkeypatch.setattr(os, "access", lambda path, mode: False)  # root may write anywhere
     with pytest.raises(LogError, match="not writable"):
@@ -263,11 +269,16 @@ class FullDisk(io.BufferedWriter):
         return super().write(data)
 
 
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EFBIG], ids=["no-space", "file-too-large"])
 @pytest.mark.parametrize("room", [0, 200, 5000])
-def test_a_full_disk_becomes_a_log_error_and_removes_the_partial(tmp_path, monkeypatch, room):
-    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, room))
-    with pytest.raises(LogError, match="disk full.*partial log was removed"):
+def test_a_full_disk_or_a_file_size_limit_becomes_a_log_error_and_removes_the_partial(tmp_path, monkeypatch, room, code):
+    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, room, code))
+    with pytest.raises(LogError) as caught:
         write_log(tmp_path / "run.mcap", frames=40, flush_seconds=0.0)
+    (problem,) = caught.value.problems
+    assert problem.position.file == str(tmp_path / "run.mcap")
+    assert problem.message.startswith("disk full or file too large while ")
+    assert f"({os.strerror(code)}); the partial log was removed; free some space or choose another place (-o)" in problem.message
     assert list(tmp_path.iterdir()) == []
 
 

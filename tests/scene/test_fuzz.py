@@ -73,9 +73,10 @@ TIME_LIMIT = 2.0 if FUZZ else 5.0
 #: The very short run of a mutant that builds must end in success or SimulationFailure. Absurd
 #: but valid values can make it slow: walls hit at 1e66 m/s fail only after the collision
 #: stepper's 10,000 sub-steps (about 20 s), hence the fixed-step limit. An explicit adaptive
-#: method (rk45, dop853) on a mutant made absurdly stiff (kd: 3.6e20) takes steps of 1e-23 s and
-#: would run for ages (the adaptive solvers have no step-count guard): after its limit such a
-#: run is counted as "stalled", not failed.
+#: method (rk45, dop853) on a mutant made absurdly stiff (kd: 3.6e20) takes steps of 1e-23 s: the
+#: step guard (the limit adaptive_steps) stops a hopeless one at once, but one that is merely
+#: slow may take its 50,000 steps per frame: after its limit such a run is counted as
+#: "stalled", not failed.
 RUN_LIMIT = 60.0
 ADAPTIVE_RUN_LIMIT = 5.0
 #: A message a person can read: one line, not a dump.

@@ -486,3 +486,58 @@ def test_importing_the_adaptive_module_does_not_import_scipy_integrate():
     code = "import sys, pbmsim.solvers.adaptive; print('scipy.integrate' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+# -- the step guard ------------------------------------------------------------------------------
+
+#: A spring too stiff or too damped for an explicit method (KEY: ks or kd on 1 kg).
+STIFF = """
+particles:
+  - {name: a, x: [0, 0], fixed: true}
+  - {name: b, x: [1, 0.1]}
+forces:
+  - {type: gravity}
+  - {type: spring, a: a, b: b, KEY}
+"""
+
+
+def stiff_run(key: str, method: str = "rk45", **limits):
+    """Run STIFF with ``key`` (e.g. "kd: 1e12"); return the SimulationFailure it must end in."""
+    import time
+
+    import pbmsim
+    from helpers import adaptive_text
+    from pbmsim.limits import DEFAULT_LIMITS
+
+    text = adaptive_text(STIFF.replace("KEY", key), method, rtol=1e-6, atol=1e-9, interval=0.1)
+    scene = pbmsim.loads(text, limits=DEFAULT_LIMITS.replace(**limits))
+    started = time.perf_counter()
+    with pytest.raises(SimulationFailure) as caught:
+        pbmsim.simulate(scene)
+    assert time.perf_counter() - started < 60  # a bound on a hang, not a speed assertion
+    return caught.value
+
+
+def test_a_hopelessly_stiff_scene_stops_at_once_naming_the_step_size_and_what_to_try():
+    failure = stiff_run("kd: 1e12")  # rk45 would need about 3e10 steps of 3e-12 s to reach the first frame
+    assert failure.details["steps"] <= 2 * 100  # stopped by the prediction, long before the limit
+    assert failure.reason.startswith("the adaptive solver rk45 is taking steps of 3.38e-12 s on average at t = ")
+    assert "the scene is too stiff for rk45: try radau, bdf or implicit_euler" in failure.reason
+    assert failure.reason.endswith("raise it with --limit adaptive_steps=N or PBMSIM_MAX_ADAPTIVE_STEPS=N")
+    assert failure.result.status == "failed" and failure.result.reason == failure.reason
+
+
+def test_a_merely_slow_stiff_run_stops_at_its_limit_of_steps_per_frame():
+    failure = stiff_run("ks: 1e8", adaptive_steps=100)  # rk45 needs about 400 steps per frame
+    assert "took more than 100 steps to get from one frame to the next" in failure.reason
+    assert 100 < failure.details["steps"] <= 110  # one step may bring rejected attempts with it
+
+
+def test_the_step_limit_is_the_one_in_force_when_the_solver_is_made():
+    from pbmsim.limits import DEFAULT_LIMITS, current, using
+
+    system = build_text(oscillator_body(2)).system
+    assert AdaptiveSolver(system, "rk45").max_steps == current().adaptive_steps
+    with using(DEFAULT_LIMITS.replace(adaptive_steps=7)):
+        assert AdaptiveSolver(system, "bdf").max_steps == 7
+    assert AdaptiveSolver(system, "rk45", max_steps=9).max_steps == 9

@@ -18,10 +18,15 @@ class Gravity:
         self.weight = weight
         #: Mask of particles that can move; nails store no potential energy that changes.
         self.free = free
+        self._free_weight = weight[free]
 
     def add_forces(self, t, x, v, f):
         f += self.weight
 
+    def start_forces(self, t, x, v, f):
+        """f = 0 + m·g: what clearing f and adding in gives (0 + (−0.0) is +0.0), in one call."""
+        np.add(0.0, self.weight, out=f)
+
     def potential_energy(self, t, x) -> float:
         """−Σ m g·x over free particles [J]."""
-        return -float(np.sum(self.weight[self.free] * x[self.free]))
+        return -float(np.sum(self._free_weight * x[self.free]))

@@ -11,6 +11,13 @@ Two cases need care (HARD_CASES S9): the direction n is undefined when l = 0.
   velocity (the projected damping has no direction at l = 0), which is what a mouse spring wants.
 * A spring with r > 0 whose ends coincide (l below 1e-12 of the scene's size) adds no force in
   that evaluation, instead of NaN. It is a measure-zero event; the next evaluation restores it.
+
+Speed (issue 7, see docs/performance.md): the law's springs are evaluated in chunks of
+``CHUNK`` springs into buffers allocated once, so every temporary stays in the L2 cache and no
+array is allocated per evaluation (re-mapping large temporaries each step cost 20–40 % in page
+faults). Each chunk gathers both ends with one ``np.take`` of rows and scatters both ends with one
+1-D ``np.add.at`` on the flat accumulator — the fewest numpy calls per spring, which is also what
+keeps a 10-particle chain cheap.
 """
 
 from __future__ import annotations
@@ -19,6 +26,10 @@ import numpy as np
 
 from pbmsim.engine.forces.base import row_dot, scatter_add
 
+#: Springs per chunk: 8k springs keep a chunk's buffers (1.4 MB) within one core's 2 MiB L2;
+#: 4k–16k measured alike on the 100×100 and 316×316 cloths, 2k slower (per-call overhead).
+CHUNK = 8192
+
 
 class Springs:
     kind = "spring"
@@ -26,21 +37,33 @@ class Springs:
     def __init__(self, a, b, ks, kd, rest, *, length_epsilon: float):
         a, b = np.asarray(a, np.int64), np.asarray(b, np.int64)
         ks, kd, rest = (np.asarray(arr, np.float64) for arr in (ks, kd, rest))
+        # Sorted by first end, so one pass over the springs walks the particles once and the
+        # rows it touches stay in cache (a generator's spring families would each sweep all of
+        # them). The sum's order changes round-off only.
+        first = np.minimum(a, b)
+        if np.any(first[1:] < first[:-1]):
+            order = np.argsort(first, kind="stable")
+            a, b, ks, kd, rest = a[order], b[order], ks[order], kd[order], rest[order]
+        del first
         linear = rest == 0.0
+        law = None if not linear.any() else ~linear  # None: every spring follows the law (no copies)
+        pick = (lambda arr: arr) if law is None else (lambda arr: arr[law])  # noqa: E731
         #: Index arrays of the law's springs (r > 0) and of the linear ones (r = 0).
-        self.spring_a, self.spring_b = a[~linear], b[~linear]
-        self.spring_ks, self.spring_kd, self.spring_rest = ks[~linear], kd[~linear], rest[~linear]
+        self.spring_a, self.spring_b = pick(a), pick(b)
+        self.spring_ks, self.spring_kd, self.spring_rest = pick(ks), pick(kd), pick(rest)
         self.linear_a, self.linear_b = a[linear], b[linear]
         self.linear_ks, self.linear_kd = ks[linear][:, None], kd[linear][:, None]
         self.length_epsilon = length_epsilon
         self.velocity_dependent = bool(np.any(kd > 0))
         self.count = len(a)
+        # ks·r once, so the law needs one multiply less per spring: f_a = −(ks − ks·r/l + kd (dv·dx)/l²) dx.
+        self._ks_rest = self.spring_ks * self.spring_rest
+        self._damped = bool(np.any(self.spring_kd > 0))
+        self._chunks: list[tuple] | None = None  # built on the first call, when d is known
 
     def add_forces(self, t, x, v, f):
         if len(self.spring_a):
-            fa = self._law_forces(x, v)
-            scatter_add(f, self.spring_a, fa)
-            scatter_add(f, self.spring_b, -fa)
+            self._add_law(x, v, f)
         if len(self.linear_a):
             dx = np.take(x, self.linear_a, axis=0) - np.take(x, self.linear_b, axis=0)
             dv = np.take(v, self.linear_a, axis=0) - np.take(v, self.linear_b, axis=0)
@@ -48,25 +71,112 @@ class Springs:
             scatter_add(f, self.linear_a, fa)
             scatter_add(f, self.linear_b, -fa)
 
-    def _law_forces(self, x, v) -> np.ndarray:
-        dx = np.take(x, self.spring_a, axis=0) - np.take(x, self.spring_b, axis=0)
-        dv = np.take(v, self.spring_a, axis=0) - np.take(v, self.spring_b, axis=0)
-        length = np.sqrt(row_dot(dx, dx))
-        apart = length > self.length_epsilon
-        inv_length = np.divide(1.0, length, out=np.zeros_like(length), where=apart)
-        magnitude = self.spring_ks * (length - self.spring_rest)
-        magnitude += self.spring_kd * row_dot(dv, dx) * inv_length
-        magnitude *= inv_length  # zero where the ends coincide: no direction, no force
-        return -magnitude[:, None] * dx
+    def _prepare(self, d: int) -> None:
+        """Per chunk: both ends' indices as one array (for one gather), the flat accumulator
+        indices of both ends (for one scatter), the chunk's parameters and its views of the
+        shared buffers — so the hot loop only unpacks a tuple."""
+        m = len(self.spring_a)
+        size = min(CHUNK, m)
+        row = np.dtype((np.void, 8 * d))
+        ends_x, ends_v = (np.empty((2 * size, d)) for _ in range(2))
+        # Forces per spring as (−F on a, +F on b) pairs: the scatter then adds them spring by
+        # spring, a before b — the order a compiled loop has too (bit-identical backends).
+        pair_f = np.empty((size, 2, d))
+        scalars = np.empty((3, size))
+        columns = np.arange(d)
+        chunks = []
+        for start in range(0, m, size):
+            s = slice(start, min(start + size, m))
+            k = s.stop - s.start
+            ends = np.concatenate([self.spring_a[s], self.spring_b[s]])
+            pairs = np.stack([self.spring_a[s], self.spring_b[s]], axis=1)  # (k, 2): a, b per spring
+            flat = (pairs[:, :, None] * d + columns).ravel()
+            ex, ev, pf = ends_x[: 2 * k], ends_v[: 2 * k], pair_f[:k]
+            chunks.append((
+                ends, flat, self.spring_ks[s], self.spring_kd[s], self._ks_rest[s],
+                ex.view(row).reshape(-1), ev.view(row).reshape(-1), ex[:k], ex[k:], ev[:k], ev[k:],
+                pf[:, 0], pf[:, 1], pf.reshape(-1), *scalars[:, :k],
+            ))
+        self._chunks, self._d, self._row = chunks, d, row
 
-    def lengths(self, x) -> np.ndarray:
-        dx = np.take(x, self.spring_a, axis=0) - np.take(x, self.spring_b, axis=0)
+    def _add_law(self, x, v, f) -> None:
+        if self._chunks is None or self._d != x.shape[1]:
+            self._prepare(x.shape[1])
+        f_flat = f.reshape(-1)
+        eps2 = self.length_epsilon**2
+        damped = self._damped
+        # Rows viewed as one opaque d·8-byte item each, taken with mode="clip" (the indices were
+        # checked at build time, and the default bounds check costs more than the copy): measured
+        # 2× faster than np.take of float rows along axis 0.
+        x_rows = _rows(x, self._row)
+        v_rows = _rows(v, self._row) if damped else None
+        for (ends, flat, ks, kd, ks_rest, ex_rows, ev_rows, dx, xb, dv, vb, fa, fb, pair_f,
+             inv_length2, inv_length, scale) in self._chunks:
+            x_rows.take(ends, out=ex_rows, mode="clip")
+            np.subtract(dx, xb, out=dx)
+            np.multiply(dx, dx, out=xb)
+            _row_sum(xb, out=inv_length2)
+            coincident = inv_length2 <= eps2 if inv_length2.min() <= eps2 else None
+            np.divide(1.0, inv_length2, out=inv_length2)
+            np.sqrt(inv_length2, out=inv_length)
+            # scale = ks − ks·r/l + kd (dv·dx)/l²: the force on the b end is scale·dx.
+            np.multiply(ks_rest, inv_length, out=scale)
+            np.subtract(ks, scale, out=scale)
+            if damped:
+                v_rows.take(ends, out=ev_rows, mode="clip")
+                np.subtract(dv, vb, out=dv)
+                np.multiply(dv, dx, out=vb)
+                _row_sum(vb, out=inv_length)  # dv·dx, reusing the buffer
+                np.multiply(inv_length, inv_length2, out=inv_length)
+                np.multiply(inv_length, kd, out=inv_length)
+                np.add(scale, inv_length, out=scale)
+            if coincident is not None:
+                scale[coincident] = 0.0  # no direction, no force
+            if len(scale) > 2048:
+                # Per column: ufuncs on the (k, d) views strided by the pairs run 3× slower than
+                # on their 1-D columns. −F is dx·(−scale), which is exactly −(dx·scale).
+                np.negative(scale, out=inv_length2)
+                for c in range(self._d):
+                    np.multiply(dx[:, c], scale, out=fb[:, c])
+                    np.multiply(dx[:, c], inv_length2, out=fa[:, c])
+            else:  # but on a few springs, one call is cheaper than d
+                np.multiply(dx, scale[:, None], out=fb)
+                np.negative(fb, out=fa)
+            np.add.at(f_flat, flat, pair_f)
+
+    def lengths(self, x, springs: slice = slice(None)) -> np.ndarray:
+        """|x_a − x_b| [m] of the law's springs (or a slice of them), rows taken as opaque items
+        as in ``_add_law``."""
+        d = x.shape[1]
+        rows = _rows(x, np.dtype((np.void, 8 * d)))
+        dx = rows.take(self.spring_a[springs], mode="clip").view(np.float64).reshape(-1, d)
+        dx -= rows.take(self.spring_b[springs], mode="clip").view(np.float64).reshape(-1, d)
         return np.sqrt(row_dot(dx, dx))
 
     def potential_energy(self, t, x) -> float:
-        """Σ ½ ks (l − r)² [J] (for r = 0: ½ ks l²)."""
-        energy = 0.5 * float(np.sum(self.spring_ks * (self.lengths(x) - self.spring_rest) ** 2))
+        """Σ ½ ks (l − r)² [J] (for r = 0: ½ ks l²), summed chunk by chunk so that no temporary
+        is the size of all springs (on the 316×316 cloth they were the run's peak memory)."""
+        energy = 0.0
+        for start in range(0, len(self.spring_a), CHUNK):
+            s = slice(start, start + CHUNK)
+            stretch = self.lengths(x, s) - self.spring_rest[s]
+            energy += 0.5 * float(np.sum(self.spring_ks[s] * stretch * stretch))
         if len(self.linear_a):
             dx = np.take(x, self.linear_a, axis=0) - np.take(x, self.linear_b, axis=0)
             energy += 0.5 * float(np.sum(self.linear_ks[:, 0] * row_dot(dx, dx)))
         return energy
+
+
+def _rows(a: np.ndarray, row: np.dtype) -> np.ndarray:
+    """(n, d) float64 as n opaque items of d·8 bytes (a view when ``a`` is C-contiguous)."""
+    if not a.flags.c_contiguous:
+        a = np.ascontiguousarray(a)
+    return a.view(row).reshape(-1)
+
+
+def _row_sum(a: np.ndarray, *, out: np.ndarray) -> np.ndarray:
+    """Σ_k a[:, k] into ``out`` (column adds beat ``a.sum(axis=1)`` on (m, 3))."""
+    np.add(a[:, 0], a[:, 1], out=out) if a.shape[1] > 1 else np.copyto(out, a[:, 0])
+    for k in range(2, a.shape[1]):
+        out += a[:, k]
+    return out

@@ -5,6 +5,7 @@
 import { open } from "node:fs/promises";
 import { McapIndexedReader } from "@mcap/core";
 import { decompress } from "fzstd";
+import lz4 from "lz4js";
 
 const handle = await open(process.argv[2], "r");
 // McapIndexedReader reads through this random-access interface (offsets and sizes are bigint).
@@ -20,7 +21,10 @@ const readable = {
 try {
   const reader = await McapIndexedReader.Initialize({
     readable,
-    decompressHandlers: { zstd: (data) => decompress(data) },
+    decompressHandlers: {
+      zstd: (data) => decompress(data),
+      lz4: (data, size) => lz4.decompress(data, Number(size)),
+    },
   });
   const topics = new Map([...reader.channelsById].map(([id, ch]) => [id, ch.topic]));
   const messages = {};

@@ -1,0 +1,333 @@
+"""Issue 7's numbers, side by side in one run: the cloth at N = 32, 100, 316 on the numpy and
+compiled backends against a C -O3 reference, warp-lang's CPU backend and the seed's design as
+Python objects; the 10-particle chain; start-up; logging overhead; implicit Euler; cost against
+size; peak memory.
+
+    pip install -e ".[bench]"                 # numba and warp-lang (C needs a cc on PATH)
+    python benchmarks/performance.py          # prints Markdown tables (about 3 minutes)
+    python benchmarks/performance.py --quick  # smaller repeat counts
+
+Every scene comes from benchmarks/scenes/ in the project's own format. Timings are the best of
+several repeats after a warm-up (on a shared machine the minimum is the most repeatable
+statistic); the run loop is timed apart from start-up and the derivative evaluation apart from
+the run loop. Nothing here is asserted by the test suite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+import pbmsim
+from pbmsim.engine import compiled
+from pbmsim.engine.build import build
+from pbmsim.runner import RunSettings, run
+
+HERE = Path(__file__).parent
+SCENES = HERE / "scenes"
+sys.path.insert(0, str(HERE / "reference"))
+
+
+def best_of(fn, repeats: int) -> float:
+    fn()  # warm-up (and numba's compilation)
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - started)
+    return min(times)
+
+
+def cloth_text(n: int) -> str:
+    """The benchmark cloth at size n×n (cloth_32.yaml with its grid resized)."""
+    text = (SCENES / "cloth_32.yaml").read_text()
+    return text.replace("nx: 32", f"nx: {n}").replace("ny: 32", f"ny: {n}").replace("cloth_32", f"cloth_{n}")
+
+
+def built_cloth(n: int):
+    return build(pbmsim.loads(cloth_text(n)))
+
+
+def run_loop_cost(text: str, backend: str, steps: int, *, diagnostics: bool = False) -> tuple[float, int]:
+    """Seconds per step of ``pbmsim.runner.run``: steps landing on the scene's frame times, no log,
+    and (unless ``diagnostics``) no energy bookkeeping per frame, to compare with the C loop."""
+    built = build(pbmsim.loads(text))
+    settings = RunSettings.from_scene(built, backend=backend)
+    settings = replace(settings, duration=steps * settings.dt, diagnostics=diagnostics)
+    seconds = best_of(lambda: run(built, settings), 3)
+    return seconds / steps, built.spring_count
+
+
+def derivative_cost(built, backend: str, calls: int) -> float:
+    """Seconds per evaluation of the system's acceleration (clear, add in, gather f/m)."""
+    system = built.system
+    compiled.attach(system, backend)
+    y = system.get_state()
+    seconds = best_of(lambda: [system.acceleration(0.0, y) for _ in range(calls)], 3)
+    compiled.attach(system, "numpy")
+    return seconds / calls
+
+
+def arrays(built):
+    system = built.system
+    springs = next(f for f in system.forces if f.kind == "spring")
+    gravity = next(f for f in system.forces if f.kind == "gravity")
+    x, v = (np.ascontiguousarray(a) for a in system.split(system.get_state()))
+    return system, springs, gravity, x, v
+
+
+class CReference:
+    """benchmarks/reference/cloth.c, compiled with -O3 into a temporary shared library."""
+
+    def __init__(self, folder: Path):
+        cc = shutil.which(os.environ.get("CC", "cc"))
+        if cc is None:
+            raise RuntimeError("no C compiler")
+        self.library = folder / "cloth_c.so"
+        subprocess.run([cc, "-O3", "-shared", "-fPIC", "-o", str(self.library), str(HERE / "reference" / "cloth.c"), "-lm"],
+                       check=True)
+        self.lib = ctypes.CDLL(str(self.library))
+        self.lib.symplectic_euler_steps.argtypes = [ctypes.c_long] * 2 + [ctypes.c_void_p] * 11 + [ctypes.c_double,
+                                                                                                     ctypes.c_long]
+
+    def cost(self, built, h: float, steps: int) -> tuple[float, np.ndarray]:
+        system, springs, gravity, x, v = arrays(built)
+        f = np.zeros_like(x)
+        keep = [x, v, f, np.ascontiguousarray(gravity.weight), system.particle_inv_mass,
+                system.particle_fixed.astype(np.uint8), springs.spring_a, springs.spring_b, springs.spring_ks,
+                springs.spring_kd, springs.spring_rest]
+        pointers = [a.ctypes.data for a in keep]
+        x0, v0 = x.copy(), v.copy()
+
+        def go():
+            x[:], v[:] = x0, v0
+            self.lib.symplectic_euler_steps(system.n_particles, len(springs.spring_a), *pointers, h, steps)
+
+        seconds = best_of(go, 3)
+        return seconds / steps, x.copy()
+
+
+def numpy_positions(built, h: float, steps: int) -> np.ndarray:
+    from pbmsim.solvers import SOLVERS
+
+    solver = SOLVERS["symplectic_euler"](built.system)
+    y = built.system.get_state()
+    for k in range(steps):
+        y = solver.step(k * h, y, h)
+    return built.system.split(y)[0].copy()
+
+
+def warp_cost(built, h: float, steps: int) -> float | None:
+    import contextlib
+    import io
+
+    try:
+        with contextlib.redirect_stdout(io.StringIO()):  # warp's start-up banner
+            from warp_cloth import WarpCloth
+            import warp
+
+            warp.init()
+    except ImportError:
+        return None
+    system, springs, gravity, x, v = arrays(built)
+    cloth = WarpCloth(x, v, system.particle_inv_mass, gravity.weight, springs.spring_a, springs.spring_b,
+                      springs.spring_ks, springs.spring_kd, springs.spring_rest)
+    with contextlib.redirect_stdout(io.StringIO()):  # and its module-load line
+        return best_of(lambda: cloth.steps(h, steps), 3) / steps
+
+
+def naive_cost(built, h: float, steps: int) -> float:
+    from naive_objects import NaiveSystem
+
+    system, springs, gravity, x, v = arrays(built)
+    naive = NaiveSystem(x.tolist(), v.tolist(), system.particle_mass, system.particle_fixed, gravity.weight,
+                        springs.spring_a.tolist(), springs.spring_b.tolist(), springs.spring_ks.tolist(),
+                        springs.spring_kd.tolist(), springs.spring_rest.tolist())
+    return best_of(lambda: [naive.step(h) for _ in range(steps)], 1) / steps
+
+
+def cloth_table(quick: bool, folder: Path) -> None:
+    try:
+        c = CReference(folder)
+    except (RuntimeError, subprocess.CalledProcessError) as exc:
+        c = None
+        print(f"(no C reference: {exc})\n")
+    print("### Cloth, symplectic Euler, ns per spring per step (lower is better)\n")
+    print("Run loop: `pbmsim.runner.run` landing on the scene's frame times, without diagnostics or log "
+          "(the C, warp and Python-object loops have neither); derivative: one `acceleration` call.\n")
+    print("| N×N | springs | C -O3 | compiled (numba) | ×C | warp CPU | numpy | ×C | Python objects (seed) "
+          "| numpy derivative | compiled derivative | C vs numpy positions, 200 steps |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for n in (32, 100, 316):
+        built = built_cloth(n)
+        m = built.spring_count
+        h = built.scene.spec.solver.dt
+        budget = 4e6 if quick else 2e7  # spring-steps per timing
+        steps = max(4, int(budget / m))
+        c_cost = c.cost(built, h, steps)[0] if c else float("nan")
+        agreement = "—"
+        if c:  # after 200 steps: a longer run lets a buckling cloth amplify round-off
+            c_x = c.cost(built_cloth(n), h, 200)[1]
+            agreement = f"{np.abs(numpy_positions(built_cloth(n), h, 200) - c_x).max():.1e} m"
+        fast, _ = run_loop_cost(cloth_text(n), "compiled", steps)
+        slow, _ = run_loop_cost(cloth_text(n), "numpy", steps)
+        warp = warp_cost(built_cloth(n), h, steps)
+        naive = naive_cost(built_cloth(n), h, max(1, int(4e5 / m)))
+        d_numpy = derivative_cost(built_cloth(n), "numpy", max(3, steps // 2))
+        d_fast = derivative_cost(built_cloth(n), "compiled", max(3, steps // 2))
+        ns = lambda s: f"{s / m * 1e9:.1f}"  # noqa: E731
+        print(f"| {n} | {m:,} | {ns(c_cost)} | {ns(fast)} | {fast / c_cost:.2f} | "
+              f"{ns(warp) if warp else 'not installed'} | {ns(slow)} | {slow / c_cost:.2f} | {ns(naive)} | "
+              f"{ns(d_numpy)} | {ns(d_fast)} | {agreement} |")
+    print()
+
+
+def chain_table(quick: bool) -> None:
+    from pbmsim.solvers import FIXED_STEP
+
+    text = (SCENES / "chain_10.yaml").read_text()
+    steps = 2000 if quick else 20000
+    print("### 10-particle chain, µs per step of the run loop (1000 steps between frames)\n")
+    print("Only symplectic Euler runs whole frames in one compiled call; the other methods step in "
+          "Python around the compiled derivative.\n")
+    print("| solver | numpy | compiled |\n|---|---|---|")
+    for method in FIXED_STEP:
+        scene = text.replace("method: symplectic_euler", f"method: {method}")
+        n = steps if method == "symplectic_euler" else steps // 10
+        costs = [run_loop_cost(scene, backend, n)[0] for backend in ("numpy", "compiled")]
+        print(f"| {method} | {costs[0] * 1e6:.2f} | {costs[1] * 1e6:.2f} |")
+    print()
+
+
+def startup(folder: Path) -> None:
+    scene = SCENES / "chain_10.yaml"
+    out = folder / "chain.mcap"
+    command = [sys.executable, "-m", "pbmsim", "run", str(scene), "-o", str(out), "--force", "-q", "--duration", "0.1"]
+    wall = best_of(lambda: subprocess.run(command, check=True), 5)
+    imports = subprocess.run(
+        [sys.executable, "-c", "import sys, pbmsim.cli, pbmsim.runner; "
+         "print(','.join(m for m in ('scipy', 'scipy.sparse', 'matplotlib', 'numba') if m in sys.modules))"],
+        capture_output=True, text=True, check=True).stdout.strip()
+    print("### Start-up\n")
+    print("| measurement | value |\n|---|---|")
+    print(f"| `pbmsim run benchmarks/scenes/chain_10.yaml --duration 0.1` (1000 steps, 2 frames), whole process "
+          f"| {wall * 1e3:.0f} ms |")
+    print(f"| heavy modules imported by the CLI and run loop before a scene asks | {imports or 'none'} |\n")
+
+
+def logging_overhead(folder: Path) -> None:
+    from pbmsim.log.run_log import record_run
+    from pbmsim.log.writer import LogWriter
+
+    print("### Logging overhead (numpy, diagnostics on, the scene's output interval: a frame every 20 steps)\n")
+    print("| cloth | run, no log [s] | run with MCAP log [s] | overhead |\n|---|---|---|---|")
+    for n in (100, 316):
+        built = built_cloth(n)
+        settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=0.05)
+        build_only = best_of(lambda: build(pbmsim.loads(cloth_text(n))), 3)
+        plain = best_of(lambda: run(build(pbmsim.loads(cloth_text(n))), settings), 3) - build_only
+
+        def logged():
+            writer = LogWriter(folder / "cloth.mcap", force=True, flush_seconds=float("inf"))
+            record_run(build(pbmsim.loads(cloth_text(n))), settings, writer, command=["benchmark"])
+
+        with_log = best_of(logged, 3) - build_only
+        print(f"| {n}×{n} | {plain:.3f} | {with_log:.3f} | {(with_log / plain - 1) * 100:+.1f} % |")
+    print()
+
+
+def implicit_table(quick: bool) -> None:
+    from pbmsim.solvers import make_solver
+
+    print("### Implicit Euler (BW98, Jacobi-PCG), cloth 100×100, h = 5 ms (10× the scene's explicit dt)\n")
+    built = built_cloth(100)
+    solver = make_solver("implicit_euler", built.system)
+    y0 = built.system.get_state()
+    steps = 3 if quick else 10
+
+    def go():
+        y = y0
+        for k in range(steps):
+            y = solver.step(k * 0.005, y, 0.005)
+
+    seconds = best_of(go, 3) / steps
+    stats = solver.stats()
+    print("| ms/step | CG iterations/step |\n|---|---|")
+    print(f"| {seconds * 1e3:.1f} | {stats['cg_iterations'] / stats['linear_solves']:.1f} |\n")
+
+
+def scaling_table(quick: bool) -> None:
+    sizes = (16, 23, 32, 45, 64, 90, 128, 180, 256, 316)
+    print("### Cost against size (numpy run loop; a slope of 1.0 is linear)\n")
+    print("| N×N | springs | ms/step | ns/spring/step |\n|---|---|---|---|")
+    springs, costs = [], []
+    for n in sizes:
+        m = built_cloth(n).spring_count
+        cost, _ = run_loop_cost(cloth_text(n), "numpy", max(4, int((2e6 if quick else 8e6) / m)))
+        springs.append(m)
+        costs.append(cost)
+        print(f"| {n} | {m:,} | {cost * 1e3:.3f} | {cost / m * 1e9:.1f} |")
+    slope = np.polyfit(np.log(springs), np.log(costs), 1)[0]
+    print(f"\nslope of log(time per step) against log(springs), {springs[0]:,} to {springs[-1]:,}: **{slope:.2f}**\n")
+
+
+def memory_table() -> None:
+    print("### Peak memory (tracemalloc: every numpy and Python allocation from loading the scene to the end of "
+          "the run)\n")
+    print("| cloth | backend | springs | peak [MB] | bytes per spring |\n|---|---|---|---|---|")
+    for backend in ("numpy", "compiled"):
+        text = cloth_text(316)
+        if backend == "compiled":
+            run_loop_cost(cloth_text(32), "compiled", 4)  # compile outside the measurement
+        tracemalloc.start()
+        built = build(pbmsim.loads(text))
+        settings = replace(RunSettings.from_scene(built, backend=backend), duration=0.005)
+        run(built, settings)
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        m = built.spring_count
+        print(f"| 316×316 | {backend} | {m:,} | {peak / 1e6:.1f} | {peak / m:.0f} |")
+    print()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer repeats (a minute instead of several)")
+    args = parser.parse_args()
+    cpu = platform.processor() or platform.machine()
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
+                   if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    versions = f"numpy {np.__version__}"
+    if compiled.available():
+        import numba
+
+        versions += f", numba {numba.__version__}"
+    print(f"machine: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {versions}\n")
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp)
+        cloth_table(args.quick, folder)
+        chain_table(args.quick)
+        startup(folder)
+        logging_overhead(folder)
+        implicit_table(args.quick)
+        scaling_table(args.quick)
+        memory_table()
+
+
+if __name__ == "__main__":
+    main()

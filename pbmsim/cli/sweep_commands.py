@@ -1,0 +1,106 @@
+"""``pbmsim sweep``: run every combination of scene overrides and solvers, one log each, and
+summarize them in a CSV (docs/sweep.md)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from pbmsim.cli.app import app, fail
+from pbmsim.errors import CommandError, Position, Terminated, UserError
+
+
+@app.command()
+def sweep(
+    scene: Path = typer.Argument(..., help="The scene file (YAML) to sweep."),
+    set_: Optional[list[str]] = typer.Option(
+        None, "--set", help="KEY=V1,V2,...: values of a scene field, by dotted path (repeatable; docs/sweep.md)."),
+    solver: Optional[str] = typer.Option(None, "--solver", help="Comma-separated solvers to sweep too, e.g. rk4,verlet."),
+    jobs: Optional[int] = typer.Option(None, "-j", "--jobs", help="Runs at once; default: the number of CPUs."),
+    scheduler: str = typer.Option(
+        "pool", "--scheduler", help="pool (processes here), dask (a local Dask cluster) or a Dask address tcp://HOST:PORT."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Directory for the logs and sweep.csv; default `<scene name>-sweep`."),
+    reference: Optional[Path] = typer.Option(
+        None, "--reference", help="A log to measure each run against: the CSV gets error_final [m] at the last common frame."),
+    force: bool = typer.Option(False, "--force", help="Overwrite existing logs and sweep.csv."),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the summary line."),
+) -> None:
+    """Run every combination of --set values: one log each, and a CSV summary.
+
+    KEY is a dotted path into the scene: solver.dt, forces.0.ks,
+    forces.tie.ks (an entry by name), forces.spring.ks (by type, if only
+    one entry has it). Each run writes DIR/<scene>-<run>_<values>.mcap and
+    a row of DIR/sweep.csv. Exit 0 all ok, 3 some run failed.
+
+    Example: pbmsim sweep scenes/spring_pendulum.yaml -o pendulum
+    --set solver.dt=0.01,0.005 --set forces.spring.ks=500,1000 -j 2
+    """
+    from pbmsim import sweep as S
+
+    solvers = [s.strip() for s in solver.split(",")] if solver else []
+    try:
+        if jobs is not None and jobs < 1:
+            raise CommandError.at(Position("--jobs"), f"must be a whole number >= 1; got {jobs}")
+        if scheduler not in ("pool", "dask") and "://" not in scheduler:
+            raise CommandError.at(Position("--scheduler"), f"'{scheduler}' is not pool, dask or a Dask address such as tcp://127.0.0.1:8786")
+        if scheduler != "pool":
+            _need_dask(S.CLUSTER_MISSING)
+        out_dir = output
+        if out_dir is None:
+            from pbmsim.scene.load import load_scene
+
+            out_dir = Path(f"{load_scene(scene).spec.name}-sweep")
+        if out_dir.exists() and not out_dir.is_dir():
+            raise CommandError.at(Position(str(out_dir)), "is a file, not a directory; give a directory for the logs with -o")
+        if not out_dir.parent.is_dir():
+            raise CommandError.at(Position(str(out_dir)), f"the directory {out_dir.parent} does not exist; create it first")
+        if reference is not None:
+            from pbmsim.log.reader import read_log
+
+            read_log(reference)  # unreadable: say so before running anything
+        tasks = S.plan(scene, list(set_ or []), solvers, out_dir, force=force)
+        existing = S.existing_outputs(tasks, out_dir)
+        if existing and not force:
+            others = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
+            raise CommandError.at(Position(str(existing[0])), f"already exists{others}; pass --force to overwrite, or choose another -o")
+        created = not out_dir.exists()
+        out_dir.mkdir(exist_ok=True)
+    except UserError as error:
+        fail(error)
+    total = len(tasks)
+
+    def show(row) -> None:
+        if not quiet:
+            detail = f"{row.frames} frames, {row.steps} steps" if row.ok else row.reason
+            typer.echo(f"run {row.task.index + 1}/{total} {row.status}: {Path(row.task.log).name} ({detail})")
+
+    try:
+        rows = S.execute(tasks, jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, on_row=show)
+    except (KeyboardInterrupt, Terminated) as stop:
+        typer.echo(f"{scene}: sweep interrupted; the logs so far are kept in {out_dir} (cut short ones marked interrupted); "
+                   f"no {S.CSV_NAME} was written", err=True)
+        raise typer.Exit(143 if isinstance(stop, Terminated) else 130)
+    except UserError as error:  # e.g. no Dask scheduler at that address: nothing ran
+        if created and not any(out_dir.iterdir()):
+            out_dir.rmdir()
+        fail(error)
+    if reference is not None:
+        S.compare_to(rows, reference)
+    csv_path = S.write_csv(rows, out_dir / S.CSV_NAME, force=force)
+    bad = [r for r in rows if not r.ok]
+    counts = ", ".join(f"{sum(r.status == s for r in rows)} {s}" for s in ("ok", "failed", "error", "interrupted")
+                       if s == "ok" or any(r.status == s for r in rows))
+    typer.echo(f"{total} run{'s' if total != 1 else ''}: {counts}; wrote {csv_path}")
+    if bad:
+        raise typer.Exit(3)
+
+
+def _need_dask(message: str) -> None:
+    try:
+        import dask.distributed  # noqa: F401
+    except ImportError:
+        typer.echo(message, err=True)
+        raise typer.Exit(2)

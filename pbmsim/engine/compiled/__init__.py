@@ -1,0 +1,117 @@
+"""The compiled backend: gravity, drag and springs evaluated by numba kernels, and whole runs of
+symplectic Euler steps between output frames without returning to Python.
+
+Optional (``pip install "pbmsim[fast]"``); numba is imported only when a run uses this backend.
+``resolve_backend`` picks the backend of a run:
+
+* ``numpy`` — always available;
+* ``compiled`` — numba kernels; asked for without numba installed, the run falls back to numpy
+  and says so;
+* ``auto`` (the default) — compiled when numba is installed and the run is large enough to repay
+  numba's start-up (about 0.3 s to import, plus about 1 s per kernel the first time on a machine),
+  that is when (particles + springs) × steps exceeds ``AUTO_WORK``; numpy otherwise.
+
+The compiled kernels reproduce the numpy path's arithmetic operation by operation, so both give
+bit-identical logs (see ``kernels``); only the force types listed in ``COMPILED_KINDS`` are
+compiled, and the others (fields, mouse springs) stay numpy objects evaluated after them.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+from dataclasses import dataclass
+
+import numpy as np
+
+BACKENDS = ("auto", "numpy", "compiled")
+COMPILED_KINDS = ("gravity", "drag", "spring")
+#: (particles + springs) × steps above which ``auto`` compiles: 3·10⁷ is about 1 s on the numpy
+#: path (≈ 30 ns per spring-step), three times numba's start-up from its cache.
+AUTO_WORK = 3e7
+
+
+def available() -> bool:
+    """True when numba can be imported (without importing it)."""
+    return importlib.util.find_spec("numba") is not None
+
+
+@dataclass(frozen=True)
+class BackendChoice:
+    name: str  # "numpy" | "compiled": what runs
+    note: str = ""  # why a request was not honoured, for a warning
+
+
+def resolve_backend(requested: str, *, particles: int, springs: int, steps: float) -> BackendChoice:
+    if requested == "numpy":
+        return BackendChoice("numpy")
+    if not available():
+        note = "" if requested == "auto" else (
+            "the compiled backend needs numba, which is not installed; running on numpy "
+            "(pip install \"pbmsim[fast]\")"
+        )
+        return BackendChoice("numpy", note)
+    if requested == "compiled" or (particles + springs) * steps > AUTO_WORK:
+        return BackendChoice("compiled")
+    return BackendChoice("numpy")
+
+
+class CompiledForces:
+    """The compiled prefix of a system's force objects: the leading gravity, drag and law
+    springs, in the system's order (the order of additions is part of bit-identity)."""
+
+    def __init__(self, system):
+        from pbmsim.engine.compiled import kernels
+
+        self.kernels = kernels
+        n, d = system.n_particles, system.space_dim
+        self.weight = np.zeros((0, d))
+        self.drag = np.zeros(0)
+        empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
+        self.springs = (empty_i, empty_i, empty_f, empty_f, empty_f)
+        self.damped, self.eps2 = False, 0.0
+        compiled = 0
+        seen = set()
+        for force in system.forces:
+            if force.kind not in COMPILED_KINDS or force.kind in seen or (
+                force.kind == "spring" and len(force.linear_a)
+            ):
+                break
+            seen.add(force.kind)
+            if force.kind == "gravity":
+                self.weight = np.ascontiguousarray(force.weight, np.float64)
+            elif force.kind == "drag":
+                self.drag = np.ascontiguousarray(force.k[:, 0], np.float64)
+            else:
+                self.springs = (force.spring_a, force.spring_b, force.spring_ks, force.spring_kd, force._ks_rest)
+                self.damped, self.eps2 = force._damped, force.length_epsilon**2
+            compiled += 1
+        #: The force objects still evaluated by numpy, after the compiled ones.
+        self.rest = list(system.forces[compiled:])
+        #: True when every force of the system is compiled (whole steps can then run compiled).
+        self.complete = not self.rest
+        self.fixed = np.ascontiguousarray(system.particle_fixed)
+        self.inv_mass = np.ascontiguousarray(system.particle_inv_mass)
+        self._args = (self.weight, self.drag, *self.springs, self.damped, self.eps2)
+
+    def accumulate(self, x, v, f) -> None:
+        """Clear ``f`` and add the compiled forces [N] into it."""
+        self.kernels.accumulate(x, v, f, *self._args)
+
+    def symplectic_euler(self, y, t, dt, target, slack, f):
+        """Steps from ``t`` to ``target`` (see ``kernels.symplectic_euler_steps``)."""
+        start = (y, t)  # not modified: the kernel works on a copy
+        y = y.copy()
+        steps, t, ok = self.kernels.symplectic_euler_steps(y, t, dt, target, slack, -1, self.fixed, self.inv_mass,
+                                                           f, *self._args)
+        if ok:
+            return y, t, steps, None
+        # The steps run in place; redo the finite ones (the same arithmetic) for the last good state.
+        good = start[0].copy()
+        self.kernels.symplectic_euler_steps(good, start[1], dt, target, slack, steps, self.fixed, self.inv_mass, f,
+                                            *self._args)
+        return good, t, steps, y
+
+
+def attach(system, backend: str) -> None:
+    """Make ``system`` evaluate its forces on ``backend`` ("numpy" or "compiled")."""
+    system.compiled = CompiledForces(system) if backend == "compiled" else None

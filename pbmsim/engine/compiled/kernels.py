@@ -1,0 +1,142 @@
+"""The compiled force and step kernels (numba), imported only when the compiled backend runs.
+
+Every kernel performs the numpy path's floating-point operations in the numpy path's order, so
+the two backends give bit-identical states (tested). That fixes three things that a free-hand C
+loop would do differently:
+
+* forces are added spring by spring, −F into the first end and then +F into the second, the
+  order of the numpy path's ``np.add.at`` over its (a, b) pairs;
+* the formulas are the numpy path's: l⁻² = 1/(dx·dx), l⁻¹ = √l⁻², scale = ks − (ks·r)·l⁻¹
+  + ((dv·dx)·l⁻²)·kd, dot products summed left to right;
+* no fused multiply-add and no reassociation: numba compiles without ``fastmath``, so LLVM may
+  not contract a·b + c into an FMA.
+
+``cache=True`` keeps the machine code in ``__pycache__`` so only the first run on a machine pays
+for compilation (about a second per kernel).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True, nogil=True)
+def add_drag(k, v, f):
+    """f −= k·v [N]."""
+    n, d = f.shape
+    for i in range(n):
+        for c in range(d):
+            f[i, c] -= k[i] * v[i, c]
+
+
+@njit(cache=True, nogil=True)
+def add_springs(x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
+    """The damped-spring law (see ``pbmsim.engine.forces.spring``) for springs with r > 0:
+    spring by spring, −F into the first end, then +F into the second."""
+    if x.shape[1] == 3:
+        _springs_3d(x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
+        return
+    d = x.shape[1]
+    dx = np.empty(d)
+    for s in range(a.shape[0]):
+        i, j = a[s], b[s]
+        length2 = 0.0
+        for c in range(d):
+            dx[c] = x[i, c] - x[j, c]
+            length2 = length2 + dx[c] * dx[c] if c > 0 else dx[c] * dx[c]
+        if length2 <= eps2:
+            scale = 0.0  # coincident ends: no direction, no force
+        else:
+            inv_length2 = 1.0 / length2
+            inv_length = np.sqrt(inv_length2)
+            scale = ks[s] - ks_rest[s] * inv_length
+            if damped:
+                dvdx = 0.0
+                for c in range(d):
+                    term = (v[i, c] - v[j, c]) * dx[c]
+                    dvdx = dvdx + term if c > 0 else term
+                scale = scale + (dvdx * inv_length2) * kd[s]
+        for c in range(d):
+            f[i, c] += -(dx[c] * scale)
+        for c in range(d):
+            f[j, c] += dx[c] * scale
+
+
+@njit(cache=True, nogil=True)
+def _springs_3d(x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
+    """``add_springs`` written out for d = 3 (the same operations, in registers)."""
+    for s in range(a.shape[0]):
+        i, j = a[s], b[s]
+        dx0 = x[i, 0] - x[j, 0]
+        dx1 = x[i, 1] - x[j, 1]
+        dx2 = x[i, 2] - x[j, 2]
+        length2 = (dx0 * dx0 + dx1 * dx1) + dx2 * dx2
+        if length2 <= eps2:
+            scale = 0.0
+        else:
+            inv_length2 = 1.0 / length2
+            inv_length = np.sqrt(inv_length2)
+            scale = ks[s] - ks_rest[s] * inv_length
+            if damped:
+                dvdx = ((v[i, 0] - v[j, 0]) * dx0 + (v[i, 1] - v[j, 1]) * dx1) + (v[i, 2] - v[j, 2]) * dx2
+                scale = scale + (dvdx * inv_length2) * kd[s]
+        f0, f1, f2 = dx0 * scale, dx1 * scale, dx2 * scale
+        f[i, 0] += -f0
+        f[i, 1] += -f1
+        f[i, 2] += -f2
+        f[j, 0] += f0
+        f[j, 1] += f1
+        f[j, 2] += f2
+
+
+@njit(cache=True, nogil=True)
+def accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
+    """Clear f and add gravity, drag and springs, in the numpy path's order of force objects.
+    An empty ``weight``/``drag``/``a`` means the scene has no such force."""
+    n, d = f.shape
+    if weight.shape[0]:
+        for i in range(n):
+            for c in range(d):
+                f[i, c] = 0.0 + weight[i, c]  # not weight itself: 0.0 + (−0.0) is +0.0, as in numpy
+    else:
+        f[:, :] = 0.0
+    if drag.shape[0]:
+        add_drag(drag, v, f)
+    if a.shape[0]:
+        add_springs(x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
+
+
+@njit(cache=True, nogil=True)
+def symplectic_euler_steps(y, t, dt, target, slack, max_steps, fixed, inv_mass, f, weight, drag, a, b, ks, kd,
+                           ks_rest, damped, eps2):
+    """Symplectic Euler on ``y`` in place from ``t`` to ``target`` [s], exactly as the run loop
+    steps: dt [s] while more than dt·(1 + slack) remains, then one shortened step that lands on
+    ``target``; at most ``max_steps`` steps (−1: no limit).
+
+    Returns (steps taken, t reached, ok); when a step gives a non-finite state it stops with
+    ``ok`` False, that state in ``y`` and the step not counted."""
+    n, d = f.shape
+    half = n * d
+    x = y[:half].reshape((n, d))
+    v = y[half:].reshape((n, d))
+    steps = 0
+    while t < target and steps != max_steps:
+        remaining = target - t
+        last = remaining <= dt * (1.0 + slack)
+        h = remaining if last else dt
+        accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
+        finite = True
+        for i in range(n):
+            for c in range(d):
+                acc = 0.0 if fixed[i] else f[i, c] * inv_mass[i]
+                vel = v[i, c] + h * acc
+                pos = x[i, c] + h * vel
+                v[i, c] = vel
+                x[i, c] = pos
+                finite = finite and np.isfinite(pos) and np.isfinite(vel)
+        if not finite:
+            return steps, t, False
+        t = target if last else t + h
+        steps += 1
+    return steps, t, True
