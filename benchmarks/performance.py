@@ -228,23 +228,45 @@ def startup(folder: Path) -> None:
 
 
 def logging_overhead(folder: Path) -> None:
-    from pbmsim.log.run_log import record_run
+    """The time spent in the log sink (encoding, chunking, compressing, writing frames and
+    events) against the rest of the run, measured inside one run: two separate runs differ by
+    more than the logging costs on a shared machine."""
+    from pbmsim.log import run_log
     from pbmsim.log.writer import LogWriter
 
     print("### Logging overhead (numpy, diagnostics on, the scene's output interval: a frame every 20 steps)\n")
-    print("| cloth | run, no log [s] | run with MCAP log [s] | overhead |\n|---|---|---|---|")
-    for n in (100, 316):
-        built = built_cloth(n)
-        settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=0.05)
-        build_only = best_of(lambda: build(pbmsim.loads(cloth_text(n))), 3)
-        plain = best_of(lambda: run(build(pbmsim.loads(cloth_text(n))), settings), 3) - build_only
+    print("| cloth | frames | run [s] | of which logging [s] | overhead |\n|---|---|---|---|---|")
+    for n, duration in ((100, 0.5), (316, 0.1)):
+        spent = [0.0]
+        sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
 
-        def logged():
+        def timed(method):
+            def wrapper(*args, **kwargs):
+                started = time.perf_counter()
+                try:
+                    return method(*args, **kwargs)
+                finally:
+                    spent[0] += time.perf_counter() - started
+            return wrapper
+
+        best = None
+        for _ in range(3):
+            built = build(pbmsim.loads(cloth_text(n)))
+            settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration)
             writer = LogWriter(folder / "cloth.mcap", force=True, flush_seconds=float("inf"))
-            record_run(build(pbmsim.loads(cloth_text(n))), settings, writer, command=["benchmark"])
-
-        with_log = best_of(logged, 3) - build_only
-        print(f"| {n}×{n} | {plain:.3f} | {with_log:.3f} | {(with_log / plain - 1) * 100:+.1f} % |")
+            writer.finish = timed(writer.finish)
+            spent[0] = 0.0
+            run_log.LogSink.frame, run_log.LogSink.event = timed(sink_frame), timed(sink_event)
+            try:
+                started = time.perf_counter()
+                result = run_log.record_run(built, settings, writer, command=["benchmark"])[0]
+                total = time.perf_counter() - started
+            finally:
+                run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
+            if best is None or spent[0] / total < best[1] / best[0]:
+                best = (total, spent[0], result.frames)
+        total, logging, frames = best
+        print(f"| {n}×{n} | {frames} | {total:.3f} | {logging:.3f} | {logging / (total - logging) * 100:.1f} % |")
     print()
 
 

@@ -142,11 +142,22 @@ class ParticleSystem:
         """After a non-finite state ``y_bad``: its first bad particle and the force type to blame.
 
         Evaluates each force type alone at ``y_last`` (the last finite state, time ``t``) and names
-        the first whose contribution to that particle is non-finite, or else the largest there."""
+        the first whose contribution to that particle is non-finite, or else the largest there.
+        A nail is named only when no free particle went bad; when every free particle did (an
+        implicit solve fails as a whole), the one with the largest force at ``y_last`` is named."""
         xb, vb = self.split(y_bad)
         bad = ~np.isfinite(xb).all(axis=1) | ~np.isfinite(vb).all(axis=1)
-        particle = int(np.argmax(bad)) if bad.any() else 0
+        free = ~self.particle_fixed
         x, v = self.split(y_last)
+        if (bad & free).any():
+            bad &= free
+        if free.any() and bad[free].all() and free.sum() > 1:
+            with np.errstate(all="ignore"):
+                size = np.abs(self.accumulate(t, x, v)).max(axis=1)
+            size = np.where(free, np.nan_to_num(size, nan=np.inf), -1.0)
+            particle = int(np.argmax(size))
+        else:
+            particle = int(np.argmax(bad)) if bad.any() else 0
         worst, worst_size = "none", -1.0
         for force in self.forces:
             f = np.zeros_like(self.particle_f)

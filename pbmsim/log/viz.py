@@ -163,19 +163,9 @@ class VizChannels:
 
     def _write(self, topic: str, t: float, message: dict) -> None:
         if topic not in self._open:
-            _register(self.writer, topic, TOPICS[topic])
+            self.writer.add_json_channel(topic, TOPICS[topic], schema_bytes(TOPICS[topic]))
             self._open.add(topic)
-        self.writer._add(topic, t, json.dumps(message, separators=(",", ":"), allow_nan=False).encode())
-
-
-def _register(writer, topic: str, schema_name: str) -> None:
-    """Add a JSON channel to a started ``LogWriter``. The writer has no public call for extra
-    channels, so this registers on its MCAP writer and then writes through its one path
-    (``_add``: sequence numbers, time stamps, flushes, disk errors)."""
-    mcap = writer._mcap
-    schema = mcap.register_schema(schema_name, "jsonschema", schema_bytes(schema_name))
-    writer._channels[topic] = mcap.register_channel(topic, "json", schema)
-    writer._sequence[topic] = 0
+        self.writer.write_json(topic, t, json.dumps(message, separators=(",", ":"), allow_nan=False).encode())
 
 
 class _World:

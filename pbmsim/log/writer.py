@@ -159,6 +159,23 @@ class LogWriter:
             self._flush()
         self._state = "started"
 
+    def add_json_channel(self, topic: str, schema_name: str, schema: bytes) -> None:
+        """Register one more JSON channel (e.g. a Foxglove visualization) on a started log;
+        ``schema`` is its JSON Schema as bytes (schema encoding ``jsonschema``)."""
+        self._require("started", "add a channel to")
+        if topic in self._channels:
+            raise ValueError(f"the channel {topic!r} is already registered")
+        with self._io(f"registering {topic}"):
+            registered = self._mcap.register_schema(schema_name, "jsonschema", bytes(schema))
+            self._channels[topic] = self._mcap.register_channel(topic, "json", registered)
+        self._sequence[topic] = 0
+
+    def write_json(self, topic: str, t: float, data: bytes) -> None:
+        """Write an already encoded JSON message on a channel of ``add_json_channel`` at ``t`` [s]."""
+        if topic not in self._channels:
+            raise ValueError(f"no channel {topic!r}; register it with add_json_channel first")
+        self._add(topic, t, data)
+
     def write_state(self, t: float, step: int, layout: int, x: np.ndarray, v: np.ndarray) -> None:
         """Write one frame at simulated time ``t`` [s]: positions ``x`` [m] and velocities ``v``
         [m/s], float64 arrays of the same shape (n, d), stored flat row-major and bit-exact."""

@@ -147,7 +147,7 @@ def test_without_dask_the_scheduler_option_names_the_extra_to_install(scene, tmp
 
 
 def test_dask_local_and_remote_clusters_give_the_same_bits_as_the_pool(scene, tmp_path, monkeypatch):
-    distributed = pytest.importorskip("distributed")
+    import distributed  # in the test extra, so CI runs this
     monkeypatch.setenv("SOURCE_DATE_EPOCH", "0")  # before the cluster starts: its workers write wall times as 0
     env = {"SOURCE_DATE_EPOCH": "0"}
     assert pbmsim("sweep", scene, *SETS, "-j", "1", "-o", tmp_path / "here", "--quiet", env=env).exit_code == 0

@@ -202,3 +202,17 @@ forces:
     assert "particle 'bob'" in failure.reason and "spring" in failure.reason
     assert failure.result.status == "failed"
     assert 0 < failure.time < 100
+
+
+def test_when_a_whole_state_goes_non_finite_the_blame_names_the_free_particle_pulled_hardest_not_a_nail():
+    built = build_text(
+        "particles:\n  - {name: nail, x: [0, 0], fixed: true}\n  - {name: bob, x: [1, 0]}\n"
+        "  - {name: far, x: [0, 3]}\n"
+        "forces:\n  - {type: spring, a: nail, b: bob, ks: 10, rest: 0.5}\n"
+        "  - {type: spring, a: nail, b: far, ks: 1.0e6, rest: 1}\n",
+        method="implicit_euler",
+    )
+    system = built.system
+    y = system.get_state()
+    particle, force = system.blame(0.0, y, np.full_like(y, np.nan))
+    assert system.particle_names[particle] == "far" and force == "spring"

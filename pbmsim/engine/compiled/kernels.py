@@ -40,7 +40,7 @@ def add_springs(x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
     d = x.shape[1]
     dx = np.empty(d)
     for s in range(a.shape[0]):
-        i, j = a[s], b[s]
+        i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
         length2 = 0.0
         for c in range(d):
             dx[c] = x[i, c] - x[j, c]
@@ -67,7 +67,7 @@ def add_springs(x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
 def _springs_3d(x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
     """``add_springs`` written out for d = 3 (the same operations, in registers)."""
     for s in range(a.shape[0]):
-        i, j = a[s], b[s]
+        i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
         dx0 = x[i, 0] - x[j, 0]
         dx1 = x[i, 1] - x[j, 1]
         dx2 = x[i, 2] - x[j, 2]

@@ -71,14 +71,15 @@ class Springs:
             scatter_add(f, self.linear_a, fa)
             scatter_add(f, self.linear_b, -fa)
 
-    def _prepare(self, d: int) -> None:
-        """Per chunk: both ends' indices as one array (for one gather), the flat accumulator
-        indices of both ends (for one scatter), the chunk's parameters and its views of the
-        shared buffers — so the hot loop only unpacks a tuple."""
+    def _prepare(self, n: int, d: int) -> None:
+        """Per chunk: both ends' indices as one array (for one gather), the same shifted by n
+        (their velocities' rows in the state), the flat accumulator indices of both ends (for one
+        scatter), the chunk's parameters and its views of the shared buffers — so the hot loop
+        only unpacks a tuple."""
         m = len(self.spring_a)
         size = min(CHUNK, m)
         row = np.dtype((np.void, 8 * d))
-        ends_x, ends_v = (np.empty((2 * size, d)) for _ in range(2))
+        gathered = np.empty((4 * size, d))  # per chunk of k: x rows of both ends, then v rows
         # Forces per spring as (−F on a, +F on b) pairs: the scatter then adds them spring by
         # spring, a before b — the order a compiled loop has too (bit-identical backends).
         pair_f = np.empty((size, 2, d))
@@ -89,30 +90,41 @@ class Springs:
             s = slice(start, min(start + size, m))
             k = s.stop - s.start
             ends = np.concatenate([self.spring_a[s], self.spring_b[s]])
+            both = np.concatenate([ends, ends + n])
             pairs = np.stack([self.spring_a[s], self.spring_b[s]], axis=1)  # (k, 2): a, b per spring
             flat = (pairs[:, :, None] * d + columns).ravel()
-            ex, ev, pf = ends_x[: 2 * k], ends_v[: 2 * k], pair_f[:k]
+            g = gathered[: 4 * k]
+            ex, ev, pf = g[: 2 * k], g[2 * k :], pair_f[:k]
             chunks.append((
-                ends, flat, self.spring_ks[s], self.spring_kd[s], self._ks_rest[s],
-                ex.view(row).reshape(-1), ev.view(row).reshape(-1), ex[:k], ex[k:], ev[:k], ev[k:],
-                pf[:, 0], pf[:, 1], pf.reshape(-1), *scalars[:, :k],
+                ends, both, flat, self.spring_ks[s], self.spring_kd[s], self._ks_rest[s],
+                g.view(row).reshape(-1), ex.view(row).reshape(-1), ev.view(row).reshape(-1),
+                ex[:k], ex[k:], ev[:k], ev[k:], pf[:, 0], pf[:, 1], pf.reshape(-1), *scalars[:, :k],
             ))
-        self._chunks, self._d, self._row = chunks, d, row
+        self._chunks, self._shape, self._row = chunks, (n, d), row
 
     def _add_law(self, x, v, f) -> None:
-        if self._chunks is None or self._d != x.shape[1]:
-            self._prepare(x.shape[1])
+        if self._chunks is None or self._shape != x.shape:
+            self._prepare(*x.shape)
         f_flat = f.reshape(-1)
         eps2 = self.length_epsilon**2
         damped = self._damped
         # Rows viewed as one opaque d·8-byte item each, taken with mode="clip" (the indices were
         # checked at build time, and the default bounds check costs more than the copy): measured
         # 2× faster than np.take of float rows along axis 0.
-        x_rows = _rows(x, self._row)
-        v_rows = _rows(v, self._row) if damped else None
-        for (ends, flat, ks, kd, ks_rest, ex_rows, ev_rows, dx, xb, dv, vb, fa, fb, pair_f,
+        state = x.base
+        if damped and state is not None and state is v.base and state.ndim == 1 and state.size == 2 * x.size:
+            # x and v are the two halves of one state (ParticleSystem.split): one take gets both
+            # ends' positions and velocities (a few µs less per call on a small scene).
+            state_rows, x_rows, v_rows = state.view(self._row), None, None
+        else:
+            state_rows, x_rows = None, _rows(x, self._row)
+            v_rows = _rows(v, self._row) if damped else None
+        for (ends, both, flat, ks, kd, ks_rest, g_rows, ex_rows, ev_rows, dx, xb, dv, vb, fa, fb, pair_f,
              inv_length2, inv_length, scale) in self._chunks:
-            x_rows.take(ends, out=ex_rows, mode="clip")
+            if state_rows is not None:
+                state_rows.take(both, out=g_rows, mode="clip")
+            else:
+                x_rows.take(ends, out=ex_rows, mode="clip")
             np.subtract(dx, xb, out=dx)
             np.multiply(dx, dx, out=xb)
             _row_sum(xb, out=inv_length2)
@@ -123,7 +135,8 @@ class Springs:
             np.multiply(ks_rest, inv_length, out=scale)
             np.subtract(ks, scale, out=scale)
             if damped:
-                v_rows.take(ends, out=ev_rows, mode="clip")
+                if v_rows is not None:
+                    v_rows.take(ends, out=ev_rows, mode="clip")
                 np.subtract(dv, vb, out=dv)
                 np.multiply(dv, dx, out=vb)
                 _row_sum(vb, out=inv_length)  # dv·dx, reusing the buffer
@@ -136,7 +149,7 @@ class Springs:
                 # Per column: ufuncs on the (k, d) views strided by the pairs run 3× slower than
                 # on their 1-D columns. −F is dx·(−scale), which is exactly −(dx·scale).
                 np.negative(scale, out=inv_length2)
-                for c in range(self._d):
+                for c in range(dx.shape[1]):
                     np.multiply(dx[:, c], scale, out=fb[:, c])
                     np.multiply(dx[:, c], inv_length2, out=fa[:, c])
             else:  # but on a few springs, one call is cheaper than d
