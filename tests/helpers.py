@@ -97,3 +97,11 @@ def nudge_gravity(monkeypatch) -> None:
         built(self, np.nextafter(weight, np.inf), free)
 
     monkeypatch.setattr(Gravity, "__init__", nudged)
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` for a child that a test will Ctrl-C: a shell that started the tests in the
+    background set SIGINT to ignored, and children inherit that, so restore the default."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import SWING
+from helpers import SWING, default_sigint
 from pbmsim.log.reader import read_log
 
 SCENE = SWING
@@ -102,15 +102,18 @@ def test_an_interrupted_run_finalizes_its_log_marked_interrupted(tmp_path: Path,
     process = subprocess.Popen(
         [sys.executable, "-m", "pbmsim", "run", "long.yaml", "-o", "long.mcap", "-q"],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        env={**os.environ, "PBMSIM_FLUSH_SECONDS": "0.05"},
+        env={**os.environ, "PBMSIM_FLUSH_SECONDS": "0.05"}, preexec_fn=default_sigint,
     )
     partial = tmp_path / "long.mcap.partial"
     deadline = time.monotonic() + 30
-    # Wait until frames reach the disk, i.e. the run loop is under way.
-    while not (partial.exists() and partial.stat().st_size > 20_000) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    process.send_signal(sig)
-    _, stderr = process.communicate(timeout=30)
+    try:
+        # Wait until frames reach the disk, i.e. the run loop is under way.
+        while not (partial.exists() and partial.stat().st_size > 20_000) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        process.send_signal(sig)
+        _, stderr = process.communicate(timeout=30)
+    finally:
+        process.kill()  # never leave a runaway simulation behind a failed test
     assert process.returncode == code, stderr
     assert "interrupted" in stderr and "Traceback" not in stderr
     log = read_log(tmp_path / "long.mcap")

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from helpers import SWING
+from helpers import SWING, default_sigint
 from pbmsim.cli import app
 from pbmsim.log import read_log
 
@@ -175,14 +175,20 @@ def test_ctrl_c_stops_a_pool_sweep_with_every_started_log_finished_as_interrupte
     out = tmp_path / "out"
     process = subprocess.Popen(
         [sys.executable, "-m", "pbmsim", "sweep", scene, "--set", "forces.spring.ks=100,200,300", "-j", "2", "-o", out],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, preexec_fn=default_sigint,
     )
     deadline = time.monotonic() + 30
-    while len(list(out.glob("*.partial"))) < 2 and time.monotonic() < deadline:  # both workers are running
-        time.sleep(0.1)
-    time.sleep(0.5)
-    os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
-    _, stderr = process.communicate(timeout=60)
+    try:
+        while len(list(out.glob("*.partial"))) < 2 and time.monotonic() < deadline:  # both workers are running
+            time.sleep(0.1)
+        time.sleep(0.5)
+        os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
+        _, stderr = process.communicate(timeout=60)
+    finally:
+        try:  # no runaway workers behind a failed test: the whole session goes
+            os.killpg(process.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
     assert process.returncode == 130 and "sweep interrupted" in stderr and "Traceback" not in stderr
     logs = sorted(out.iterdir())
     assert [p.name for p in logs] == ["swing-0_forces.spring.ks=100.mcap", "swing-1_forces.spring.ks=200.mcap"]
