@@ -222,7 +222,11 @@ def test_an_output_path_that_cannot_be_written_is_refused_with_exit_2_and_nothin
     (tmp_path / "logs").mkdir()
     (tmp_path / "locked").mkdir(mode=0o500)
     if output.startswith("locked") and os.access(tmp_path / "locked", os.W_OK):
-        pytest.skip("running as root: permissions do not stop writing")
+        # Root writes through permissions, but sysfs refuses new files even to root.
+        if not Path("/sys/kernel").is_dir():
+            pytest.skip("running as root without sysfs: nothing here refuses a write")
+        output = "/sys/pbmsim-run.mcap"
+        message = f"cannot create {output}.partial: Permission denied; check the directory"
     before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
     result = pbmsim("run", "swing.yaml", "-o", output, cwd=tmp_path)
     assert result.returncode == 2 and "Traceback" not in result.stderr
