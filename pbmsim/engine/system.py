@@ -91,16 +91,19 @@ class ParticleSystem:
             force.add_forces(t, x, v, f)
         return f
 
-    def acceleration(self, t: float, y: np.ndarray) -> np.ndarray:
-        """f/m as a flat (n·d) array [m/s²], zero for nailed particles."""
-        x, v = self.split(y)
+    def acceleration(self, t: float, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """f/m as a flat (n·d) array [m/s²], zero for nailed particles; written into ``out`` (a
+        flat C-contiguous n·d array) when given, else into a new array."""
+        half = y.size // 2
+        n, d = self.n_particles, self.space_dim
+        x, v = y[:half].reshape(n, d), y[half:].reshape(n, d)
         f = self.accumulate(t, x, v)
         if self.walls is not None:
             self.walls.apply_contacts(x, v, f)
-        a = f * self._inv_mass_column
+        a = np.multiply(f, self._inv_mass_column, out=None if out is None else out.reshape(n, d))
         if self._fixed_rows.size:
             a[self._fixed_rows] = 0.0  # exactly, even when a force there is inf (0 * inf is NaN)
-        return a.ravel()
+        return a.reshape(-1)
 
     def derivative(self, t: float, y: np.ndarray) -> np.ndarray:
         """dy/dt = [v, f/m] at time ``t`` [s] for the state ``y``."""

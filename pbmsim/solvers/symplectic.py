@@ -21,7 +21,8 @@ class SymplecticEuler(FixedStepSolver):
         out = np.empty_like(y)
         x_new, v_new = out[:half], out[half:]
         # In place, without temporaries the size of the state (the same sums: + is commutative).
-        np.multiply(self.acceleration(t, y), h, out=v_new)
+        self.acceleration(t, y, out=v_new)
+        v_new *= h
         v_new += y[half:]
         np.multiply(v_new, h, out=x_new)
         x_new += y[:half]

@@ -80,9 +80,11 @@ class Springs:
         size = min(CHUNK, m)
         row = np.dtype((np.void, 8 * d))
         gathered = np.empty((4 * size, d))  # per chunk of k: x rows of both ends, then v rows
-        # Forces per spring as (−F on a, +F on b) pairs: the scatter then adds them spring by
-        # spring, a before b — the order a compiled loop has too (bit-identical backends).
-        pair_f = np.empty((size, 2, d))
+        # Forces per component, per spring, as (−F on a, +F on b) pairs: the scatter then adds
+        # each component spring by spring, a before b — the order a compiled loop has too
+        # (bit-identical backends). Component-major, so each column written is strided by 16
+        # bytes, not 8·2·d (measured 1.7× faster than a (k, 2, d) layout).
+        pair_f = np.empty((d, size, 2))
         scalars = np.empty((3, size))
         columns = np.arange(d)
         chunks = []
@@ -92,13 +94,14 @@ class Springs:
             ends = np.concatenate([self.spring_a[s], self.spring_b[s]])
             both = np.concatenate([ends, ends + n])
             pairs = np.stack([self.spring_a[s], self.spring_b[s]], axis=1)  # (k, 2): a, b per spring
-            flat = (pairs[:, :, None] * d + columns).ravel()
+            flat = (pairs[None, :, :] * d + columns[:, None, None]).ravel()  # (d, k, 2)
             g = gathered[: 4 * k]
-            ex, ev, pf = g[: 2 * k], g[2 * k :], pair_f[:k]
+            ex, ev = g[: 2 * k], g[2 * k :]
+            pf = pair_f.reshape(-1)[: d * k * 2].reshape(d, k, 2)
             chunks.append((
                 ends, both, flat, self.spring_ks[s], self.spring_kd[s], self._ks_rest[s],
                 g.view(row).reshape(-1), ex.view(row).reshape(-1), ev.view(row).reshape(-1),
-                ex[:k], ex[k:], ev[:k], ev[k:], pf[:, 0], pf[:, 1], pf.reshape(-1), *scalars[:, :k],
+                ex[:k], ex[k:], ev[:k], ev[k:], pf[:, :, 0], pf[:, :, 1], pf.reshape(-1), *scalars[:, :k],
             ))
         self._chunks, self._shape, self._row = chunks, (n, d), row
 
@@ -146,14 +149,14 @@ class Springs:
             if coincident is not None:
                 scale[coincident] = 0.0  # no direction, no force
             if len(scale) > 2048:
-                # Per column: ufuncs on the (k, d) views strided by the pairs run 3× slower than
-                # on their 1-D columns. −F is dx·(−scale), which is exactly −(dx·scale).
+                # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of
+                # d and runs 3× slower than on 1-D columns. −F is dx·(−scale), exactly −(dx·scale).
                 np.negative(scale, out=inv_length2)
                 for c in range(dx.shape[1]):
-                    np.multiply(dx[:, c], scale, out=fb[:, c])
-                    np.multiply(dx[:, c], inv_length2, out=fa[:, c])
+                    np.multiply(dx[:, c], scale, out=fb[c])
+                    np.multiply(dx[:, c], inv_length2, out=fa[c])
             else:  # but on a few springs, one call is cheaper than d
-                np.multiply(dx, scale[:, None], out=fb)
+                np.multiply(dx.T, scale, out=fb)
                 np.negative(fb, out=fa)
             np.add.at(f_flat, flat, pair_f)
 
