@@ -1,5 +1,5 @@
 # yaml-language-server: $schema=../../schemas/scene.schema.json
-# The performance benchmark's cloth (issue 7): an 32×32 grid with structural and shear
+# The performance benchmark's cloth (issue 7): a 32×32 grid with structural and shear
 # springs, damped, hanging from two corners under gravity; symplectic Euler.
 # Run it with: pbmsim run benchmarks/scenes/cloth_32.yaml --backend numpy|compiled
 version: 1
