@@ -38,7 +38,13 @@ class ParticleSystem:
         self.particle_fixed = np.asarray(fixed, bool)
         self.particle_inv_mass = np.where(self.particle_fixed, 0.0, 1.0 / self.particle_mass)
         self._inv_mass_column = self.particle_inv_mass[:, None]
-        self._fixed_rows = np.flatnonzero(self.particle_fixed)
+        fixed_rows = np.flatnonzero(self.particle_fixed)
+        # Nailed rows as a slice when they are one run (a basic-slice assignment costs a third
+        # of a fancy one, which shows on small scenes), else as an index array; None: no nails.
+        self._fixed_rows = None
+        if fixed_rows.size:
+            run = fixed_rows[-1] - fixed_rows[0] + 1 == fixed_rows.size
+            self._fixed_rows = slice(int(fixed_rows[0]), int(fixed_rows[-1]) + 1) if run else fixed_rows
         self.forces = list(forces)
         #: The scene's walls (a ``WallSet``) or None; resting contacts act inside ``acceleration``.
         self.walls = walls
@@ -101,7 +107,7 @@ class ParticleSystem:
         if self.walls is not None:
             self.walls.apply_contacts(x, v, f)
         a = np.multiply(f, self._inv_mass_column, out=None if out is None else out.reshape(n, d))
-        if self._fixed_rows.size:
+        if self._fixed_rows is not None:
             a[self._fixed_rows] = 0.0  # exactly, even when a force there is inf (0 * inf is NaN)
         return a.reshape(-1)
 
