@@ -91,8 +91,8 @@ class Springs:
         for start in range(0, m, size):
             s = slice(start, min(start + size, m))
             k = s.stop - s.start
-            ends = np.concatenate([self.spring_a[s], self.spring_b[s]])
-            both = np.concatenate([ends, ends + n])
+            both = np.concatenate([self.spring_a[s], self.spring_b[s], self.spring_a[s] + n, self.spring_b[s] + n])
+            ends = both[: 2 * k]  # a view: no second copy of the indices
             pairs = np.stack([self.spring_a[s], self.spring_b[s]], axis=1)  # (k, 2): a, b per spring
             flat = (pairs[None, :, :] * d + columns[:, None, None]).ravel()  # (d, k, 2)
             g = gathered[: 4 * k]
