@@ -289,9 +289,36 @@ def _run_pool(tasks: list[Task], jobs: int, collect) -> None:
             collect(_result(future, futures[future]))
     except BaseException:
         stop.set()  # runs in progress stop and finish their logs; queued ones do not start
+        _stop_workers(pool, futures)
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
+
+
+#: Seconds an interrupted run may take to finish its log before its worker is terminated.
+STOP_GRACE = 10.0
+
+
+def _stop_workers(pool, futures, grace: float = STOP_GRACE) -> None:
+    """After a Ctrl-C: wait for the running runs to finish their logs; SIGTERM the workers still
+    busy after ``grace`` seconds (a run finishes its log on SIGTERM too), then SIGKILL what is
+    left, so that Ctrl-C always ends the sweep. (A worker was seen to keep running after its
+    Ctrl-C, about once in a few dozen sweeps; the second signal stops it.)"""
+    from concurrent.futures import wait
+
+    for future in futures:
+        future.cancel()  # not started yet: never will
+    running = [f for f in futures if not f.done()]
+    if not running or not wait(running, timeout=grace).not_done:
+        return
+    # The executor offers no handle on its processes but this private mapping.
+    processes = [p for p in getattr(pool, "_processes", {}).values() if p.is_alive()]
+    for process in processes:
+        os.kill(process.pid, signal.SIGTERM)
+    if wait(running, timeout=grace).not_done:
+        for process in processes:
+            if process.is_alive():
+                process.kill()
 
 
 _stop = None  # in a pool worker: set when the sweep is interrupted
@@ -305,6 +332,7 @@ def _start_worker(stop) -> None:
     global _stop
     _stop = stop
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
     def watch() -> None:
         stop.wait()
@@ -322,12 +350,19 @@ def _interrupt_once(signum, frame):
 
 def _pool_task(task: Task) -> Row:
     signal.signal(signal.SIGINT, _interrupt_once)  # first, so a stop now is not missed
+    signal.signal(signal.SIGTERM, _terminate)  # during a run, SIGTERM finishes its log too
     try:
         if _stop is not None and _stop.is_set():
             return Row(task=task, method=task.method or "?", status="interrupted", reason="not started: the sweep was stopped")
         return run_task(task)
     finally:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)  # an idle worker just ends, without a traceback
+
+
+def _terminate(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    raise Terminated()
 
 
 def _result(future, task: Task) -> Row:

@@ -5,17 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import pytest
-
-from helpers import SWING
 from pbmsim import sweep as S
-
-
-@pytest.fixture
-def scene(tmp_path) -> Path:
-    path = tmp_path / "swing.yaml"
-    path.write_text(SWING)
-    return path
 
 
 def test_log_names_are_indexed_and_keep_only_file_safe_characters(scene, tmp_path):

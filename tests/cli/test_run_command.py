@@ -27,13 +27,6 @@ def pbmsim(*args: str, cwd: Path, env: dict | None = None, timeout: float = 60) 
     )
 
 
-@pytest.fixture
-def scene(tmp_path: Path) -> Path:
-    path = tmp_path / "swing.yaml"
-    path.write_text(SCENE)
-    return path
-
-
 def test_run_writes_the_scene_name_dot_mcap_in_the_current_directory(scene: Path):
     result = pbmsim("run", scene.name, cwd=scene.parent)
     assert result.returncode == 0, result.stderr

@@ -36,13 +36,6 @@ def rows(directory: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-@pytest.fixture
-def scene(tmp_path) -> Path:
-    path = tmp_path / "swing.yaml"
-    path.write_text(SWING)
-    return path
-
-
 def test_a_2x2_sweep_writes_four_logs_and_one_csv_row_per_run(scene, tmp_path):
     out = tmp_path / "out"
     result = pbmsim("sweep", scene, *SETS, "-j", "2", "-o", out)
