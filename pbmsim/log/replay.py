@@ -407,7 +407,7 @@ def verify(log: Log) -> Verification:
 
     if hashlib.sha256(log.scene_bytes).hexdigest() != meta.get("scene_sha256", ""):
         raise error("the attached scene does not match the SHA-256 in pbmsim.run; the log is corrupt")
-    from pbmsim.engine.compiled import available as compiled_available
+    from pbmsim.engine.compiled import available as compiled_available, import_problem
 
     method = meta.get("solver", "")
     if method not in SOLVERS:
@@ -430,7 +430,7 @@ def verify(log: Log) -> Verification:
         method=method, dt=dt, duration=duration, interval=interval, diagnostics=scene.spec.output.diagnostics,
         rtol=rtol, atol=atol, max_step=scene.spec.solver.max_step,
         # The backends agree bit for bit, so a compiled log verifies on numpy where numba is absent.
-        backend="compiled" if meta.get("backend") == "compiled" and compiled_available() else "numpy",
+        backend="compiled" if meta.get("backend") == "compiled" and compiled_available() and not import_problem() else "numpy",
     )
     incomplete = log.status != "ok"
     if incomplete and not log.frames:

@@ -201,3 +201,12 @@ def test_running_a_small_spring_scene_imports_neither_scipy_nor_numba_nor_matplo
                             capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert json.loads(result.stdout.strip().splitlines()[-1]) == []
+
+
+def test_a_numba_that_fails_to_import_falls_back_to_numpy_and_says_why(monkeypatch):
+    monkeypatch.setattr(compiled, "import_problem", lambda: "ImportError: Numba needs NumPy 2.4 or less")
+    for requested in ("compiled", "auto"):
+        choice = compiled.resolve_backend(requested, particles=10_000, springs=40_000, steps=1e6)
+        assert choice.name == "numpy"
+        assert choice.note == ("numba is installed but cannot be used (ImportError: Numba needs NumPy 2.4 or less); "
+                               "running on numpy")

@@ -31,8 +31,21 @@ AUTO_WORK = 3e7
 
 
 def available() -> bool:
-    """True when numba can be imported (without importing it)."""
-    return importlib.util.find_spec("numba") is not None
+    """True when numba is installed (found without importing it)."""
+    try:
+        return importlib.util.find_spec("numba") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def import_problem() -> str:
+    """"" when the kernels import (numba itself, then their compilation from cache or anew),
+    else why not: an installed numba can still refuse, e.g. when numpy is newer than it supports."""
+    try:
+        from pbmsim.engine.compiled import kernels  # noqa: F401
+    except Exception as exc:  # numba raises ImportError, but also others for broken installs
+        return f"{type(exc).__name__}: {exc}".splitlines()[0]
+    return ""
 
 
 @dataclass(frozen=True)
@@ -51,6 +64,9 @@ def resolve_backend(requested: str, *, particles: int, springs: int, steps: floa
         )
         return BackendChoice("numpy", note)
     if requested == "compiled" or (particles + springs) * steps > AUTO_WORK:
+        problem = import_problem()
+        if problem:
+            return BackendChoice("numpy", f"numba is installed but cannot be used ({problem}); running on numpy")
         return BackendChoice("compiled")
     return BackendChoice("numpy")
 
