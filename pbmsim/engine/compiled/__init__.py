@@ -79,7 +79,7 @@ class CompiledForces:
         from pbmsim.engine.compiled import kernels
 
         self.kernels = kernels
-        n, d = system.n_particles, system.space_dim
+        d = system.space_dim
         self.weight = np.zeros((0, d))
         self.drag = np.zeros(0)
         empty_i, empty_f = np.zeros(0, np.int64), np.zeros(0)
