@@ -80,8 +80,9 @@ class ParticleSystem:
             self.n_particles, self.space_dim
         )
 
-    def accumulate(self, t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """Clear the accumulator and let every force object add in; returns the accumulator."""
+    def accumulate(self, t: float, x: np.ndarray, v: np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
+        """Clear the accumulator and let every force object add in; returns the accumulator.
+        ``state``: the flat [x, v] array when x and v are its halves (springs gather from it)."""
         f = self.particle_f
         if self.compiled is None:
             rest = self.forces
@@ -94,7 +95,10 @@ class ParticleSystem:
             self.compiled.accumulate(x, v, f)
             rest = self.compiled.rest
         for force in rest:
-            force.add_forces(t, x, v, f)
+            if state is not None and getattr(force, "takes_state", False):
+                force.add_forces(t, x, v, f, state=state)
+            else:
+                force.add_forces(t, x, v, f)
         return f
 
     def acceleration(self, t: float, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
@@ -103,7 +107,7 @@ class ParticleSystem:
         half = y.size // 2
         n, d = self.n_particles, self.space_dim
         x, v = y[:half].reshape(n, d), y[half:].reshape(n, d)
-        f = self.accumulate(t, x, v)
+        f = self.accumulate(t, x, v, y)
         if self.walls is not None:
             self.walls.apply_contacts(x, v, f)
         a = np.multiply(f, self._inv_mass_column, out=None if out is None else out.reshape(n, d))

@@ -61,9 +61,12 @@ class Springs:
         self._damped = bool(np.any(self.spring_kd > 0))
         self._chunks: list[tuple] | None = None  # built on the first call, when d is known
 
-    def add_forces(self, t, x, v, f):
+    #: ``add_forces`` takes ``state=``: the flat [x, v] array x and v are the halves of.
+    takes_state = True
+
+    def add_forces(self, t, x, v, f, state=None):
         if len(self.spring_a):
-            self._add_law(x, v, f)
+            self._add_law(x, v, f, state)
         if len(self.linear_a):
             dx = np.take(x, self.linear_a, axis=0) - np.take(x, self.linear_b, axis=0)
             dv = np.take(v, self.linear_a, axis=0) - np.take(v, self.linear_b, axis=0)
@@ -105,7 +108,7 @@ class Springs:
             ))
         self._chunks, self._shape, self._row = chunks, (n, d), row
 
-    def _add_law(self, x, v, f) -> None:
+    def _add_law(self, x, v, f, state) -> None:
         if self._chunks is None or self._shape != x.shape:
             self._prepare(*x.shape)
         f_flat = f.reshape(-1)
@@ -114,10 +117,9 @@ class Springs:
         # Rows viewed as one opaque d·8-byte item each, taken with mode="clip" (the indices were
         # checked at build time, and the default bounds check costs more than the copy): measured
         # 2× faster than np.take of float rows along axis 0.
-        state = x.base
-        if damped and state is not None and state is v.base and state.ndim == 1 and state.size == 2 * x.size:
-            # x and v are the two halves of one state (ParticleSystem.split): one take gets both
-            # ends' positions and velocities (a few µs less per call on a small scene).
+        if damped and state is not None and state.flags.c_contiguous and state.size == 2 * x.size:
+            # x and v are the two halves of the state: one take gets both ends' positions and
+            # velocities (a µs less per call on a small scene).
             state_rows, x_rows, v_rows = state.view(self._row), None, None
         else:
             state_rows, x_rows = None, _rows(x, self._row)
