@@ -229,44 +229,48 @@ def startup(folder: Path) -> None:
 
 def logging_overhead(folder: Path) -> None:
     """The time spent in the log sink (encoding, chunking, compressing, writing frames and
-    events) against the rest of the run, measured inside one run: two separate runs differ by
-    more than the logging costs on a shared machine."""
+    events) against the rest of the run, measured inside one run (two separate runs differ by
+    more than the logging costs on a shared machine), for each chunk compression."""
     from pbmsim.log import run_log
     from pbmsim.log.writer import LogWriter
 
-    print("### Logging overhead (numpy, diagnostics on, the scene's output interval: a frame every 20 steps)\n")
-    print("| cloth | frames | run [s] | of which logging [s] | overhead |\n|---|---|---|---|---|")
-    for n, duration in ((100, 0.5), (316, 0.1)):
-        spent = [0.0]
-        sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
+    spent = [0.0]
 
-        def timed(method):
-            def wrapper(*args, **kwargs):
-                started = time.perf_counter()
-                try:
-                    return method(*args, **kwargs)
-                finally:
-                    spent[0] += time.perf_counter() - started
-            return wrapper
-
-        best = None
-        for _ in range(3):
-            built = build(pbmsim.loads(cloth_text(n)))
-            settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration)
-            writer = LogWriter(folder / "cloth.mcap", force=True, flush_seconds=float("inf"))
-            writer.finish = timed(writer.finish)
-            spent[0] = 0.0
-            run_log.LogSink.frame, run_log.LogSink.event = timed(sink_frame), timed(sink_event)
+    def timed(method):
+        def wrapper(*args, **kwargs):
+            started = time.perf_counter()
             try:
-                started = time.perf_counter()
-                result = run_log.record_run(built, settings, writer, command=["benchmark"])[0]
-                total = time.perf_counter() - started
+                return method(*args, **kwargs)
             finally:
-                run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
-            if best is None or spent[0] / total < best[1] / best[0]:
-                best = (total, spent[0], result.frames)
-        total, logging, frames = best
-        print(f"| {n}×{n} | {frames} | {total:.3f} | {logging:.3f} | {logging / (total - logging) * 100:.1f} % |")
+                spent[0] += time.perf_counter() - started
+        return wrapper
+
+    print("### Logging overhead (numpy, diagnostics on, the scene's output interval: a frame every 20 steps)\n")
+    print("| cloth | compression | frames | run [s] | of which logging [s] | overhead | log [MB] |")
+    print("|---|---|---|---|---|---|---|")
+    sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
+    path = folder / "cloth.mcap"
+    for n, duration in ((100, 0.5), (316, 0.1)):
+        for compression in ("lz4", "zstd", "none"):
+            best = None
+            for _ in range(3):
+                built = build(pbmsim.loads(cloth_text(n)))
+                settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration)
+                writer = LogWriter(path, force=True, flush_seconds=float("inf"), compression=compression)
+                writer.finish = timed(writer.finish)
+                spent[0] = 0.0
+                run_log.LogSink.frame, run_log.LogSink.event = timed(sink_frame), timed(sink_event)
+                try:
+                    started = time.perf_counter()
+                    result = run_log.record_run(built, settings, writer, command=["benchmark"])[0]
+                    total = time.perf_counter() - started
+                finally:
+                    run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
+                if best is None or spent[0] / total < best[1] / best[0]:
+                    best = (total, spent[0], result.frames)
+            total, logging, frames = best
+            print(f"| {n}×{n} | {compression} | {frames} | {total:.3f} | {logging:.3f} | "
+                  f"{logging / (total - logging) * 100:.1f} % | {path.stat().st_size / 1e6:.1f} |")
     print()
 
 

@@ -104,13 +104,11 @@ class ParticleSystem:
     def acceleration(self, t: float, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """f/m as a flat (n·d) array [m/s²], zero for nailed particles; written into ``out`` (a
         flat C-contiguous n·d array) when given, else into a new array."""
-        half = y.size // 2
-        n, d = self.n_particles, self.space_dim
-        x, v = y[:half].reshape(n, d), y[half:].reshape(n, d)
+        x, v = self.split(y)
         f = self.accumulate(t, x, v, y)
         if self.walls is not None:
             self.walls.apply_contacts(x, v, f)
-        a = np.multiply(f, self._inv_mass_column, out=None if out is None else out.reshape(n, d))
+        a = np.multiply(f, self._inv_mass_column, out=None if out is None else out.reshape(f.shape))
         if self._fixed_rows is not None:
             a[self._fixed_rows] = 0.0  # exactly, even when a force there is inf (0 * inf is NaN)
         return a.reshape(-1)

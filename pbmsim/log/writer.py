@@ -82,6 +82,10 @@ def _pbmsim_version() -> str:
         return "0+unknown"
 
 
+#: Chunk compressions by name: ``lz4`` (the default), ``zstd``, ``none``.
+COMPRESSIONS = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
+
+
 class LogWriter:
     """Writes to ``<final>.partial`` and renames to ``final`` on finish, so a finished log is never
     half-written.
@@ -105,6 +109,7 @@ class LogWriter:
         force: bool = False,
         chunk_size: int = 1 << 20,
         flush_seconds: float = 2.0,
+        compression: str = "lz4",
     ):
         self.path = Path(path)
         self.partial = partial_path(self.path)
@@ -123,10 +128,10 @@ class LogWriter:
         except OSError as exc:
             raise self._error(f"cannot create {self.partial}: {exc.strerror}; check the directory") from exc
         # Data-section CRCs let the reader detect a flipped byte anywhere, not only inside chunks.
-        # LZ4, not zstd: on the 316×316 cloth zstd cost 12 % of the run against LZ4's ≈ 0 %
-        # (benchmarks/performance.py); float64 states barely compress either way.
+        # LZ4 by default, not zstd: it costs a fraction of zstd's time for most of its size saving
+        # (the logging table of benchmarks/performance.py compares all three).
         self._mcap = Writer(
-            self._file, chunk_size=chunk_size, compression=CompressionType.LZ4, enable_data_crcs=True
+            self._file, chunk_size=chunk_size, compression=COMPRESSIONS[compression], enable_data_crcs=True
         )
         self._state = "open"  # -> started -> finished | aborted | failed | left
         self._channels: dict[str, int] = {}

@@ -38,7 +38,7 @@ class FixedStepSolver:
     def acceleration(self, t: float, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """Only the f/m half of the derivative, counted as one evaluation (into ``out`` if given)."""
         self.nfev += 1
-        return self.system.acceleration(t, y) if out is None else self.system.acceleration(t, y, out)
+        return self.system.acceleration(t, y, out)
 
     def step(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
         self.steps += 1

@@ -46,9 +46,6 @@ class ImplicitEuler(FixedStepSolver):
         self.max_iterations = max_iterations if max_iterations is not None else max(10, 10 * int(free.sum()))
         #: Mass per DOF [kg]; a nail keeps its given mass here, so A's diagonal stays positive.
         self._mass = np.repeat(system.particle_mass, d)
-        # M on the Jacobians' pattern: A.data = M − h·D.data − h²·K.data in one operation.
-        self._mass_data = np.zeros(self.jacobians.nnz)
-        self._mass_data[self.jacobians.diagonal_pos.ravel()] = self._mass
         self._A = self.jacobians.K.copy()
         self._diagonal_pos = self.jacobians.diagonal_pos.ravel()
         self.njev = 0

@@ -81,6 +81,15 @@ def test_a_finished_log_round_trips_metadata_scene_frames_diagnostics_and_events
     assert log.events == [{"t": i * 0.01, "kind": "collision", "a": i, "b": i + 1} for i in (0, 10, 20, 30)]
 
 
+@pytest.mark.parametrize("compression", ["lz4", "zstd", "none"])
+def test_every_chunk_compression_round_trips_frames_bit_exactly_and_is_recorded_in_the_chunks(tmp_path, compression):
+    path = write_log(tmp_path / "run.mcap", frames=60, compression=compression)
+    assert_frames_are_prefix(read_log(path), 60)
+    with open(path, "rb") as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    assert chunks and {c.compression for c in chunks} == {"" if compression == "none" else compression}
+
+
 def test_state_frames_round_trip_bit_exactly_including_nan_and_negative_zero(tmp_path):
     log = read_log(write_log(tmp_path / "run.mcap", frames=3))
     first = log.frames[0]
