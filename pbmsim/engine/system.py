@@ -37,7 +37,9 @@ class ParticleSystem:
         self.particle_mass = np.asarray(mass, np.float64)
         self.particle_fixed = np.asarray(fixed, bool)
         self.particle_inv_mass = np.where(self.particle_fixed, 0.0, 1.0 / self.particle_mass)
-        self._inv_mass_column = self.particle_inv_mass[:, None]
+        # Per component (n·d, flat): f/m as one 1-D multiply, 2–3× faster than broadcasting an
+        # (n, 1) column over (n, d) rows of 3 (the same products, so the same bits).
+        self._inv_mass_flat = np.repeat(self.particle_inv_mass, d)
         fixed_rows = np.flatnonzero(self.particle_fixed)
         # Nailed rows as a slice when they are one run (a basic-slice assignment costs a third
         # of a fancy one, which shows on small scenes), else as an index array; None: no nails.
@@ -108,10 +110,10 @@ class ParticleSystem:
         f = self.accumulate(t, x, v, y)
         if self.walls is not None:
             self.walls.apply_contacts(x, v, f)
-        a = np.multiply(f, self._inv_mass_column, out=None if out is None else out.reshape(f.shape))
+        a = np.multiply(f.reshape(-1), self._inv_mass_flat, out=out)
         if self._fixed_rows is not None:
-            a[self._fixed_rows] = 0.0  # exactly, even when a force there is inf (0 * inf is NaN)
-        return a.reshape(-1)
+            a.reshape(f.shape)[self._fixed_rows] = 0.0  # exactly, even when a force there is inf (0·inf is NaN)
+        return a
 
     def derivative(self, t: float, y: np.ndarray) -> np.ndarray:
         """dy/dt = [v, f/m] at time ``t`` [s] for the state ``y``."""

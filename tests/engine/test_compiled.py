@@ -70,6 +70,16 @@ def test_a_cloth_of_several_chunks_of_springs_is_bit_identical_on_both_backends(
     _assert_bit_identical(text)
 
 
+def test_springs_between_particles_far_apart_in_numbering_are_bit_identical_on_both_backends():
+    # 400 particles, 30 springs each joining particles ~100–300 apart: numpy adds them with
+    # np.add.at instead of its CSR matvec (incidence.py), in the same order as the compiled loop.
+    particles = "".join(f"  - {{name: p{i}, x: [{i * 0.01!r}, {(i % 7) * 0.1!r}]}}\n" for i in range(400))
+    springs = "".join(f"  - {{type: spring, a: p{i}, b: p{(i * 97 + 150) % 400}, ks: 40, kd: 0.1}}\n"
+                      for i in range(0, 400, 13))
+    body = f"particles:\n{particles}forces:\n  - {{type: gravity}}\n{springs}"
+    _assert_bit_identical(scene_text(body, dim=2, method="symplectic_euler", dt=0.001, duration=0.2))
+
+
 def test_coincident_spring_ends_in_2d_are_bit_identical_on_both_backends():
     _assert_bit_identical(scene_text(COINCIDENT_2D, dim=2, method="symplectic_euler", dt=0.001, duration=0.3))
 

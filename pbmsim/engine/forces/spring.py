@@ -15,9 +15,9 @@ Two cases need care (HARD_CASES S9): the direction n is undefined when l = 0.
 Speed (issue 7, see docs/performance.md): the law's springs are evaluated in chunks of
 ``CHUNK`` springs into buffers allocated once, so every temporary stays in the L2 cache and no
 array is allocated per evaluation (re-mapping large temporaries each step cost 20–40 % in page
-faults). Each chunk gathers both ends with one ``np.take`` of rows and scatters both ends with one
-1-D ``np.add.at`` on the flat accumulator — the fewest numpy calls per spring, which is also what
-keeps a 10-particle chain cheap.
+faults). Each chunk gathers both ends with one ``np.take`` of rows and adds both ends' forces
+with one compiled CSR matvec (``incidence.py``) — the fewest calls per spring, which is also
+what keeps a 10-particle chain cheap.
 """
 
 from __future__ import annotations
@@ -25,10 +25,14 @@ from __future__ import annotations
 import numpy as np
 
 from pbmsim.engine.forces.base import row_dot, scatter_add
+from pbmsim.engine.forces.incidence import ChunkScatter, shared_buffers
 
 #: Springs per chunk: 8k springs keep a chunk's buffers (1.4 MB) within one core's 2 MiB L2;
 #: 4k–16k measured alike on the 100×100 and 316×316 cloths, 2k slower (per-call overhead).
 CHUNK = 8192
+#: Up to this many springs in a chunk the forces are one (d, k) product, above they are d 1-D
+#: ones: per-call overhead dominates on few springs, the strided (d, k) loop on many.
+FEW = 2048
 
 
 class Springs:
@@ -76,35 +80,31 @@ class Springs:
 
     def _prepare(self, n: int, d: int) -> None:
         """Per chunk: both ends' indices as one array (for one gather), the same shifted by n
-        (their velocities' rows in the state), the flat accumulator indices of both ends (for one
-        scatter), the chunk's parameters and its views of the shared buffers — so the hot loop
-        only unpacks a tuple."""
+        (their velocities' rows in the state), the chunk's scatter, its parameters and its views
+        of the shared buffers — so the hot loop only unpacks a tuple."""
         m = len(self.spring_a)
         size = min(CHUNK, m)
         row = np.dtype((np.void, 8 * d))
         gathered = np.empty((4 * size, d))  # per chunk of k: x rows of both ends, then v rows
-        # Forces per component, per spring, as (−F on a, +F on b) pairs: the scatter then adds
-        # each component spring by spring, a before b — the order a compiled loop has too
-        # (bit-identical backends). Component-major, so each column written is strided by 16
-        # bytes, not 8·2·d (measured 1.7× faster than a (k, 2, d) layout).
-        pair_f = np.empty((d, size, 2))
-        scalars = np.empty((3, size))
-        columns = np.arange(d)
+        # Forces per component, per spring: [+F (for the second ends), −F (for the first)], each
+        # (d, k) so every column written is contiguous (see incidence.py for the order they add in).
+        pair_f = np.empty(2 * d * size)
+        scalars = np.empty((4, size))  # dx·dx (then l⁻²), dv·dx, l⁻¹, scale per spring
+        ones, scratch = shared_buffers(size, d)
         chunks = []
         for start in range(0, m, size):
             s = slice(start, min(start + size, m))
             k = s.stop - s.start
             both = np.concatenate([self.spring_a[s], self.spring_b[s], self.spring_a[s] + n, self.spring_b[s] + n])
             ends = both[: 2 * k]  # a view: no second copy of the indices
-            pairs = np.stack([self.spring_a[s], self.spring_b[s]], axis=1)  # (k, 2): a, b per spring
-            flat = (pairs[None, :, :] * d + columns[:, None, None]).ravel()  # (d, k, 2)
+            pf = pair_f[: 2 * d * k].reshape(2, d, k)
+            scatter = ChunkScatter(self.spring_a[s], self.spring_b[s], pf, ones, scratch)
             g = gathered[: 4 * k]
             ex, ev = g[: 2 * k], g[2 * k :]
-            pf = pair_f.reshape(-1)[: d * k * 2].reshape(d, k, 2)
             chunks.append((
-                ends, both, flat, self.spring_ks[s], self.spring_kd[s], self._ks_rest[s],
+                ends, both, scatter.add, self.spring_ks[s], self.spring_kd[s], self._ks_rest[s],
                 g.view(row).reshape(-1), ex.view(row).reshape(-1), ev.view(row).reshape(-1),
-                ex[:k], ex[k:], ev[:k], ev[k:], pf[:, :, 0], pf[:, :, 1], pf.reshape(-1), *scalars[:, :k],
+                ex[:k], ex[k:], ev[:k], ev[k:], _columns(ex[k:]), _columns(ev[k:]), pf[0], pf[1], *scalars[:, :k],
             ))
         self._chunks, self._shape, self._row = chunks, (n, d), row
 
@@ -124,15 +124,21 @@ class Springs:
         else:
             state_rows, x_rows = None, _rows(x, self._row)
             v_rows = _rows(v, self._row) if damped else None
-        for (ends, both, flat, ks, kd, ks_rest, g_rows, ex_rows, ev_rows, dx, xb, dv, vb, fa, fb, pair_f,
-             inv_length2, inv_length, scale) in self._chunks:
+        for (ends, both, add_pair_forces, ks, kd, ks_rest, g_rows, ex_rows, ev_rows, dx, xb, dv, vb, xb_columns,
+             vb_columns, plus_f, minus_f, inv_length2, dv_dx, inv_length, scale) in self._chunks:
             if state_rows is not None:
                 state_rows.take(both, out=g_rows, mode="clip")
             else:
                 x_rows.take(ends, out=ex_rows, mode="clip")
+                if damped:
+                    v_rows.take(ends, out=ev_rows, mode="clip")
             np.subtract(dx, xb, out=dx)
             np.multiply(dx, dx, out=xb)
-            _row_sum(xb, out=inv_length2)
+            _sum_columns(xb_columns, out=inv_length2)
+            if damped:
+                np.subtract(dv, vb, out=dv)
+                np.multiply(dv, dx, out=vb)
+                _sum_columns(vb_columns, out=dv_dx)
             coincident = inv_length2 <= eps2 if inv_length2.min() <= eps2 else None
             np.divide(1.0, inv_length2, out=inv_length2)
             np.sqrt(inv_length2, out=inv_length)
@@ -140,27 +146,20 @@ class Springs:
             np.multiply(ks_rest, inv_length, out=scale)
             np.subtract(ks, scale, out=scale)
             if damped:
-                if v_rows is not None:
-                    v_rows.take(ends, out=ev_rows, mode="clip")
-                np.subtract(dv, vb, out=dv)
-                np.multiply(dv, dx, out=vb)
-                _row_sum(vb, out=inv_length)  # dv·dx, reusing the buffer
-                np.multiply(inv_length, inv_length2, out=inv_length)
-                np.multiply(inv_length, kd, out=inv_length)
-                np.add(scale, inv_length, out=scale)
+                np.multiply(dv_dx, inv_length2, out=dv_dx)
+                np.multiply(dv_dx, kd, out=dv_dx)
+                np.add(scale, dv_dx, out=scale)
             if coincident is not None:
                 scale[coincident] = 0.0  # no direction, no force
-            if len(scale) > 2048:
+            if len(scale) > FEW:
                 # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of
-                # d and runs 3× slower than on 1-D columns. −F is dx·(−scale), exactly −(dx·scale).
-                np.negative(scale, out=inv_length2)
+                # d and runs 3× slower than on 1-D columns.
                 for c in range(dx.shape[1]):
-                    np.multiply(dx[:, c], scale, out=fb[c])
-                    np.multiply(dx[:, c], inv_length2, out=fa[c])
+                    np.multiply(dx[:, c], scale, out=plus_f[c])
             else:  # but on a few springs, one call is cheaper than d
-                np.multiply(dx.T, scale, out=fb)
-                np.negative(fb, out=fa)
-            np.add.at(f_flat, flat, pair_f)
+                np.multiply(dx.T, scale, out=plus_f)
+            np.negative(plus_f, out=minus_f)
+            add_pair_forces(f_flat)
 
     def lengths(self, x, springs: slice = slice(None)) -> np.ndarray:
         """|x_a − x_b| [m] of the law's springs (or a slice of them), rows taken as opaque items
@@ -192,9 +191,16 @@ def _rows(a: np.ndarray, row: np.dtype) -> np.ndarray:
     return a.view(row).reshape(-1)
 
 
-def _row_sum(a: np.ndarray, *, out: np.ndarray) -> np.ndarray:
-    """Σ_k a[:, k] into ``out`` (column adds beat ``a.sum(axis=1)`` on (m, 3))."""
-    np.add(a[:, 0], a[:, 1], out=out) if a.shape[1] > 1 else np.copyto(out, a[:, 0])
-    for k in range(2, a.shape[1]):
-        out += a[:, k]
+def _columns(a: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The columns of an (m, d) array as d views, made once (a view costs ~0.1 µs per call)."""
+    return tuple(a[:, c] for c in range(a.shape[1]))
+
+
+def _sum_columns(columns: tuple[np.ndarray, ...], *, out: np.ndarray) -> np.ndarray:
+    """Σ_c columns[c] into ``out``, left to right (column adds beat ``a.sum(axis=1)`` on (m, 3))."""
+    if len(columns) == 1:
+        return np.copyto(out, columns[0])
+    np.add(columns[0], columns[1], out=out)
+    for column in columns[2:]:
+        np.add(out, column, out=out)
     return out

@@ -1,0 +1,89 @@
+"""Adding spring forces into the accumulator: every entry gets its springs' forces in spring
+order, first end before second, whichever way a chunk adds them (CSR matvec or np.add.at)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pbmsim.engine.forces import incidence
+from pbmsim.engine.forces.incidence import ChunkScatter, shared_buffers
+
+
+def _one_by_one(f, a, b, force):
+    """The order every backend must reproduce: spring by spring, f[a] −= F then f[b] += F."""
+    f = f.copy()
+    for s in range(len(a)):
+        f[a[s]] -= force[s]
+        f[b[s]] += force[s]
+    return f
+
+
+def _scatter(f, a, b, force):
+    d = f.shape[1]
+    pair_f = np.ascontiguousarray([force.T, -force.T])  # (2, d, k): +F for second ends, −F for first ends
+    scatter = ChunkScatter(a, b, pair_f, *shared_buffers(len(a), d))
+    out = f.copy()
+    scatter.add(out.reshape(-1))
+    return out, scatter
+
+
+def _forces(rng, k, d):
+    # Magnitudes over many decades, so a different order of additions would change the bits.
+    return rng.normal(size=(k, d)) * 10.0 ** rng.integers(-8, 8, size=(k, 1))
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_a_chain_numbered_in_order_adds_by_csr_matvec_in_spring_order_to_the_bit(d):
+    rng = np.random.default_rng(1)
+    a = np.arange(0, 199)
+    b = a + 1
+    f = rng.normal(size=(200, d))
+    force = _forces(rng, len(a), d)
+    out, scatter = _scatter(f, a, b, force)
+    assert scatter._matvec is not None  # ends close in numbering: the CSR path
+    assert np.array_equal(out, _one_by_one(f, a, b, force))
+
+
+def test_springs_between_far_apart_particles_add_by_add_at_in_the_same_order_to_the_bit():
+    rng = np.random.default_rng(2)
+    n, k = 5000, 300
+    a, b = rng.integers(0, n, k), rng.integers(0, n, k)
+    a[:50] = 7  # many springs sharing an end, on both sides
+    b[40:60] = 7
+    f = rng.normal(size=(n, 3))
+    force = _forces(rng, k, 3)
+    out, scatter = _scatter(f, a, b, force)
+    assert scatter._matvec is None  # the rows spanned far outnumber the entries
+    assert np.array_equal(out, _one_by_one(f, a, b, force))
+
+
+def test_without_scipys_kernel_a_cloth_chunk_adds_the_same_bits_by_add_at(monkeypatch):
+    rng = np.random.default_rng(3)
+    side = 20
+    grid = np.arange(side * side).reshape(side, side)
+    a = np.concatenate([grid[:, :-1].ravel(), grid[:-1, :].ravel(), grid[:-1, :-1].ravel()])
+    b = np.concatenate([grid[:, 1:].ravel(), grid[1:, :].ravel(), grid[1:, 1:].ravel()])
+    order = np.argsort(a, kind="stable")
+    a, b = a[order], b[order]
+    f = rng.normal(size=(side * side, 3))
+    force = _forces(rng, len(a), 3)
+    with_csr, scatter = _scatter(f, a, b, force)
+    assert scatter._matvec is not None
+    monkeypatch.setattr(incidence, "_csr_matvec", lambda: None)
+    without, fallback = _scatter(f, a, b, force)
+    assert fallback._matvec is None
+    assert np.array_equal(with_csr, without) and np.array_equal(with_csr, _one_by_one(f, a, b, force))
+
+
+def test_scipys_kernel_loads_without_importing_scipy_sparse():
+    import subprocess
+    import sys
+
+    probe = (
+        "import sys\nfrom pbmsim.engine.forces.incidence import _csr_matvec\n"
+        "assert _csr_matvec() is not None\nprint('scipy.sparse' in sys.modules, 'scipy' in sys.modules)"
+    )
+    result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["False", "False"]
