@@ -227,10 +227,12 @@ def startup(folder: Path) -> None:
     print(f"| heavy modules imported by the CLI and run loop before a scene asks | {imports or 'none'} |\n")
 
 
-def logging_overhead(folder: Path) -> None:
-    """The time spent in the log sink (encoding, chunking, compressing, writing frames and
-    events) against the rest of the run, measured inside one run (two separate runs differ by
-    more than the logging costs on a shared machine), for each chunk compression."""
+def logging_overhead(folder: Path, quick: bool) -> None:
+    """What a log adds to a run's wall time: the same run (diagnostics on, the scene's output
+    interval) without a log, with the default log (written by a background thread) and with
+    every write on the simulating thread, interleaved and best of several (a shared machine
+    varies by more than the logging costs between single runs). Each log goes to a new file, as
+    ``pbmsim run`` does; the time the simulating thread spends in the log sink is shown too."""
     from pbmsim.log import run_log
     from pbmsim.log.writer import LogWriter
 
@@ -245,32 +247,53 @@ def logging_overhead(folder: Path) -> None:
                 spent[0] += time.perf_counter() - started
         return wrapper
 
+    def one_run(n: int, duration: float, log: str | None, compression: str = "lz4") -> tuple[float, float, int, int]:
+        """(run seconds, seconds in the sink on this thread, frames, log bytes) of one run."""
+        built = build(pbmsim.loads(cloth_text(n)))
+        settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration)
+        if log is None:
+            started = time.perf_counter()
+            result = run(built, settings)
+            return time.perf_counter() - started, 0.0, result.frames, 0
+        path = folder / f"logging_{n}_{log}_{compression}.mcap"
+        writer = LogWriter(path, flush_seconds=2.0, compression=compression, background=log == "background")
+        writer.finish = timed(writer.finish)
+        spent[0] = 0.0
+        sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
+        run_log.LogSink.frame, run_log.LogSink.event = timed(sink_frame), timed(sink_event)
+        try:
+            started = time.perf_counter()
+            result = run_log.record_run(built, settings, writer, command=["benchmark"])[0]
+            total = time.perf_counter() - started
+        finally:
+            run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
+        size = path.stat().st_size
+        path.unlink()  # outside the timing: the next run writes a new file, as pbmsim run does
+        return total, spent[0], result.frames, size
+
+    repeats = 3 if quick else 5
     print("### Logging overhead (numpy, diagnostics on, the scene's output interval: a frame every 20 steps)\n")
-    print("| cloth | compression | frames | run [s] | of which logging [s] | overhead | log [MB] |")
-    print("|---|---|---|---|---|---|---|")
-    sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
-    path = folder / "cloth.mcap"
+    print("Wall time of the same run with a log against without one, best of "
+          f"{repeats} interleaved runs each; *in sink* is the simulating thread's time inside the log sink.\n")
+    print("| cloth | log writes | compression | frames | run without log [s] | with log [s] | overhead | in sink [s] | log [MB] |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    cases = [("background", "lz4"), ("calling thread", "lz4"), ("calling thread", "zstd"), ("calling thread", "none")]
     for n, duration in ((100, 0.5), (316, 0.1)):
-        for compression in ("lz4", "zstd", "none"):
-            best = None
-            for _ in range(3):
-                built = build(pbmsim.loads(cloth_text(n)))
-                settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration)
-                writer = LogWriter(path, force=True, flush_seconds=float("inf"), compression=compression)
-                writer.finish = timed(writer.finish)
-                spent[0] = 0.0
-                run_log.LogSink.frame, run_log.LogSink.event = timed(sink_frame), timed(sink_event)
-                try:
-                    started = time.perf_counter()
-                    result = run_log.record_run(built, settings, writer, command=["benchmark"])[0]
-                    total = time.perf_counter() - started
-                finally:
-                    run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
-                if best is None or spent[0] / total < best[1] / best[0]:
-                    best = (total, spent[0], result.frames)
-            total, logging, frames = best
-            print(f"| {n}×{n} | {compression} | {frames} | {total:.3f} | {logging:.3f} | "
-                  f"{logging / (total - logging) * 100:.1f} % | {path.stat().st_size / 1e6:.1f} |")
+        sized = cases if n == 100 else cases[:2]  # the compressions compare alike at both sizes
+        one_run(n, duration, None)  # warm-up
+        best: dict = {}
+        for _ in range(repeats):
+            for key in [None, *sized]:
+                log, compression = key if key else (None, "lz4")
+                log = None if log is None else ("background" if log == "background" else "thread")
+                measured = one_run(n, duration, log, compression)
+                if key not in best or measured[0] < best[key][0]:
+                    best[key] = measured
+        bare = best[None][0]
+        for key in sized:
+            total, in_sink, frames, size = best[key]
+            print(f"| {n}×{n} | {key[0]} | {key[1]} | {frames} | {bare:.3f} | {total:.3f} | "
+                  f"{(total - bare) / bare * 100:+.1f} % | {in_sink:.3f} | {size / 1e6:.1f} |")
     print()
 
 
@@ -349,7 +372,7 @@ def main() -> None:
         cloth_table(args.quick, folder)
         chain_table(args.quick)
         startup(folder)
-        logging_overhead(folder)
+        logging_overhead(folder, args.quick)
         implicit_table(args.quick)
         scaling_table(args.quick)
         memory_table()

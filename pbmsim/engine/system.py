@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.engine.forces.base import Force
+from pbmsim.engine.forces.base import Force, row_dot
 
 
 class ParticleSystem:
@@ -40,6 +40,8 @@ class ParticleSystem:
         # Per component (n·d, flat): f/m as one 1-D multiply, 2–3× faster than broadcasting an
         # (n, 1) column over (n, d) rows of 3 (the same products, so the same bits).
         self._inv_mass_flat = np.repeat(self.particle_inv_mass, d)
+        # Masses with zeros on nails, for the energies and momentum of the free particles [kg].
+        self._free_mass = np.where(self.particle_fixed, 0.0, self.particle_mass)
         fixed_rows = np.flatnonzero(self.particle_fixed)
         # Nailed rows as a slice when they are one run (a basic-slice assignment costs a third
         # of a fancy one, which shows on small scenes), else as an index array; None: no nails.
@@ -128,15 +130,14 @@ class ParticleSystem:
     def energies(self, t: float, y: np.ndarray) -> dict[str, float]:
         """Kinetic, gravitational and spring potential and total energy [J]; momentum [kg·m/s]."""
         x, v = self.split(y)
-        free = ~self.particle_fixed
-        m = self.particle_mass[free]
-        kinetic = 0.5 * float(np.sum(m[:, None] * v[free] ** 2))
+        m = self._free_mass
+        kinetic = 0.5 * float(np.dot(m, row_dot(v, v)))
         potential = {"gravity": 0.0, "spring": 0.0, "mouse": 0.0}
         for force in self.forces:
             if force.kind in potential:
                 potential[force.kind] += force.potential_energy(t, x)
         mouse = {"potential_mouse": potential["mouse"]} if any(f.kind == "mouse" for f in self.forces) else {}
-        momentum = (m[:, None] * v[free]).sum(axis=0)
+        momentum = m @ v
         contact = {}
         if self.walls is not None:
             count, force = self.walls.contact_summary(v, self.accumulate(t, x, v))

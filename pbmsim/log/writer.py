@@ -30,6 +30,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from pbmsim.errors import LogError, Position
+from pbmsim.log.background import OrderedWorker
 from pbmsim.log.cdr import STATE_SCHEMA, STATE_SCHEMA_NAME, encode_state
 
 PROFILE = "pbmsim"
@@ -100,6 +101,13 @@ class LogWriter:
 
     With ``force``, a stale ``.partial`` is removed at once, but an existing log at ``path`` is
     replaced only when :meth:`finish` renames the new one over it.
+
+    With ``background`` (the default) the messages after :meth:`start` are chunked, compressed
+    and written by one background thread (:mod:`pbmsim.log.background`), in order, so the bytes
+    are the same as without it. A write that fails there is reported by the next ``write_*``,
+    :meth:`finish` or ``add_json_channel`` call, with the same message and clean-up. A killed
+    process then also loses the few messages still queued (at most three); ``flush_seconds=0``
+    writes on the calling thread, every message handed to the OS before the call returns.
     """
 
     def __init__(
@@ -110,6 +118,7 @@ class LogWriter:
         chunk_size: int = 1 << 20,
         flush_seconds: float = 2.0,
         compression: str = "lz4",
+        background: bool = True,
     ):
         self.path = Path(path)
         self.partial = partial_path(self.path)
@@ -138,6 +147,10 @@ class LogWriter:
         self._sequence: dict[str, int] = {}
         self._messages = 0
         self._last_flush = time.monotonic()
+        # flush_seconds = 0 asks for every message to reach the OS before the call returns.
+        self._background = background and flush_seconds > 0
+        #: The thread that writes messages after ``start`` (None before, after, and without one).
+        self._worker: OrderedWorker | None = None
 
     # -- public API -----------------------------------------------------------------------------
 
@@ -163,6 +176,8 @@ class LogWriter:
                 self._sequence[topic] = 0
             self._flush()
         self._state = "started"
+        if self._background:
+            self._worker = OrderedWorker()
 
     def add_json_channel(self, topic: str, schema_name: str, schema: bytes) -> None:
         """Register one more JSON channel (e.g. a Foxglove visualization) on a started log;
@@ -170,6 +185,7 @@ class LogWriter:
         self._require("started", "add a channel to")
         if topic in self._channels:
             raise ValueError(f"the channel {topic!r} is already registered")
+        self._drain()  # the mcap writer is not thread-safe: the background writes come first
         with self._io(f"registering {topic}"):
             registered = self._mcap.register_schema(schema_name, "jsonschema", bytes(schema))
             self._channels[topic] = self._mcap.register_channel(topic, "json", registered)
@@ -209,6 +225,8 @@ class LogWriter:
         :class:`LogError` and keep the complete log at the partial path."""
         self._require("started", "finish")
         run_end = _str_dict("run_end", run_end)
+        self._drain()
+        self._stop_worker()
         with self._io("finishing the log"):
             # Close the open chunk first, so that a run_end on disk means every frame is there.
             self._mcap.flush()
@@ -225,6 +243,7 @@ class LogWriter:
     def abort(self) -> None:
         """Close and delete the partial file. Does nothing once the log was finished (even if the
         rename failed: a complete log is never deleted)."""
+        self._stop_worker(discard=True)
         if self._state in ("open", "started", "left"):
             self._close_quietly()
             with suppress(FileNotFoundError):
@@ -235,6 +254,12 @@ class LogWriter:
         return self
 
     def __exit__(self, *exc_info: object) -> None:
+        if self._state not in ("open", "started"):
+            self._stop_worker(discard=True)
+            return
+        with suppress(LogError):  # a failed background write: cleaned up as it would be in _add
+            self._drain()
+        self._stop_worker()
         if self._state not in ("open", "started"):
             return
         if self._messages == 0:
@@ -299,13 +324,41 @@ class LogWriter:
     def _add(self, topic: str, t: float, data: bytes | bytearray) -> None:
         self._require("started", "write")
         ns = _time_ns(t)
-        with self._io(f"writing {topic}"):
-            self._mcap.add_message(self._channels[topic], ns, data, ns, self._sequence[topic])
-            if time.monotonic() - self._last_flush >= self._flush_seconds:
-                self._flush()
+        doing = f"writing {topic}"
+        message = (self._channels[topic], ns, data, self._sequence[topic])
+        if self._worker is None:
+            with self._io(doing):
+                self._write_message(*message)
+        else:
+            self._report_background_failure()  # a frame that failed to write stops the run here
+            self._worker.submit(doing, self._write_message, *message)
         # MCAP sequence numbers are uint32: wrap rather than fail after 4 billion messages.
         self._sequence[topic] = (self._sequence[topic] + 1) % (1 << 32)
         self._messages += 1
+
+    def _write_message(self, channel: int, ns: int, data: bytes | bytearray, sequence: int) -> None:
+        """On the background thread when there is one; ``data`` is not used by anyone else."""
+        self._mcap.add_message(channel, ns, data, ns, sequence)
+        if time.monotonic() - self._last_flush >= self._flush_seconds:
+            self._flush()
+
+    def _drain(self) -> None:
+        """Wait for the background writes; report one that failed as if it had failed here."""
+        if self._worker is not None:
+            self._worker.wait()
+            self._report_background_failure()
+
+    def _report_background_failure(self) -> None:
+        failure = self._worker.failure if self._worker is not None else None
+        if failure is not None:
+            doing, exc = failure
+            with self._io(doing):  # the same message and clean-up as a write on this thread
+                raise exc
+
+    def _stop_worker(self, *, discard: bool = False) -> None:
+        if self._worker is not None:
+            worker, self._worker = self._worker, None
+            worker.stop(discard=discard)
 
     def _flush(self) -> None:
         if hasattr(self._mcap, "flush"):  # mcap >= 1.6: also closes the open chunk
@@ -350,6 +403,7 @@ class LogWriter:
 
     def _close_quietly(self) -> None:
         # After ENOSPC the buffered writer may fail again while closing: that is already reported.
+        self._stop_worker(discard=True)
         with suppress(OSError):
             self._file.close()
 

@@ -65,6 +65,19 @@ def test_a_nailed_particle_stays_exactly_in_place_while_the_rest_moves(fixed_ste
     assert np.abs(result.particle("rope[3]")[0][-1] - [3, 0]).max() > 0.1
 
 
+def test_energies_and_momentum_count_the_free_particles_only():
+    system = build_text(CHAIN).system  # rope[0] nailed at (0, 0); masses 0.5 kg; g = (0, -9.81)
+    y = system.get_state()
+    x, v = system.split(y)
+    x[:, 1] = [5.0, 1.0, 2.0, 3.0]
+    v[:] = [[7.0, 7.0], [1.0, 2.0], [0.0, -3.0], [2.0, 0.0]]  # the nail's velocity must not count
+    e = system.energies(0.0, y)
+    assert e["kinetic"] == pytest.approx(0.5 * 0.5 * (5.0 + 9.0 + 4.0))
+    assert e["momentum"] == pytest.approx([0.5 * 3.0, 0.5 * -1.0])
+    g = system.forces[[f.kind for f in system.forces].index("gravity")].weight[1, 1] / 0.5
+    assert e["potential_gravity"] == pytest.approx(-0.5 * g * (1.0 + 2.0 + 3.0))
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_spring_and_gravity_forces_are_minus_the_gradient_of_the_logged_potential(dim):
     zero = ", 0" if dim == 3 else ""

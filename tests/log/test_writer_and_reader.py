@@ -278,12 +278,19 @@ class FullDisk(io.BufferedWriter):
         return super().write(data)
 
 
+#: flush_seconds = 0 writes each message on the calling thread; a tiny positive interval writes
+#: and flushes each one on the background thread, where the error then happens.
+WRITING_THREADS = pytest.mark.parametrize("flush_seconds", [0.0, 1e-9], ids=["calling-thread", "background-thread"])
+
+
+@WRITING_THREADS
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EFBIG], ids=["no-space", "file-too-large"])
 @pytest.mark.parametrize("room", [0, 200, 5000])
-def test_a_full_disk_or_a_file_size_limit_becomes_a_log_error_and_removes_the_partial(tmp_path, monkeypatch, room, code):
+def test_a_full_disk_or_a_file_size_limit_becomes_a_log_error_and_removes_the_partial(tmp_path, monkeypatch, room, code,
+                                                                                      flush_seconds):
     monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, room, code))
     with pytest.raises(LogError) as caught:
-        write_log(tmp_path / "run.mcap", frames=40, flush_seconds=0.0)
+        write_log(tmp_path / "run.mcap", frames=40, flush_seconds=flush_seconds)
     (problem,) = caught.value.problems
     assert problem.position.file == str(tmp_path / "run.mcap")
     assert problem.message.startswith("disk full or file too large while ")
@@ -291,11 +298,39 @@ def test_a_full_disk_or_a_file_size_limit_becomes_a_log_error_and_removes_the_pa
     assert list(tmp_path.iterdir()) == []
 
 
-def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, monkeypatch):
+@WRITING_THREADS
+def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, monkeypatch, flush_seconds):
     monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, 5000, errno.EIO))
     with pytest.raises(LogError, match="cannot write the log.*run.mcap.partial"):
-        write_log(tmp_path / "run.mcap", flush_seconds=0.0)
+        write_log(tmp_path / "run.mcap", flush_seconds=flush_seconds)
     assert [p.name for p in tmp_path.iterdir()] == ["run.mcap.partial"]
+
+
+@pytest.mark.parametrize("flush_seconds", [math.inf, 1e-9])
+def test_writing_on_the_background_thread_gives_the_same_bytes_as_on_the_calling_thread(tmp_path, flush_seconds):
+    # Enough frames for several chunks of the default size, so chunks close on the background thread.
+    frames = 300
+    quiet = write_log(tmp_path / "a.mcap", frames=frames, flush_seconds=flush_seconds, background=False,
+                      chunk_size=1 << 14)
+    threaded = write_log(tmp_path / "b.mcap", frames=frames, flush_seconds=flush_seconds, chunk_size=1 << 14)
+    if flush_seconds == math.inf:  # chunk boundaries by size only: byte for byte the same file
+        assert quiet.read_bytes() == threaded.read_bytes()
+    a, b = read_log(quiet), read_log(threaded)
+    assert len(a.frames) == len(b.frames) == frames
+    assert all(f.x.tobytes() == g.x.tobytes() and f.v.tobytes() == g.v.tobytes() for f, g in zip(a.frames, b.frames))
+
+
+def test_a_failed_background_write_stops_the_next_write_and_leaves_no_thread_behind(tmp_path, monkeypatch):
+    import threading
+
+    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, 5000, errno.ENOSPC))
+    w = LogWriter(tmp_path / "run.mcap", flush_seconds=1e-9)
+    w.start(run=RUN, scene_name="scene.yaml", scene_bytes=SCENE)
+    with pytest.raises(LogError, match="disk full or file too large while writing /pbmsim/state"):
+        for i in range(1000):
+            w.write_state(i * 0.01, i, 0, *frame(i))
+    assert i < 1000 and list(tmp_path.iterdir()) == []
+    assert not [t for t in threading.enumerate() if t.name == "pbmsim-log"]
 
 
 def test_a_killed_run_leaves_a_partial_log_with_every_flushed_frame(tmp_path):

@@ -18,7 +18,9 @@ class Gravity:
         self.weight = weight
         #: Mask of particles that can move; nails store no potential energy that changes.
         self.free = free
-        self._free_weight = weight[free]
+        # m·g with zeros on nails: the potential is then one dot product over all particles,
+        # without copying out the free rows each frame.
+        self._free_weight = np.where(free[:, None], weight, 0.0).reshape(-1)
 
     def add_forces(self, t, x, v, f):
         f += self.weight
@@ -29,4 +31,4 @@ class Gravity:
 
     def potential_energy(self, t, x) -> float:
         """−Σ m g·x over free particles [J]."""
-        return -float(np.sum(self._free_weight * x[self.free]))
+        return -float(np.dot(self._free_weight, x.reshape(-1)))
