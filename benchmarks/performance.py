@@ -247,10 +247,11 @@ def logging_overhead(folder: Path, quick: bool) -> None:
                 spent[0] += time.perf_counter() - started
         return wrapper
 
-    def one_run(n: int, duration: float, log: str | None, compression: str = "lz4") -> tuple[float, float, int, int]:
+    def one_run(n: int, duration: float, log: str | None, compression: str = "lz4",
+                diagnostics: bool = True) -> tuple[float, float, int, int]:
         """(run seconds, seconds in the sink on this thread, frames, log bytes) of one run."""
         built = build(pbmsim.loads(cloth_text(n)))
-        settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration)
+        settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
         if log is None:
             started = time.perf_counter()
             result = run(built, settings)
@@ -272,28 +273,35 @@ def logging_overhead(folder: Path, quick: bool) -> None:
         return total, spent[0], result.frames, size
 
     repeats = 3 if quick else 5
-    print("### Logging overhead (numpy, diagnostics on, the scene's output interval: a frame every 20 steps)\n")
-    print("Wall time of the same run with a log against without one, best of "
-          f"{repeats} interleaved runs each; *in sink* is the simulating thread's time inside the log sink.\n")
-    print("| cloth | log writes | compression | frames | run without log [s] | with log [s] | overhead | in sink [s] | log [MB] |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("### Logging overhead (numpy, the scene's output interval: a frame every 20 steps)\n")
+    print(f"Wall time of the same run with and without a log, best of {repeats} interleaved runs each. *log*: "
+          "against the run without a log but with the per-frame diagnostics (energies, momentum) a log "
+          "records; *log + diagnostics*: against the bare simulation, i.e. all that `pbmsim run` adds. "
+          "*in sink*: the simulating thread's time inside the log sink.\n")
+    print("| cloth | log writes | compression | frames | bare run [s] | run with diagnostics [s] | with log [s] "
+          "| log | log + diagnostics | in sink [s] | log [MB] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     cases = [("background", "lz4"), ("calling thread", "lz4"), ("calling thread", "zstd"), ("calling thread", "none")]
     for n, duration in ((100, 0.5), (316, 0.1)):
         sized = cases if n == 100 else cases[:2]  # the compressions compare alike at both sizes
         one_run(n, duration, None)  # warm-up
         best: dict = {}
         for _ in range(repeats):
-            for key in [None, *sized]:
-                log, compression = key if key else (None, "lz4")
-                log = None if log is None else ("background" if log == "background" else "thread")
-                measured = one_run(n, duration, log, compression)
+            for key in ["bare", None, *sized]:
+                if key == "bare":
+                    measured = one_run(n, duration, None, diagnostics=False)
+                elif key is None:
+                    measured = one_run(n, duration, None)
+                else:
+                    measured = one_run(n, duration, "background" if key[0] == "background" else "thread", key[1])
                 if key not in best or measured[0] < best[key][0]:
                     best[key] = measured
-        bare = best[None][0]
+        bare, diagnosed = best["bare"][0], best[None][0]
         for key in sized:
             total, in_sink, frames, size = best[key]
-            print(f"| {n}×{n} | {key[0]} | {key[1]} | {frames} | {bare:.3f} | {total:.3f} | "
-                  f"{(total - bare) / bare * 100:+.1f} % | {in_sink:.3f} | {size / 1e6:.1f} |")
+            print(f"| {n}×{n} | {key[0]} | {key[1]} | {frames} | {bare:.3f} | {diagnosed:.3f} | {total:.3f} | "
+                  f"{(total - diagnosed) / diagnosed * 100:+.1f} % | {(total - bare) / bare * 100:+.1f} % | "
+                  f"{in_sink:.3f} | {size / 1e6:.1f} |")
     print()
 
 
