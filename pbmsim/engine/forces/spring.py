@@ -17,7 +17,10 @@ Speed (issue 7, see docs/performance.md): the law's springs are evaluated in chu
 array is allocated per evaluation (re-mapping large temporaries each step cost 20–40 % in page
 faults). Each chunk gathers both ends with one ``np.take`` of rows and adds both ends' forces
 with one compiled CSR matvec (``incidence.py``) — the fewest calls per spring, which is also
-what keeps a 10-particle chain cheap.
+what keeps a 10-particle chain cheap. With more than ``FEW`` damped springs, positions and
+velocities are first copied side by side so that one gathered item brings both (see
+``_prepare_interleaved``). Every path performs the same floating-point operations in the same
+order, so they and the compiled backend agree bit for bit.
 """
 
 from __future__ import annotations
@@ -104,9 +107,32 @@ class Springs:
             chunks.append((
                 ends, both, scatter.add, self.spring_ks[s], self.spring_kd[s], self._ks_rest[s],
                 g.view(row).reshape(-1), ex.view(row).reshape(-1), ev.view(row).reshape(-1),
-                ex[:k], ex[k:], ev[:k], ev[k:], _columns(ex[k:]), _columns(ev[k:]), pf[0], pf[1], *scalars[:, :k],
+                ex[:k], ex[k:], ev[:k], ev[k:], _columns(ex[k:]), _columns(ev[k:]), _columns(ex[:k]), pf[0], pf[1],
+                *scalars[:, :k],
             ))
         self._chunks, self._shape, self._row = chunks, (n, d), row
+        self._interleaved = None
+        if self._damped and m > FEW:
+            self._prepare_interleaved(n, d, chunks, gathered)
+
+    def _prepare_interleaved(self, n: int, d: int, chunks: list[tuple], gathered: np.ndarray) -> None:
+        """For many damped springs: each particle's x and v side by side in one (n, 2d) array,
+        so one gathered item of 16·d bytes brings an end's position and velocity (half the
+        items of the split layout's take: 2–3 ns per spring less, measured on the 100×100 and
+        316×316 cloths, for a copy of the state per evaluation). The gathered rows are
+        [x_a v_a] for the chunk's first ends, then [x_b v_b]; dx and dv are taken in place in
+        the first half and read as columns (1-D strided ufuncs are the fast ones here)."""
+        both_rows = np.dtype((np.void, 16 * d))
+        xv = np.empty((n, 2 * d))
+        halves = xv.view(self._row).reshape(n, 2)  # [:, 0] the positions' rows, [:, 1] the velocities'
+        chunk_views = []
+        for chunk in chunks:
+            ends, k = chunk[0], len(chunk[3])
+            g = gathered.reshape(-1)[: 2 * k * 2 * d].reshape(2 * k, 2 * d)
+            first, second = g[:k], g[k:]
+            chunk_views.append((ends, g.view(both_rows).reshape(-1), first, second,
+                                _columns(first[:, :d]), _columns(first[:, d:])))
+        self._interleaved = (xv.view(both_rows).reshape(-1), halves[:, 0], halves[:, 1], chunk_views)
 
     def _add_law(self, x, v, f, state) -> None:
         if self._chunks is None or self._shape != x.shape:
@@ -114,6 +140,9 @@ class Springs:
         f_flat = f.reshape(-1)
         eps2 = self.length_epsilon**2
         damped = self._damped
+        if self._interleaved is not None:
+            self._add_law_interleaved(x, v, f_flat, eps2)
+            return
         # Rows viewed as one opaque d·8-byte item each, taken with mode="clip" (the indices were
         # checked at build time, and the default bounds check costs more than the copy): measured
         # 2× faster than np.take of float rows along axis 0.
@@ -125,7 +154,7 @@ class Springs:
             state_rows, x_rows = None, _rows(x, self._row)
             v_rows = _rows(v, self._row) if damped else None
         for (ends, both, add_pair_forces, ks, kd, ks_rest, g_rows, ex_rows, ev_rows, dx, xb, dv, vb, xb_columns,
-             vb_columns, plus_f, minus_f, inv_length2, dv_dx, inv_length, scale) in self._chunks:
+             vb_columns, dx_columns, plus_f, minus_f, inv_length2, dv_dx, inv_length, scale) in self._chunks:
             if state_rows is not None:
                 state_rows.take(both, out=g_rows, mode="clip")
             else:
@@ -139,27 +168,24 @@ class Springs:
                 np.subtract(dv, vb, out=dv)
                 np.multiply(dv, dx, out=vb)
                 _sum_columns(vb_columns, out=dv_dx)
-            coincident = inv_length2 <= eps2 if inv_length2.min() <= eps2 else None
-            np.divide(1.0, inv_length2, out=inv_length2)
-            np.sqrt(inv_length2, out=inv_length)
-            # scale = ks − ks·r/l + kd (dv·dx)/l²: the force on the b end is scale·dx.
-            np.multiply(ks_rest, inv_length, out=scale)
-            np.subtract(ks, scale, out=scale)
-            if damped:
-                np.multiply(dv_dx, inv_length2, out=dv_dx)
-                np.multiply(dv_dx, kd, out=dv_dx)
-                np.add(scale, dv_dx, out=scale)
-            if coincident is not None:
-                scale[coincident] = 0.0  # no direction, no force
-            if len(scale) > FEW:
-                # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of
-                # d and runs 3× slower than on 1-D columns.
-                for c in range(dx.shape[1]):
-                    np.multiply(dx[:, c], scale, out=plus_f[c])
-            else:  # but on a few springs, one call is cheaper than d
-                np.multiply(dx.T, scale, out=plus_f)
-            np.negative(plus_f, out=minus_f)
-            add_pair_forces(f_flat)
+            _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale,
+                           plus_f, minus_f, add_pair_forces, f_flat)
+
+    def _add_law_interleaved(self, x, v, f_flat, eps2) -> None:
+        """``_add_law`` for many damped springs, gathering from [x v] rows (``_prepare_interleaved``):
+        the same operations on the same numbers, so the same bits."""
+        xv_rows, x_half, v_half, chunk_views = self._interleaved
+        np.copyto(x_half, _rows(x, self._row))
+        np.copyto(v_half, _rows(v, self._row))
+        for chunk, (ends, g_rows, first, second, dx_columns, dv_columns) in zip(self._chunks, chunk_views):
+            (_, _, add_pair_forces, ks, kd, ks_rest, *_, plus_f, minus_f, inv_length2, dv_dx, inv_length,
+             scale) = chunk
+            xv_rows.take(ends, out=g_rows, mode="clip")
+            np.subtract(first, second, out=first)  # [dx dv] per spring
+            _dot_columns(dx_columns, dx_columns, out=inv_length2, scratch=inv_length)
+            _dot_columns(dv_columns, dx_columns, out=dv_dx, scratch=inv_length)
+            _scale_and_add(ks, kd, ks_rest, True, eps2, None, dx_columns, inv_length2, dv_dx, inv_length, scale,
+                           plus_f, minus_f, add_pair_forces, f_flat)
 
     def lengths(self, x, springs: slice = slice(None)) -> np.ndarray:
         """|x_a − x_b| [m] of the law's springs (or a slice of them), rows taken as opaque items
@@ -189,6 +215,45 @@ def _rows(a: np.ndarray, row: np.dtype) -> np.ndarray:
     if not a.flags.c_contiguous:
         a = np.ascontiguousarray(a)
     return a.view(row).reshape(-1)
+
+
+def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale,
+                   plus_f, minus_f, add_pair_forces, f_flat) -> None:
+    """The rest of the law for one chunk, from l² (in ``inv_length2``) and dv·dx: the scale, the
+    forces ±scale·dx and their scatter. ``dx`` (k, d) may be None when there are more than FEW
+    springs (then only its columns are read)."""
+    coincident = inv_length2 <= eps2 if inv_length2.min() <= eps2 else None
+    np.divide(1.0, inv_length2, out=inv_length2)
+    np.sqrt(inv_length2, out=inv_length)
+    # scale = ks − ks·r/l + kd (dv·dx)/l²: the force on the b end is scale·dx.
+    np.multiply(ks_rest, inv_length, out=scale)
+    np.subtract(ks, scale, out=scale)
+    if damped:
+        np.multiply(dv_dx, inv_length2, out=dv_dx)
+        np.multiply(dv_dx, kd, out=dv_dx)
+        np.add(scale, dv_dx, out=scale)
+    if coincident is not None:
+        scale[coincident] = 0.0  # no direction, no force
+    if len(scale) > FEW:
+        # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of d and
+        # runs 3× slower than on 1-D columns.
+        for column, out in zip(dx_columns, plus_f):
+            np.multiply(column, scale, out=out)
+    else:  # but on a few springs, one call is cheaper than d
+        np.multiply(dx.T, scale, out=plus_f)
+    np.negative(plus_f, out=minus_f)
+    add_pair_forces(f_flat)
+
+
+def _dot_columns(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...], *, out: np.ndarray,
+                 scratch: np.ndarray) -> np.ndarray:
+    """Σ_c a[c]·b[c] into ``out``, left to right — what a product into a (k, d) array and
+    ``_sum_columns`` of it give, bit for bit."""
+    np.multiply(a[0], b[0], out=out)
+    for a_c, b_c in zip(a[1:], b[1:]):
+        np.multiply(a_c, b_c, out=scratch)
+        np.add(out, scratch, out=out)
+    return out
 
 
 def _columns(a: np.ndarray) -> tuple[np.ndarray, ...]:
