@@ -272,7 +272,7 @@ def logging_overhead(folder: Path, quick: bool) -> None:
         path.unlink()  # outside the timing: the next run writes a new file, as pbmsim run does
         return total, spent[0], result.frames, size
 
-    repeats = 3 if quick else 5
+    repeats = 3 if quick else 7
     print("### Logging overhead (numpy, the scene's output interval: a frame every 20 steps)\n")
     print(f"Wall time of the same run with and without a log, best of {repeats} interleaved runs each. *log*: "
           "against the run without a log but with the per-frame diagnostics (energies, momentum) a log "
@@ -281,7 +281,8 @@ def logging_overhead(folder: Path, quick: bool) -> None:
     print("| cloth | log writes | compression | frames | bare run [s] | run with diagnostics [s] | with log [s] "
           "| log | log + diagnostics | in sink [s] | log [MB] |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    cases = [("background", "lz4"), ("calling thread", "lz4"), ("calling thread", "zstd"), ("calling thread", "none")]
+    cases = [("background", "lz4"), ("calling thread", "lz4"), ("background", "zstd"), ("calling thread", "zstd"),
+             ("background", "none"), ("calling thread", "none")]
     for n, duration in ((100, 0.5), (316, 0.1)):
         sized = cases if n == 100 else cases[:2]  # the compressions compare alike at both sizes
         one_run(n, duration, None)  # warm-up

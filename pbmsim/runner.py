@@ -291,9 +291,9 @@ def run(
                 except SimulationFailure as failure:  # e.g. CG or scipy failed inside the step
                     failure.result = result("failed", failure.reason)
                     raise
-                # y·y is a cheap finiteness screen (half a sum's cost on a small state: no
-                # reduction machinery); it also trips on |y| > 1e154, so confirm element-wise.
-                if not math.isfinite(y_new.dot(y_new)) and not np.isfinite(y_new).all():
+                # A sum is a cheap finiteness screen; confirm element-wise only when it trips. (Not
+                # y·y: BLAS runs a long dot on threads that stall when the other core is busy.)
+                if not math.isfinite(y_new.sum()) and not np.isfinite(y_new).all():
                     raise _non_finite(run_.system, settings, t, h, run_.y, y_new, result)
                 t = target if last else t + h
                 run_.y = y_new
