@@ -284,7 +284,7 @@ def logging_overhead(folder: Path, quick: bool) -> None:
     cases = [("background", "lz4"), ("calling thread", "lz4"), ("background", "zstd"), ("calling thread", "zstd"),
              ("background", "none"), ("calling thread", "none")]
     for n, duration in ((100, 0.5), (316, 0.1)):
-        sized = cases if n == 100 else cases[:2]  # the compressions compare alike at both sizes
+        sized = cases if n == 100 else cases[:3]  # a 316×316 run is long: the default and zstd
         one_run(n, duration, None)  # warm-up
         best: dict = {}
         for _ in range(repeats):
