@@ -18,6 +18,8 @@ import threading
 from typing import Any, Callable
 
 _STOP = object()
+#: Seconds between checks that the thread is still there while waiting on it.
+_POLL = 0.1
 
 
 class OrderedWorker:
@@ -32,17 +34,35 @@ class OrderedWorker:
     def submit(self, what: str, fn: Callable[..., Any], *args: Any) -> None:
         """Run ``fn(*args)`` after everything submitted before; ``what`` names it in ``failure``.
         Blocks while ``depth`` calls are waiting."""
-        self._queue.put((what, fn, args))
+        self._put((what, fn, args))
 
     def wait(self) -> None:
         """Return when every call submitted so far has run (or been skipped)."""
-        self._queue.join()
+        done = self._queue.all_tasks_done
+        with done:
+            while self._queue.unfinished_tasks:
+                self._check_alive()
+                done.wait(_POLL)  # a timeout, so a lost wake-up (Ctrl-C inside put) cannot hang
 
     def stop(self, *, discard: bool = False) -> None:
         """End the thread after the calls already submitted (skipping them with ``discard``)."""
-        self._discard = discard
-        self._queue.put(_STOP)
-        self._thread.join()
+        self._discard = self._discard or discard
+        if self._thread.is_alive():
+            self._put(_STOP)
+            self._thread.join()
+
+    def _put(self, item) -> None:
+        while True:
+            self._check_alive()
+            try:
+                self._queue.put(item, timeout=_POLL)
+                return
+            except queue.Full:
+                continue
+
+    def _check_alive(self) -> None:
+        if not self._thread.is_alive():
+            raise RuntimeError("the log's writing thread has ended unexpectedly")
 
     def _loop(self) -> None:
         while True:

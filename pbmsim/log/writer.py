@@ -195,7 +195,7 @@ class LogWriter:
         """Write an already encoded JSON message on a channel of ``add_json_channel`` at ``t`` [s]."""
         if topic not in self._channels:
             raise ValueError(f"no channel {topic!r}; register it with add_json_channel first")
-        self._add(topic, t, data)
+        self._add(topic, t, data if isinstance(data, bytes) else bytes(data))  # written later: a copy
 
     def write_state(self, t: float, step: int, layout: int, x: np.ndarray, v: np.ndarray) -> None:
         """Write one frame at simulated time ``t`` [s]: positions ``x`` [m] and velocities ``v``
@@ -257,9 +257,14 @@ class LogWriter:
         if self._state not in ("open", "started"):
             self._stop_worker(discard=True)
             return
-        with suppress(LogError):  # a failed background write: cleaned up as it would be in _add
-            self._drain()
-        self._stop_worker()
+        try:
+            if exc_info[0] is None:
+                self._drain()  # leaving normally: a failed background write is reported here
+            else:
+                with suppress(Exception):  # already failing: clean up, do not mask that error
+                    self._drain()
+        finally:
+            self._stop_worker(discard=True)
         if self._state not in ("open", "started"):
             return
         if self._messages == 0:
@@ -350,15 +355,21 @@ class LogWriter:
 
     def _report_background_failure(self) -> None:
         failure = self._worker.failure if self._worker is not None else None
-        if failure is not None:
-            doing, exc = failure
+        if failure is None:
+            return
+        doing, exc = failure
+        if isinstance(exc, OSError):
             with self._io(doing):  # the same message and clean-up as a write on this thread
                 raise exc
+        # Anything else (a bug, MemoryError) is raised once, as on this thread; the writer goes on
+        # without its thread, so that finish(), abort() or leaving a with-block still work.
+        self._stop_worker(discard=True)
+        raise exc
 
     def _stop_worker(self, *, discard: bool = False) -> None:
         if self._worker is not None:
-            worker, self._worker = self._worker, None
-            worker.stop(discard=discard)
+            self._worker.stop(discard=discard)
+            self._worker = None  # only once it has stopped: an interrupted stop is retried
 
     def _flush(self) -> None:
         if hasattr(self._mcap, "flush"):  # mcap >= 1.6: also closes the open chunk

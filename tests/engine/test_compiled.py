@@ -80,6 +80,16 @@ def test_springs_between_particles_far_apart_in_numbering_are_bit_identical_on_b
     _assert_bit_identical(scene_text(body, dim=2, method="symplectic_euler", dt=0.001, duration=0.2))
 
 
+def test_a_damped_cloth_whose_last_chunk_is_small_is_bit_identical_on_both_backends():
+    # 8914 springs: one full chunk and a last one of 722, below FEW (the broadcast-product size).
+    from pbmsim.engine.forces.spring import CHUNK, FEW
+
+    cloth = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", "nx: 50, ny: 46").replace('"cloth[6,0]"', '"cloth[49,0]"')
+    text = scene_text(cloth, dim=3, method="symplectic_euler", dt=0.002, duration=0.01, interval=0.01)
+    assert 0 < build(pbmsim.loads(text)).spring_count % CHUNK <= FEW
+    _assert_bit_identical(text)
+
+
 def test_coincident_spring_ends_in_2d_are_bit_identical_on_both_backends():
     _assert_bit_identical(scene_text(COINCIDENT_2D, dim=2, method="symplectic_euler", dt=0.001, duration=0.3))
 

@@ -333,6 +333,42 @@ def test_a_failed_background_write_stops_the_next_write_and_leaves_no_thread_beh
     assert not [t for t in threading.enumerate() if t.name == "pbmsim-log"]
 
 
+def test_leaving_a_with_block_after_a_failed_background_write_reports_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, 5000, errno.ENOSPC))
+    with pytest.raises(LogError, match="disk full or file too large"):
+        with LogWriter(tmp_path / "run.mcap", flush_seconds=1e-9) as w:
+            w.start(run=RUN, scene_name="scene.yaml", scene_bytes=SCENE)
+            w.write_state(0.0, 0, 0, *frame(0, n=400))  # 12 kB: fails on the thread, reported on leaving
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unexpected_error_on_the_background_thread_is_raised_once_and_the_log_can_still_be_finished(
+        tmp_path, monkeypatch):
+    import threading
+
+    w = LogWriter(tmp_path / "run.mcap", flush_seconds=2.0)
+    w.start(run=RUN, scene_name="scene.yaml", scene_bytes=SCENE)
+    calls = {"n": 0}
+    real = w._write_message
+
+    def flaky(*args):
+        calls["n"] += 1
+        if calls["n"] == 2:
+            raise MemoryError("no room for the chunk")
+        real(*args)
+
+    monkeypatch.setattr(w, "_write_message", flaky)
+    with pytest.raises(MemoryError):
+        for i in range(50):
+            w.write_state(i * 0.01, i, 0, *frame(i))
+            w._worker.wait() if w._worker is not None else None
+    assert not [t for t in threading.enumerate() if t.name == "pbmsim-log"]
+    w.write_state(1.0, 100, 0, *frame(100))  # now on the calling thread
+    log = read_log(w.finish(RUN_END))
+    # t = 0.01 failed on the thread; t = 0.02 was the call that reported it, and was not written.
+    assert [f.t for f in log.frames] == [0.0, 1.0]
+
+
 def test_a_killed_run_leaves_a_partial_log_with_every_flushed_frame(tmp_path):
     path = tmp_path / "run.mcap"
     script = (

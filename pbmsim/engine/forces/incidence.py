@@ -93,6 +93,7 @@ def _csr_matvec():
     takes under a millisecond. It has no Python-level dependency on the rest of scipy.sparse."""
     name = "scipy.sparse._sparsetools"
     try:
+        matvec = None
         scipy_spec = importlib.util.find_spec("scipy")  # finds, does not import, scipy
         folder = Path(scipy_spec.submodule_search_locations[0]) / "sparse"
         for suffix in importlib.machinery.EXTENSION_SUFFIXES:
@@ -101,9 +102,21 @@ def _csr_matvec():
                 loader = importlib.machinery.ExtensionFileLoader(name, str(path))
                 module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader))
                 loader.exec_module(module)
-                return module.csr_matvec
-        from scipy.sparse import _sparsetools  # an unusual install layout: the slow, sure way
+                matvec = module.csr_matvec
+                break
+        if matvec is None:  # an unusual install layout: the slow, sure way
+            from scipy.sparse import _sparsetools
 
-        return _sparsetools.csr_matvec
-    except (ImportError, AttributeError, OSError, TypeError):
+            matvec = _sparsetools.csr_matvec
+        return matvec if _adds_as_expected(matvec) else None
+    except (ImportError, AttributeError, OSError, TypeError, ValueError):
         return None
+
+
+def _adds_as_expected(matvec) -> bool:
+    """A known answer, so that a private function that changed its meaning is not used:
+    y = [10, 20] += [[1, 1, 0], [0, 0, 1]]·[1, 2, 4] gives [13, 24]."""
+    indptr, indices = np.array([0, 2, 3], np.int32), np.array([0, 1, 2], np.int32)
+    y = np.array([10.0, 20.0])
+    matvec(2, 3, indptr, indices, np.ones(3), np.array([1.0, 2.0, 4.0]), y)
+    return y.tolist() == [13.0, 24.0]

@@ -220,8 +220,8 @@ def _rows(a: np.ndarray, row: np.dtype) -> np.ndarray:
 def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale,
                    plus_f, minus_f, add_pair_forces, f_flat) -> None:
     """The rest of the law for one chunk, from l² (in ``inv_length2``) and dv·dx: the scale, the
-    forces ±scale·dx and their scatter. ``dx`` (k, d) may be None when there are more than FEW
-    springs (then only its columns are read)."""
+    forces ±scale·dx and their scatter. ``dx`` (k, d) may be None (the interleaved layout, any
+    chunk size): then only its columns are read."""
     coincident = inv_length2 <= eps2 if inv_length2.min() <= eps2 else None
     np.divide(1.0, inv_length2, out=inv_length2)
     np.sqrt(inv_length2, out=inv_length)
@@ -234,7 +234,7 @@ def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, d
         np.add(scale, dv_dx, out=scale)
     if coincident is not None:
         scale[coincident] = 0.0  # no direction, no force
-    if len(scale) > FEW:
+    if dx is None or len(scale) > FEW:
         # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of d and
         # runs 3× slower than on 1-D columns.
         for column, out in zip(dx_columns, plus_f):
