@@ -247,17 +247,18 @@ def logging_overhead(folder: Path, quick: bool) -> None:
                 spent[0] += time.perf_counter() - started
         return wrapper
 
-    def one_run(n: int, duration: float, log: str | None, compression: str = "lz4",
+    def one_run(n: int, duration: float, writes: str | None = None, compression: str = "lz4",
                 diagnostics: bool = True) -> tuple[float, float, int, int]:
-        """(run seconds, seconds in the sink on this thread, frames, log bytes) of one run."""
+        """(run seconds, seconds in the sink on this thread, frames, log bytes) of one run;
+        ``writes``: None (no log), "background" or "calling thread"."""
         built = build(pbmsim.loads(cloth_text(n)))
         settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
-        if log is None:
+        if writes is None:
             started = time.perf_counter()
             result = run(built, settings)
             return time.perf_counter() - started, 0.0, result.frames, 0
-        path = folder / f"logging_{n}_{log}_{compression}.mcap"
-        writer = LogWriter(path, flush_seconds=2.0, compression=compression, background=log == "background")
+        path = folder / f"logging_{n}_{writes.replace(' ', '_')}_{compression}.mcap"
+        writer = LogWriter(path, flush_seconds=2.0, compression=compression, background=writes == "background")
         writer.finish = timed(writer.finish)
         spent[0] = 0.0
         sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
@@ -285,19 +286,19 @@ def logging_overhead(folder: Path, quick: bool) -> None:
              ("background", "none"), ("calling thread", "none")]
     for n, duration in ((100, 0.5), (316, 0.1)):
         sized = cases if n == 100 else cases[:3]  # a 316×316 run is long: the default and zstd
-        one_run(n, duration, None)  # warm-up
+        one_run(n, duration)  # warm-up
         best: dict = {}
         for _ in range(repeats):
-            for key in ["bare", None, *sized]:
+            for key in ["bare", "diagnosed", *sized]:
                 if key == "bare":
-                    measured = one_run(n, duration, None, diagnostics=False)
-                elif key is None:
-                    measured = one_run(n, duration, None)
+                    measured = one_run(n, duration, diagnostics=False)
+                elif key == "diagnosed":
+                    measured = one_run(n, duration)
                 else:
-                    measured = one_run(n, duration, "background" if key[0] == "background" else "thread", key[1])
+                    measured = one_run(n, duration, *key)
                 if key not in best or measured[0] < best[key][0]:
                     best[key] = measured
-        bare, diagnosed = best["bare"][0], best[None][0]
+        bare, diagnosed = best["bare"][0], best["diagnosed"][0]
         for key in sized:
             total, in_sink, frames, size = best[key]
             print(f"| {n}×{n} | {key[0]} | {key[1]} | {frames} | {bare:.3f} | {diagnosed:.3f} | {total:.3f} | "

@@ -254,8 +254,7 @@ class LogWriter:
         return self
 
     def __exit__(self, *exc_info: object) -> None:
-        if self._state not in ("open", "started"):
-            self._stop_worker(discard=True)
+        if self._state not in ("open", "started"):  # finished, aborted, failed: no thread left
             return
         try:
             if exc_info[0] is None:

@@ -16,10 +16,8 @@ class Gravity:
     def __init__(self, weight: np.ndarray, free: np.ndarray):
         #: m·g per particle [N], shape (n, d); zero where no gravity entry applies.
         self.weight = weight
-        #: Mask of particles that can move; nails store no potential energy that changes.
-        self.free = free
-        # m·g with zeros on nails: the potential is then one dot product over all particles,
-        # without copying out the free rows each frame.
+        # m·g with zeros on nails (``free`` is False there; a nail stores no potential energy that
+        # changes): the potential is one dot product over all particles, no copy of free rows.
         self._free_weight = np.where(free[:, None], weight, 0.0).reshape(-1)
 
     def add_forces(self, t, x, v, f):

@@ -33,8 +33,9 @@ from pbmsim.engine.forces.incidence import ChunkScatter, shared_buffers
 #: Springs per chunk: 8k springs keep a chunk's buffers (1.4 MB) within one core's 2 MiB L2;
 #: 4k–16k measured alike on the 100×100 and 316×316 cloths, 2k slower (per-call overhead).
 CHUNK = 8192
-#: Up to this many springs in a chunk the forces are one (d, k) product, above they are d 1-D
-#: ones: per-call overhead dominates on few springs, the strided (d, k) loop on many.
+#: "Few" springs: a chunk of up to this many takes its forces as one (d, k) product (per-call
+#: overhead dominates), a larger one as d 1-D products (the strided loop dominates); a scene with
+#: more damped springs than this gathers from [x v] rows (``_prepare_interleaved``).
 FEW = 2048
 
 
