@@ -19,10 +19,13 @@ def _one_by_one(f, a, b, force):
     return f
 
 
-def _scatter(f, a, b, force):
-    d = f.shape[1]
-    pair_f = np.ascontiguousarray([force.T, -force.T])  # (2, d, k): +F for second ends, −F for first ends
-    scatter = ChunkScatter(a, b, pair_f, *shared_buffers(len(a), d))
+def _scatter(f, a, b, force, plus_at=0, minus_at=None, source_rows=None):
+    d, k = f.shape[1], len(a)
+    minus_at = k if minus_at is None else minus_at
+    source = np.full((source_rows or 2 * k, d), np.nan)  # what the blocks do not cover must not be read
+    scatter = ChunkScatter(a, b, source, plus_at, minus_at, *shared_buffers(k, d))
+    scatter.plus_f[...] = force  # +F for the second ends
+    scatter.minus_f[...] = -force  # −F for the first ends
     out = f.copy()
     scatter.add(out.reshape(-1))
     return out, scatter
@@ -41,7 +44,7 @@ def test_a_chain_numbered_in_order_adds_by_csr_matvec_in_spring_order_to_the_bit
     f = rng.normal(size=(200, d))
     force = _forces(rng, len(a), d)
     out, scatter = _scatter(f, a, b, force)
-    assert scatter._matvec is not None  # ends close in numbering: the CSR path
+    assert scatter._matvecs is not None  # ends close in numbering: the CSR path
     assert np.array_equal(out, _one_by_one(f, a, b, force))
 
 
@@ -54,7 +57,7 @@ def test_springs_between_far_apart_particles_add_by_add_at_in_the_same_order_to_
     f = rng.normal(size=(n, 3))
     force = _forces(rng, k, 3)
     out, scatter = _scatter(f, a, b, force)
-    assert scatter._matvec is None  # the rows spanned far outnumber the entries
+    assert scatter._matvecs is None  # the rows spanned far outnumber the entries
     assert np.array_equal(out, _one_by_one(f, a, b, force))
 
 
@@ -69,10 +72,10 @@ def test_without_scipys_kernel_a_cloth_chunk_adds_the_same_bits_by_add_at(monkey
     f = rng.normal(size=(side * side, 3))
     force = _forces(rng, len(a), 3)
     with_csr, scatter = _scatter(f, a, b, force)
-    assert scatter._matvec is not None
-    monkeypatch.setattr(incidence, "_csr_matvec", lambda: None)
+    assert scatter._matvecs is not None
+    monkeypatch.setattr(incidence, "_csr_matvecs", lambda: None)
     without, fallback = _scatter(f, a, b, force)
-    assert fallback._matvec is None
+    assert fallback._matvecs is None
     assert np.array_equal(with_csr, without) and np.array_equal(with_csr, _one_by_one(f, a, b, force))
 
 
@@ -81,9 +84,31 @@ def test_scipys_kernel_loads_without_importing_scipy_sparse():
     import sys
 
     probe = (
-        "import sys\nfrom pbmsim.engine.forces.incidence import _csr_matvec\n"
-        "assert _csr_matvec() is not None\nprint('scipy.sparse' in sys.modules, 'scipy' in sys.modules)"
+        "import sys\nfrom pbmsim.engine.forces.incidence import _csr_matvecs\n"
+        "assert _csr_matvecs() is not None\nprint('scipy.sparse' in sys.modules, 'scipy' in sys.modules)"
     )
     result = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["False", "False"]
+
+
+@pytest.mark.parametrize("use_csr", [True, False])
+def test_forces_read_from_blocks_anywhere_in_a_larger_buffer_add_the_same_bits(monkeypatch, use_csr):
+    # The spring law puts +F and −F into dead rows of its gather buffer: apart, and in either order.
+    if not use_csr:
+        monkeypatch.setattr(incidence, "_csr_matvecs", lambda: None)
+    rng = np.random.default_rng(4)
+    a = np.arange(0, 99)
+    b = a + 1
+    f = rng.normal(size=(100, 3))
+    force = _forces(rng, len(a), 3)
+    k = len(a)
+    out, scatter = _scatter(f, a, b, force, plus_at=3 * k + 5, minus_at=k, source_rows=5 * k)
+    assert (scatter._matvecs is not None) == use_csr
+    assert np.array_equal(out, _one_by_one(f, a, b, force))
+
+
+def test_overlapping_force_blocks_are_refused():
+    a, b = np.arange(10), np.arange(1, 11)
+    with pytest.raises(ValueError, match="without overlapping"):
+        ChunkScatter(a, b, np.empty((100, 3)), 0, 5, *shared_buffers(10, 3))

@@ -4,20 +4,28 @@ The order is fixed — for every accumulator entry, its springs in spring order,
 −F before the second end's +F — because the compiled backend adds in that order too and the two
 backends give the same bits (a different order changes round-off).
 
-Two ways to add in that order, both fed the chunk's forces as one (2, d, k) array ``pair_f``:
-``pair_f[0]`` = +F (for the second ends), ``pair_f[1]`` = −F (for the first ends):
+The chunk's forces are read as rows of an (R, d) buffer ``source``: +F (for the second ends) as
+the k rows from ``plus_at``, −F (for the first ends) as the k rows from ``minus_at``. The spring
+law writes them there (``plus_f``, ``minus_f``), into rows of its gather buffer that are dead by
+then, so that no separate force array competes for the cache.
 
-* **CSR matvec** (scipy's ``csr_matvec`` kernel, f += A·pair_f with A the chunk's 0/1 incidence
-  matrix over the accumulator rows it touches): one compiled pass, each row's entries in spring
-  order. Measured 2× faster than ``np.add.at`` on an 8k-spring chunk (3.0 against 6.4 ns per
-  spring) and cheaper on a 9-spring chain too (0.56 against 0.78 µs per call). Its cost also
-  grows with the rows the chunk spans, so it is used when those are not many more than its
-  entries — any mesh numbered in order; springs between particles far apart in numbering use:
+Two ways to add in that order:
+
+* **CSR matvec** (scipy's ``csr_matvecs`` kernel, f += A·source with A the chunk's 0/1 incidence
+  matrix, one row per particle the chunk touches, one entry per spring end; each entry adds a
+  whole row of d components): one compiled pass, each particle's entries in spring order.
+  Measured 2× faster than ``np.add.at`` on an 8k-spring chunk, and cheaper on a 9-spring chain
+  too. Its cost also grows with the particles the chunk spans, so it is used when those are not
+  many more than its entries — any mesh numbered in order; springs between particles far apart
+  in numbering use:
 * **1-D ``np.add.at``** of the same values in the same order.
 
 A's entries are all 1 (so one shared array of ones serves every chunk, instead of 8 bytes of ±1
 per entry), which is why the first ends get −F: multiplying by 1 is exact, and x + (−F) is x − F
-exactly, so A·pair_f adds what ``np.add.at`` adds.
+exactly, so A·source adds what ``np.add.at`` adds. An entry per spring end rather than per
+component (scipy's ``csr_matvec`` on d times as many entries, as before) reads 24 bytes of index
+and ones per spring instead of 72; on the 100×100 and 316×316 cloths, with the forces in dead
+gather rows, it made a spring evaluation 5–10 % faster.
 """
 
 from __future__ import annotations
@@ -35,65 +43,73 @@ SPAN_PER_ENTRY = 1.0
 
 
 class ChunkScatter:
-    """``add(f_flat)`` adds one chunk's forces, the C-contiguous (2, d, k) array ``pair_f`` given
-    here, into a flat (n·d) accumulator.
+    """``add(f_flat)`` adds one chunk's forces into a flat (n·d) accumulator: ``plus_f`` (+F, k
+    rows of d) to the second ends and ``minus_f`` (−F) to the first ends, both rows of the (R, d)
+    C-contiguous array ``source`` from rows ``plus_at`` and ``minus_at`` (they must not overlap).
 
-    ``ones`` (1.0s) and ``scratch`` are arrays of at least 2·d·k floats shared by all chunks
+    ``ones`` (1.0s, at least 2·k) and ``scratch`` (at least 2·d·k floats) are shared by all chunks
     (from ``shared_buffers``), so that no chunk holds a per-spring array of values."""
 
-    def __init__(self, a: np.ndarray, b: np.ndarray, pair_f: np.ndarray, ones: np.ndarray, scratch: np.ndarray):
-        if not pair_f.flags.c_contiguous:
-            raise ValueError("pair_f must be C-contiguous (add reads it through a flat view)")
-        _, d, k = pair_f.shape
-        self._pair_f, self._flat = pair_f, pair_f.reshape(-1)
-        columns = np.arange(d)[:, None]
-        # Entries in the order they must be added: per component c, per spring s, first end then
-        # second — as (accumulator index, index into pair_f's flat layout).
-        slots = np.stack([a[None, :] * d + columns, b[None, :] * d + columns], axis=2).ravel()
-        spring = columns * k + np.arange(k)[None, :]
-        sources = np.stack([d * k + spring, spring], axis=2).ravel()  # −F is pair_f[1], +F pair_f[0]
-        first, last = int(slots.min()), int(slots.max()) + 1
-        matvec = _csr_matvec()
-        if matvec is not None and last - first <= SPAN_PER_ENTRY * len(slots):
-            order = np.argsort(slots, kind="stable")  # by row, spring order kept within a row
-            counts = np.bincount(slots - first, minlength=last - first)
+    def __init__(self, a: np.ndarray, b: np.ndarray, source: np.ndarray, plus_at: int, minus_at: int,
+                 ones: np.ndarray, scratch: np.ndarray):
+        k = len(a)
+        if source.ndim != 2 or not source.flags.c_contiguous:
+            raise ValueError("source must be a C-contiguous (rows, d) array (add reads it by rows)")
+        rows, d = source.shape
+        if abs(plus_at - minus_at) < k or max(plus_at, minus_at) + k > rows:
+            raise ValueError(f"the +F and −F blocks of {k} rows must fit in source without overlapping")
+        self._source = source.reshape(-1)
+        #: Where the law writes the chunk's forces: (k, d) views of ``source``.
+        self.plus_f, self.minus_f = source[plus_at : plus_at + k], source[minus_at : minus_at + k]
+        # Entries in the order they must be added: per spring, first end then second — as
+        # (particle, row of source).
+        particles = np.stack([a, b], axis=1).ravel()
+        spring = np.arange(k)
+        sources = np.stack([minus_at + spring, plus_at + spring], axis=1).ravel()
+        first, last = int(particles.min()), int(particles.max()) + 1
+        matvecs = _csr_matvecs()
+        if matvecs is not None and last - first <= SPAN_PER_ENTRY * len(particles):
+            order = np.argsort(particles, kind="stable")  # by particle, spring order kept within one
+            counts = np.bincount(particles - first, minlength=last - first)
             self._indptr = np.zeros(last - first + 1, np.int32)
             np.cumsum(counts, out=self._indptr[1:])
             self._indices = sources[order].astype(np.int32)
-            self._ones = ones[: len(slots)]
-            self._rows, self._matvec = slice(first, last), matvec
-            self._shape = (last - first, 2 * d * k)
+            self._ones = ones[: len(particles)]
+            self._rows, self._matvecs = slice(first * d, last * d), matvecs
+            self._shape = (last - first, rows, d)
         else:
-            self._matvec = None
-            self._slots, self._values = slots, scratch[: len(slots)].reshape(d, k, 2)
+            self._matvecs = None
+            self._slots = (particles[:, None] * d + np.arange(d)).ravel()
+            self._values = scratch[: 2 * d * k].reshape(k, 2, d)
 
     def add(self, f_flat: np.ndarray) -> None:
-        if self._matvec is not None:
-            self._matvec(*self._shape, self._indptr, self._indices, self._ones, self._flat, f_flat[self._rows])
+        if self._matvecs is not None:
+            self._matvecs(*self._shape, self._indptr, self._indices, self._ones, self._source, f_flat[self._rows])
         else:
-            pair_f = self._pair_f
-            # The values in the entries' order ((d, k, 2): −F then +F per spring), copied into a
+            # The values in the entries' order ((k, 2, d): −F then +F per spring), copied into a
             # contiguous buffer: np.add.at is 6× slower on a strided or multi-dimensional operand.
-            np.copyto(self._values, pair_f[::-1].transpose(1, 2, 0))
+            np.copyto(self._values[:, 0], self.minus_f)
+            np.copyto(self._values[:, 1], self.plus_f)
             np.add.at(f_flat, self._slots, self._values.reshape(-1))
 
 
 def shared_buffers(chunk: int, d: int) -> tuple[np.ndarray, np.ndarray]:
     """``ones`` and ``scratch`` for chunks of up to ``chunk`` springs in d dimensions."""
-    return np.ones(2 * d * chunk), np.empty(2 * d * chunk)
+    return np.ones(2 * chunk), np.empty(2 * d * chunk)
 
 
 @functools.cache
-def _csr_matvec():
-    """scipy's compiled ``csr_matvec(n_row, n_col, indptr, indices, data, x, y)`` (y += A·x), or
-    None if this scipy does not have it (then ``np.add.at`` adds the same values in the same order).
+def _csr_matvecs():
+    """scipy's compiled ``csr_matvecs(n_row, n_col, n_vecs, indptr, indices, data, x, y)`` (Y += A·X
+    for X and Y of n_vecs columns, row-major), or None if this scipy does not have it (then
+    ``np.add.at`` adds the same values in the same order).
 
     The extension module is loaded from its file: importing it by name runs ``scipy.sparse``'s
     ``__init__``, 150–200 ms measured, more than a small scene's whole run; loading the file alone
     takes under a millisecond. It has no Python-level dependency on the rest of scipy.sparse."""
     name = "scipy.sparse._sparsetools"
     try:
-        matvec = None
+        matvecs = None
         scipy_spec = importlib.util.find_spec("scipy")  # finds, does not import, scipy
         folder = Path(scipy_spec.submodule_search_locations[0]) / "sparse"
         for suffix in importlib.machinery.EXTENSION_SUFFIXES:
@@ -102,21 +118,22 @@ def _csr_matvec():
                 loader = importlib.machinery.ExtensionFileLoader(name, str(path))
                 module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader))
                 loader.exec_module(module)
-                matvec = module.csr_matvec
+                matvecs = module.csr_matvecs
                 break
-        if matvec is None:  # an unusual install layout: the slow, sure way
+        if matvecs is None:  # an unusual install layout: the slow, sure way
             from scipy.sparse import _sparsetools
 
-            matvec = _sparsetools.csr_matvec
-        return matvec if _adds_as_expected(matvec) else None
+            matvecs = _sparsetools.csr_matvecs
+        return matvecs if _adds_as_expected(matvecs) else None
     except (ImportError, AttributeError, OSError, TypeError, ValueError):
         return None
 
 
-def _adds_as_expected(matvec) -> bool:
+def _adds_as_expected(matvecs) -> bool:
     """A known answer, so that a private function that changed its meaning is not used:
-    y = [10, 20] += [[1, 1, 0], [0, 0, 1]]·[1, 2, 4] gives [13, 24]."""
+    Y = [[10, 20], [30, 40]] += [[1, 1, 0], [0, 0, 1]]·[[1, 2], [4, 8], [16, 32]] gives
+    [[15, 30], [46, 72]]."""
     indptr, indices = np.array([0, 2, 3], np.int32), np.array([0, 1, 2], np.int32)
-    y = np.array([10.0, 20.0])
-    matvec(2, 3, indptr, indices, np.ones(3), np.array([1.0, 2.0, 4.0]), y)
-    return y.tolist() == [13.0, 24.0]
+    y = np.array([10.0, 20.0, 30.0, 40.0])
+    matvecs(2, 3, 2, indptr, indices, np.ones(3), np.array([1.0, 2.0, 4.0, 8.0, 16.0, 32.0]), y)
+    return y.tolist() == [15.0, 30.0, 46.0, 72.0]

@@ -19,8 +19,11 @@ faults). Each chunk gathers both ends with one ``np.take`` of rows and adds both
 with one compiled CSR matvec (``incidence.py``) — the fewest calls per spring, which is also
 what keeps a 10-particle chain cheap. With more than ``FEW`` damped springs, positions and
 velocities are first copied side by side so that one gathered item brings both (see
-``_prepare_interleaved``). Every path performs the same floating-point operations in the same
-order, so they and the compiled backend agree bit for bit.
+``_prepare_interleaved``). On a large scene the law is limited by memory traffic, not
+arithmetic, so each chunk's bytes are kept few: the forces are written into gathered rows that
+are dead by then, a parameter shared by a whole chunk is one float, and operations write into
+one of their inputs where the algebra allows. Every path performs the same floating-point
+operations in the same order, so they and the compiled backend agree bit for bit.
 """
 
 from __future__ import annotations
@@ -89,11 +92,13 @@ class Springs:
         m = len(self.spring_a)
         size = min(CHUNK, m)
         row = np.dtype((np.void, 8 * d))
-        gathered = np.empty((4 * size, d))  # per chunk of k: x rows of both ends, then v rows
-        # Forces per component, per spring: [+F (for the second ends), −F (for the first)], each
-        # (d, k) so every column written is contiguous (see incidence.py for the order they add in).
-        pair_f = np.empty(2 * d * size)
-        scalars = np.empty((4, size))  # dx·dx (then l⁻²), dv·dx, l⁻¹, scale per spring
+        interleaved = self._damped and m > FEW
+        # Per chunk of k: the gathered rows, 4·d·k floats — [x_a; x_b; v_a; v_b] rows of d, or
+        # with ``interleaved`` [x_a v_a; x_b v_b] rows of 2d. The forces go into rows that are
+        # dead by then (see incidence.py for why): the x_b and v_b rows (where dx·dx and dv·dx
+        # were formed), or the whole second half ([x_b v_b], dead after the subtraction).
+        gathered = np.empty(4 * size * d)
+        scalars = np.empty((3, size))  # dx·dx (then l⁻²), dv·dx, l⁻¹ (then the scale) per spring
         ones, scratch = shared_buffers(size, d)
         chunks = []
         for start in range(0, m, size):
@@ -101,19 +106,20 @@ class Springs:
             k = s.stop - s.start
             both = np.concatenate([self.spring_a[s], self.spring_b[s], self.spring_a[s] + n, self.spring_b[s] + n])
             ends = both[: 2 * k]  # a view: no second copy of the indices
-            pf = pair_f[: 2 * d * k].reshape(2, d, k)
-            scatter = ChunkScatter(self.spring_a[s], self.spring_b[s], pf, ones, scratch)
-            g = gathered[: 4 * k]
+            g = gathered[: 4 * d * k].reshape(4 * k, d)
+            plus_at = 2 * k if interleaved else k
+            scatter = ChunkScatter(self.spring_a[s], self.spring_b[s], g, plus_at, 3 * k, ones, scratch)
             ex, ev = g[: 2 * k], g[2 * k :]
+            parameters = (_uniform_or_array(arr[s]) for arr in (self.spring_ks, self.spring_kd, self._ks_rest))
             chunks.append((
-                ends, both, scatter.add, self.spring_ks[s], self.spring_kd[s], self._ks_rest[s],
+                ends, both, scatter.add, *parameters,
                 g.view(row).reshape(-1), ex.view(row).reshape(-1), ev.view(row).reshape(-1),
-                ex[:k], ex[k:], ev[:k], ev[k:], _columns(ex[k:]), _columns(ev[k:]), _columns(ex[:k]), pf[0], pf[1],
-                *scalars[:, :k],
+                ex[:k], ex[k:], ev[:k], ev[k:], _columns(ex[k:]), _columns(ev[k:]), _columns(ex[:k]),
+                scatter.plus_f, _columns(scatter.plus_f), scatter.minus_f, *scalars[:, :k], scalars[2, :k, None],
             ))
         self._chunks, self._shape, self._row = chunks, (n, d), row
         self._interleaved = None
-        if self._damped and m > FEW:
+        if interleaved:
             self._prepare_interleaved(n, d, chunks, gathered)
 
     def _prepare_interleaved(self, n: int, d: int, chunks: list[tuple], gathered: np.ndarray) -> None:
@@ -128,7 +134,8 @@ class Springs:
         halves = xv.view(self._row).reshape(n, 2)  # [:, 0] the positions' rows, [:, 1] the velocities'
         chunk_views = []
         for chunk in chunks:
-            ends, k = chunk[0], len(chunk[3])
+            ends = chunk[0]
+            k = len(ends) // 2
             g = gathered.reshape(-1)[: 2 * k * 2 * d].reshape(2 * k, 2 * d)
             first, second = g[:k], g[k:]
             chunk_views.append((ends, g.view(both_rows).reshape(-1), first, second,
@@ -155,7 +162,8 @@ class Springs:
             state_rows, x_rows = None, _rows(x, self._row)
             v_rows = _rows(v, self._row) if damped else None
         for (ends, both, add_pair_forces, ks, kd, ks_rest, g_rows, ex_rows, ev_rows, dx, xb, dv, vb, xb_columns,
-             vb_columns, dx_columns, plus_f, minus_f, inv_length2, dv_dx, inv_length, scale) in self._chunks:
+             vb_columns, dx_columns, plus_f, plus_columns, minus_f, inv_length2, dv_dx, inv_length,
+             scale_column) in self._chunks:
             if state_rows is not None:
                 state_rows.take(both, out=g_rows, mode="clip")
             else:
@@ -169,8 +177,8 @@ class Springs:
                 np.subtract(dv, vb, out=dv)
                 np.multiply(dv, dx, out=vb)
                 _sum_columns(vb_columns, out=dv_dx)
-            _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale,
-                           plus_f, minus_f, add_pair_forces, f_flat)
+            _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale_column,
+                           plus_f, plus_columns, minus_f, add_pair_forces, f_flat)
 
     def _add_law_interleaved(self, x, v, f_flat, eps2) -> None:
         """``_add_law`` for many damped springs, gathering from [x v] rows (``_prepare_interleaved``):
@@ -179,14 +187,14 @@ class Springs:
         np.copyto(x_half, _rows(x, self._row))
         np.copyto(v_half, _rows(v, self._row))
         for chunk, (ends, g_rows, first, second, dx_columns, dv_columns) in zip(self._chunks, chunk_views):
-            (_, _, add_pair_forces, ks, kd, ks_rest, *_, plus_f, minus_f, inv_length2, dv_dx, inv_length,
-             scale) = chunk
+            (_, _, add_pair_forces, ks, kd, ks_rest, *_, plus_f, plus_columns, minus_f, inv_length2, dv_dx,
+             inv_length, scale_column) = chunk
             xv_rows.take(ends, out=g_rows, mode="clip")
             np.subtract(first, second, out=first)  # [dx dv] per spring
             _dot_columns(dx_columns, dx_columns, out=inv_length2, scratch=inv_length)
             _dot_columns(dv_columns, dx_columns, out=dv_dx, scratch=inv_length)
-            _scale_and_add(ks, kd, ks_rest, True, eps2, None, dx_columns, inv_length2, dv_dx, inv_length, scale,
-                           plus_f, minus_f, add_pair_forces, f_flat)
+            _scale_and_add(ks, kd, ks_rest, True, eps2, None, dx_columns, inv_length2, dv_dx, inv_length, scale_column,
+                           plus_f, plus_columns, minus_f, add_pair_forces, f_flat)
 
     def lengths(self, x, springs: slice = slice(None)) -> np.ndarray:
         """|x_a − x_b| [m] of the law's springs (or a slice of them), rows taken as opaque items
@@ -211,6 +219,16 @@ class Springs:
         return energy
 
 
+def _uniform_or_array(values: np.ndarray) -> float | np.ndarray:
+    """A chunk's parameter as one float when every spring of a chunk of more than ``FEW`` has the
+    same value (the springs of a generated mesh usually do): the law then reads 8 bytes per
+    spring less per parameter, which on a large cloth come from main memory at every
+    evaluation. The same products either way, so the same bits. (On a few springs a float
+    operand costs more than it saves: numpy converts it at every call.)"""
+    first = values[0]
+    return float(first) if len(values) > FEW and np.all(values == first) else values
+
+
 def _rows(a: np.ndarray, row: np.dtype) -> np.ndarray:
     """(n, d) float64 as n opaque items of d·8 bytes (a view when ``a`` is C-contiguous)."""
     if not a.flags.c_contiguous:
@@ -218,16 +236,19 @@ def _rows(a: np.ndarray, row: np.dtype) -> np.ndarray:
     return a.view(row).reshape(-1)
 
 
-def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale,
-                   plus_f, minus_f, add_pair_forces, f_flat) -> None:
+def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale_column,
+                   plus_f, plus_columns, minus_f, add_pair_forces, f_flat) -> None:
     """The rest of the law for one chunk, from l² (in ``inv_length2``) and dv·dx: the scale, the
     forces ±scale·dx and their scatter. ``dx`` (k, d) may be None (the interleaved layout, any
-    chunk size): then only its columns are read."""
+    chunk size): then only its columns are read. ``ks``, ``kd``, ``ks_rest`` are per-spring
+    arrays or one float for the chunk."""
     coincident = inv_length2 <= eps2 if inv_length2.min() <= eps2 else None
     np.divide(1.0, inv_length2, out=inv_length2)
     np.sqrt(inv_length2, out=inv_length)
-    # scale = ks − ks·r/l + kd (dv·dx)/l²: the force on the b end is scale·dx.
-    np.multiply(ks_rest, inv_length, out=scale)
+    # scale = ks − ks·r/l + kd (dv·dx)/l²: the force on the b end is scale·dx. Formed in l⁻¹'s
+    # buffer: an operation whose output is one of its inputs skips a cache-line fetch (measured
+    # 0.3 against 0.5 ns per element on an 8k chunk), and one buffer less stays in cache.
+    scale = np.multiply(ks_rest, inv_length, out=inv_length)
     np.subtract(ks, scale, out=scale)
     if damped:
         np.multiply(dv_dx, inv_length2, out=dv_dx)
@@ -238,10 +259,10 @@ def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, d
     if dx is None or len(scale) > FEW:
         # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of d and
         # runs 3× slower than on 1-D columns.
-        for column, out in zip(dx_columns, plus_f):
+        for column, out in zip(dx_columns, plus_columns):
             np.multiply(column, scale, out=out)
     else:  # but on a few springs, one call is cheaper than d
-        np.multiply(dx.T, scale, out=plus_f)
+        np.multiply(dx, scale_column, out=plus_f)  # scale_column: inv_length as (k, 1), made once
     np.negative(plus_f, out=minus_f)
     add_pair_forces(f_flat)
 
