@@ -60,24 +60,44 @@ def built_cloth(n: int):
     return build(pbmsim.loads(cloth_text(n)))
 
 
-def run_loop_cost(text: str, backend: str, steps: int, *, diagnostics: bool = False) -> tuple[float, int]:
-    """Seconds per step of ``pbmsim.runner.run``: steps landing on the scene's frame times, no log,
-    and (unless ``diagnostics``) no energy bookkeeping per frame, to compare with the C loop."""
+def interleaved_best(runs: dict[str, object], rounds: int) -> dict[str, float]:
+    """The best time of each callable over ``rounds`` rounds that call each once in turn, after
+    a warm-up (and numba's compilation). Interleaved, so that a slow spell of a shared machine
+    slows every contender of a round alike instead of one ratio's numerator."""
+    for go in runs.values():
+        go()
+    best = dict.fromkeys(runs, float("inf"))
+    for _ in range(rounds):
+        for name, go in runs.items():
+            started = time.perf_counter()
+            go()
+            best[name] = min(best[name], time.perf_counter() - started)
+    return best
+
+
+def run_loop(text: str, backend: str, steps: int, *, diagnostics: bool = False):
+    """One run of ``pbmsim.runner.run`` over ``steps`` steps, landing on the scene's frame times,
+    no log, and (unless ``diagnostics``) no energy bookkeeping per frame, as the C loop has none."""
     built = build(pbmsim.loads(text))
     settings = RunSettings.from_scene(built, backend=backend)
     settings = replace(settings, duration=steps * settings.dt, diagnostics=diagnostics)
-    seconds = best_of(lambda: run(built, settings), 3)
-    return seconds / steps, built.spring_count
+    return lambda: run(built, settings)
 
 
-def derivative_cost(built, backend: str, calls: int) -> float:
-    """Seconds per evaluation of the system's acceleration (clear, add in, gather f/m)."""
+def run_loop_cost(text: str, backend: str, steps: int, *, diagnostics: bool = False) -> tuple[float, int]:
+    """Seconds per step of ``run_loop``, best of 3."""
+    seconds = best_of(run_loop(text, backend, steps, diagnostics=diagnostics), 3)
+    return seconds / steps, build(pbmsim.loads(text)).spring_count
+
+
+def derivatives(built, backend: str, calls: int):
+    """``calls`` evaluations of the system's acceleration (clear, add in, gather f/m) on
+    ``backend``, into one output array as the run loop's solvers do."""
     system = built.system
     compiled.attach(system, backend)
     y = system.get_state()
-    seconds = best_of(lambda: [system.acceleration(0.0, y) for _ in range(calls)], 3)
-    compiled.attach(system, "numpy")
-    return seconds / calls
+    out = np.empty(y.size // 2)
+    return lambda: [system.acceleration(0.0, y, out=out) for _ in range(calls)]
 
 
 def arrays(built):
@@ -103,6 +123,12 @@ class CReference:
                                                                                                      ctypes.c_long]
 
     def cost(self, built, h: float, steps: int) -> tuple[float, np.ndarray]:
+        go, x = self.steps(built, h, steps)
+        seconds = best_of(go, 3)
+        return seconds / steps, x.copy()
+
+    def steps(self, built, h: float, steps: int):
+        """(one run of ``steps`` steps from the scene's initial state, the positions it leaves)."""
         system, springs, gravity, x, v = arrays(built)
         f = np.zeros_like(x)
         keep = [x, v, f, np.ascontiguousarray(gravity.weight), system.particle_inv_mass,
@@ -115,8 +141,8 @@ class CReference:
             x[:], v[:] = x0, v0
             self.lib.symplectic_euler_steps(system.n_particles, len(springs.spring_a), *pointers, h, steps)
 
-        seconds = best_of(go, 3)
-        return seconds / steps, x.copy()
+        go.keep = keep  # the arrays the pointers point into must live as long as go
+        return go, x
 
 
 def numpy_positions(built, h: float, steps: int) -> np.ndarray:
@@ -129,7 +155,8 @@ def numpy_positions(built, h: float, steps: int) -> np.ndarray:
     return built.system.split(y)[0].copy()
 
 
-def warp_cost(built, h: float, steps: int) -> float | None:
+def warp_steps(built, h: float, steps: int):
+    """One run of ``steps`` steps of the warp-lang cloth, or None without warp-lang."""
     import contextlib
     import io
 
@@ -145,7 +172,8 @@ def warp_cost(built, h: float, steps: int) -> float | None:
     cloth = WarpCloth(x, v, system.particle_inv_mass, gravity.weight, springs.spring_a, springs.spring_b,
                       springs.spring_ks, springs.spring_kd, springs.spring_rest)
     with contextlib.redirect_stdout(io.StringIO()):  # and its module-load line
-        return best_of(lambda: cloth.steps(h, steps), 3) / steps
+        cloth.steps(h, 1)
+    return lambda: cloth.steps(h, steps)
 
 
 def naive_cost(built, h: float, steps: int) -> float:
@@ -164,9 +192,11 @@ def cloth_table(quick: bool, folder: Path) -> None:
     except (RuntimeError, subprocess.CalledProcessError) as exc:
         c = None
         print(f"(no C reference: {exc})\n")
+    rounds = 3 if quick else 7
     print("### Cloth, symplectic Euler, ns per spring per step (lower is better)\n")
     print("Run loop: `pbmsim.runner.run` landing on the scene's frame times, without diagnostics or log "
-          "(the C, warp and Python-object loops have neither); derivative: one `acceleration` call.\n")
+          "(the C, warp and Python-object loops have neither); derivative: one `acceleration` call. "
+          f"Best of {rounds} rounds, each timing every column once in turn.\n")
     print("| N×N | springs | C -O3 | compiled (numba) | ×C | warp CPU | numpy | ×C | Python objects (seed) "
           "| numpy derivative | compiled derivative | C vs numpy positions, 200 steps |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -176,21 +206,29 @@ def cloth_table(quick: bool, folder: Path) -> None:
         h = built.scene.spec.solver.dt
         budget = 4e6 if quick else 2e7  # spring-steps per timing
         steps = max(4, int(budget / m))
-        c_cost = c.cost(built, h, steps)[0] if c else float("nan")
+        calls = max(3, steps // 2)
+        runs = {"compiled": run_loop(cloth_text(n), "compiled", steps), "numpy": run_loop(cloth_text(n), "numpy", steps),
+                "numpy derivative": derivatives(built_cloth(n), "numpy", calls),
+                "compiled derivative": derivatives(built_cloth(n), "compiled", calls)}
+        if c:
+            runs["C"] = c.steps(built, h, steps)[0]
+        warp = warp_steps(built_cloth(n), h, steps)
+        if warp:
+            runs["warp"] = warp
+        best = interleaved_best(runs, rounds)
+        per_step = {name: seconds / (calls if "derivative" in name else steps) for name, seconds in best.items()}
+        c_cost = per_step.get("C", float("nan"))
         agreement = "—"
         if c:  # after 200 steps: a longer run lets a buckling cloth amplify round-off
             c_x = c.cost(built_cloth(n), h, 200)[1]
             agreement = f"{np.abs(numpy_positions(built_cloth(n), h, 200) - c_x).max():.1e} m"
-        fast, _ = run_loop_cost(cloth_text(n), "compiled", steps)
-        slow, _ = run_loop_cost(cloth_text(n), "numpy", steps)
-        warp = warp_cost(built_cloth(n), h, steps)
         naive = naive_cost(built_cloth(n), h, max(1, int(4e5 / m)))
-        d_numpy = derivative_cost(built_cloth(n), "numpy", max(3, steps // 2))
-        d_fast = derivative_cost(built_cloth(n), "compiled", max(3, steps // 2))
+        fast, slow = per_step["compiled"], per_step["numpy"]
         ns = lambda s: f"{s / m * 1e9:.1f}"  # noqa: E731
         print(f"| {n} | {m:,} | {ns(c_cost)} | {ns(fast)} | {fast / c_cost:.2f} | "
-              f"{ns(warp) if warp else 'not installed'} | {ns(slow)} | {slow / c_cost:.2f} | {ns(naive)} | "
-              f"{ns(d_numpy)} | {ns(d_fast)} | {agreement} |")
+              f"{ns(per_step['warp']) if warp else 'not installed'} | {ns(slow)} | {slow / c_cost:.2f} | "
+              f"{ns(naive)} | {ns(per_step['numpy derivative'])} | {ns(per_step['compiled derivative'])} | "
+              f"{agreement} |")
     print()
 
 

@@ -43,12 +43,14 @@ class ParticleSystem:
         # Masses with zeros on nails, for the energies and momentum of the free particles [kg].
         self._free_mass = np.where(self.particle_fixed, 0.0, self.particle_mass)
         fixed_rows = np.flatnonzero(self.particle_fixed)
-        # Nailed rows as a slice when they are one run (a basic-slice assignment costs a third
-        # of a fancy one, which shows on small scenes), else as an index array; None: no nails.
-        self._fixed_rows = None
+        # The nailed particles' entries of the flat acceleration: a slice when they are one run,
+        # else their component indices (1-D: 0.3 µs per assignment against 1.6 for a fancy
+        # assignment of rows of a reshaped view, which shows on small scenes); None: no nails.
+        self._fixed_entries = None
         if fixed_rows.size:
             run = fixed_rows[-1] - fixed_rows[0] + 1 == fixed_rows.size
-            self._fixed_rows = slice(int(fixed_rows[0]), int(fixed_rows[-1]) + 1) if run else fixed_rows
+            self._fixed_entries = (slice(int(fixed_rows[0]) * d, (int(fixed_rows[-1]) + 1) * d) if run
+                                   else (fixed_rows[:, None] * d + np.arange(d)).ravel())
         self.forces = list(forces)
         #: The scene's walls (a ``WallSet``) or None; resting contacts act inside ``acceleration``.
         self.walls = walls
@@ -113,8 +115,8 @@ class ParticleSystem:
         if self.walls is not None:
             self.walls.apply_contacts(x, v, f)
         a = np.multiply(f.reshape(-1), self._inv_mass_flat, out=out)
-        if self._fixed_rows is not None:
-            a.reshape(f.shape)[self._fixed_rows] = 0.0  # exactly, even when a force there is inf (0·inf is NaN)
+        if self._fixed_entries is not None:
+            a[self._fixed_entries] = 0.0  # exactly, even when a force there is inf (0·inf is NaN)
         return a
 
     def derivative(self, t: float, y: np.ndarray) -> np.ndarray:

@@ -51,6 +51,28 @@ def test_derivative_gathers_velocity_and_force_over_mass_and_clears_the_accumula
     np.testing.assert_array_equal(first[8:], expected)
 
 
+@pytest.mark.parametrize("pins", [["rope[0]", "rope[2]"], ["rope[1]", "rope[2]"]], ids=["apart", "one run"])
+def test_nailed_particles_get_exactly_zero_acceleration_even_under_an_infinite_force(pins):
+    from pbmsim.engine.system import ParticleSystem
+
+    class Infinite:  # an infinite pull on every particle
+        kind, velocity_dependent = "test", False
+
+        def add_forces(self, t, x, v, f):
+            f += np.inf
+
+    system = build_text(CHAIN.replace("      - rope[0]", "".join(f"      - {p}\n" for p in pins).rstrip())).system
+    rows = [int(p[5]) for p in pins]
+    system = ParticleSystem(names=system.particle_names, x=system.split(system.get_state())[0],
+                            v=system.split(system.get_state())[1], mass=system.particle_mass,
+                            fixed=system.particle_fixed, forces=[*system.forces, Infinite()])
+    with np.errstate(invalid="ignore"):  # 0·inf at the nails, as in the run loop
+        a = system.acceleration(0.0, system.get_state()).reshape(4, 2)
+    assert np.all(a[rows] == 0.0)
+    free = [i for i in range(4) if i not in rows]
+    assert np.all(np.isinf(a[free]))
+
+
 def test_only_the_force_types_a_scene_uses_are_built():
     kinds = [f.kind for f in build_text(CHAIN).system.forces]
     assert sorted(kinds) == ["drag", "gravity", "spring"]
