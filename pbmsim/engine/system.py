@@ -114,7 +114,7 @@ class ParticleSystem:
         f = self.accumulate(t, x, v, y)
         if self.walls is not None:
             self.walls.apply_contacts(x, v, f)
-        a = np.multiply(f.reshape(-1), self._inv_mass_flat, out=out)
+        a = np.multiply(f.reshape(-1), self._inv_mass_flat, out)  # out positionally: see spring.py
         if self._fixed_entries is not None:
             a[self._fixed_entries] = 0.0  # exactly, even when a force there is inf (0·inf is NaN)
         return a

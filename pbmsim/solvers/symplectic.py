@@ -21,11 +21,12 @@ class SymplecticEuler(FixedStepSolver):
         out = np.empty_like(y)
         x_new, v_new = out[:half], out[half:]
         # In place, without temporaries the size of the state (the same sums: + is commutative).
+        # Outputs passed positionally: ``v *= h`` costs twice a ufunc call, which shows on small scenes.
         self.acceleration(t, y, out=v_new)
-        v_new *= h
-        v_new += y[half:]
-        np.multiply(v_new, h, out=x_new)
-        x_new += y[:half]
+        np.multiply(v_new, h, v_new)
+        np.add(v_new, y[half:], v_new)
+        np.multiply(v_new, h, x_new)
+        np.add(x_new, y[:half], x_new)
         return out
 
     def advance(self, t, y, dt, target, slack):

@@ -25,7 +25,7 @@ class Gravity:
 
     def start_forces(self, t, x, v, f):
         """f = 0 + m·g: what clearing f and adding in gives (0 + (−0.0) is +0.0), in one call."""
-        np.add(0.0, self.weight, out=f)
+        np.add(0.0, self.weight, f)
 
     def potential_energy(self, t, x) -> float:
         """−Σ m g·x over free particles [J]."""

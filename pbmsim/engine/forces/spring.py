@@ -22,7 +22,10 @@ velocities are first copied side by side so that one gathered item brings both (
 ``_prepare_interleaved``). On a large scene the law is limited by memory traffic, not
 arithmetic, so each chunk's bytes are kept few: the forces are written into gathered rows that
 are dead by then, a parameter shared by a whole chunk is one float, and operations write into
-one of their inputs where the algebra allows. Every path performs the same floating-point
+one of their inputs where the algebra allows. On a small scene the cost is per call instead:
+ufuncs get their output positionally (``out=`` costs about 45 ns a call more) and reductions
+are called as ``np.add.reduce`` and ``np.minimum.reduce`` (``a.min()`` goes through a Python
+wrapper). Every path performs the same floating-point
 operations in the same order, so they and the compiled backend agree bit for bit.
 """
 
@@ -170,12 +173,12 @@ class Springs:
                 x_rows.take(ends, out=ex_rows, mode="clip")
                 if damped:
                     v_rows.take(ends, out=ev_rows, mode="clip")
-            np.subtract(dx, xb, out=dx)
-            np.multiply(dx, dx, out=xb)
+            np.subtract(dx, xb, dx)
+            np.multiply(dx, dx, xb)
             _sum_columns(xb_columns, out=inv_length2)
             if damped:
-                np.subtract(dv, vb, out=dv)
-                np.multiply(dv, dx, out=vb)
+                np.subtract(dv, vb, dv)
+                np.multiply(dv, dx, vb)
                 _sum_columns(vb_columns, out=dv_dx)
             _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale_column,
                            plus_f, plus_columns, minus_f, add_pair_forces, f_flat)
@@ -190,7 +193,7 @@ class Springs:
             (_, _, add_pair_forces, ks, kd, ks_rest, *_, plus_f, plus_columns, minus_f, inv_length2, dv_dx,
              inv_length, scale_column) = chunk
             xv_rows.take(ends, out=g_rows, mode="clip")
-            np.subtract(first, second, out=first)  # [dx dv] per spring
+            np.subtract(first, second, first)  # [dx dv] per spring
             _dot_columns(dx_columns, dx_columns, out=inv_length2, scratch=inv_length)
             _dot_columns(dv_columns, dx_columns, out=dv_dx, scratch=inv_length)
             _scale_and_add(ks, kd, ks_rest, True, eps2, None, dx_columns, inv_length2, dv_dx, inv_length, scale_column,
@@ -242,28 +245,28 @@ def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, d
     forces ±scale·dx and their scatter. ``dx`` (k, d) may be None (the interleaved layout, any
     chunk size): then only its columns are read. ``ks``, ``kd``, ``ks_rest`` are per-spring
     arrays or one float for the chunk."""
-    coincident = inv_length2 <= eps2 if inv_length2.min() <= eps2 else None
-    np.divide(1.0, inv_length2, out=inv_length2)
-    np.sqrt(inv_length2, out=inv_length)
+    coincident = inv_length2 <= eps2 if np.minimum.reduce(inv_length2) <= eps2 else None
+    np.divide(1.0, inv_length2, inv_length2)
+    np.sqrt(inv_length2, inv_length)
     # scale = ks − ks·r/l + kd (dv·dx)/l²: the force on the b end is scale·dx. Formed in l⁻¹'s
     # buffer: an operation whose output is one of its inputs skips a cache-line fetch (measured
     # 0.3 against 0.5 ns per element on an 8k chunk), and one buffer less stays in cache.
-    scale = np.multiply(ks_rest, inv_length, out=inv_length)
-    np.subtract(ks, scale, out=scale)
+    scale = np.multiply(ks_rest, inv_length, inv_length)
+    np.subtract(ks, scale, scale)
     if damped:
-        np.multiply(dv_dx, inv_length2, out=dv_dx)
-        np.multiply(dv_dx, kd, out=dv_dx)
-        np.add(scale, dv_dx, out=scale)
+        np.multiply(dv_dx, inv_length2, dv_dx)
+        np.multiply(dv_dx, kd, dv_dx)
+        np.add(scale, dv_dx, scale)
     if coincident is not None:
         scale[coincident] = 0.0  # no direction, no force
     if dx is None or len(scale) > FEW:
         # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of d and
         # runs 3× slower than on 1-D columns.
         for column, out in zip(dx_columns, plus_columns):
-            np.multiply(column, scale, out=out)
+            np.multiply(column, scale, out)
     else:  # but on a few springs, one call is cheaper than d
-        np.multiply(dx, scale_column, out=plus_f)  # scale_column: inv_length as (k, 1), made once
-    np.negative(plus_f, out=minus_f)
+        np.multiply(dx, scale_column, plus_f)  # scale_column: inv_length as (k, 1), made once
+    np.negative(plus_f, minus_f)
     add_pair_forces(f_flat)
 
 
@@ -271,10 +274,10 @@ def _dot_columns(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...], *, out: n
                  scratch: np.ndarray) -> np.ndarray:
     """Σ_c a[c]·b[c] into ``out``, left to right — what a product into a (k, d) array and
     ``_sum_columns`` of it give, bit for bit."""
-    np.multiply(a[0], b[0], out=out)
+    np.multiply(a[0], b[0], out)
     for a_c, b_c in zip(a[1:], b[1:]):
-        np.multiply(a_c, b_c, out=scratch)
-        np.add(out, scratch, out=out)
+        np.multiply(a_c, b_c, scratch)
+        np.add(out, scratch, out)
     return out
 
 
@@ -287,7 +290,7 @@ def _sum_columns(columns: tuple[np.ndarray, ...], *, out: np.ndarray) -> np.ndar
     """Σ_c columns[c] into ``out``, left to right (column adds beat ``a.sum(axis=1)`` on (m, 3))."""
     if len(columns) == 1:
         return np.copyto(out, columns[0])
-    np.add(columns[0], columns[1], out=out)
+    np.add(columns[0], columns[1], out)
     for column in columns[2:]:
-        np.add(out, column, out=out)
+        np.add(out, column, out)
     return out
