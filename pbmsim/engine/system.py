@@ -18,6 +18,11 @@ import numpy as np
 from pbmsim.engine.forces.base import Force, row_dot
 
 
+#: Entries of the state's halves above which a uniform 1/m is applied as one float (below, numpy's
+#: conversion of a float operand at every call costs more than reading the array).
+_SCALAR_ABOVE = 4096
+
+
 class ParticleSystem:
     def __init__(
         self,
@@ -38,8 +43,12 @@ class ParticleSystem:
         self.particle_fixed = np.asarray(fixed, bool)
         self.particle_inv_mass = np.where(self.particle_fixed, 0.0, 1.0 / self.particle_mass)
         # Per component (n·d, flat): f/m as one 1-D multiply, 2–3× faster than broadcasting an
-        # (n, 1) column over (n, d) rows of 3 (the same products, so the same bits).
-        self._inv_mass_flat = np.repeat(self.particle_inv_mass, d)
+        # (n, 1) column over (n, d) rows of 3 (the same products, so the same bits). On a large
+        # scene whose free particles all have one mass (a generated cloth) it is one float: the
+        # multiply then reads no second array the size of the state (the nails are zeroed after).
+        free_inv = self.particle_inv_mass[~self.particle_fixed]
+        uniform = free_inv.size * d > _SCALAR_ABOVE and np.all(free_inv == free_inv[0])
+        self._inv_mass_flat = float(free_inv[0]) if uniform else np.repeat(self.particle_inv_mass, d)
         # Masses with zeros on nails, for the energies and momentum of the free particles [kg].
         self._free_mass = np.where(self.particle_fixed, 0.0, self.particle_mass)
         fixed_rows = np.flatnonzero(self.particle_fixed)

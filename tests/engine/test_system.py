@@ -73,6 +73,27 @@ def test_nailed_particles_get_exactly_zero_acceleration_even_under_an_infinite_f
     assert np.all(np.isinf(a[free]))
 
 
+def test_a_large_scene_of_one_mass_gets_exactly_f_over_m_and_zero_on_its_nails():
+    # Above a few thousand entries a uniform 1/m is applied as one float: the same products.
+    cloth = """
+defaults: {mass: 0.02, spring: {ks: 80, kd: 0.1}}
+generators:
+  - {type: grid, name: c, nx: 50, ny: 50, origin: [0, 0], along_i: [0.1, 0], along_j: [0, 0.1],
+     structural: true, shear: true, pin: ["c[0,0]", "c[49,0]"]}
+forces:
+  - {type: gravity}
+"""
+    system = build_text(cloth).system
+    assert isinstance(system._inv_mass_flat, float)
+    y = system.get_state()
+    y[y.size // 2 :] = np.random.default_rng(5).normal(size=y.size // 2)
+    f = system.accumulate(0.0, *system.split(y)).copy()
+    a = system.acceleration(0.0, y).reshape(f.shape)
+    expected = f * (1.0 / 0.02)
+    expected[system.particle_fixed] = 0.0
+    assert np.array_equal(a, expected)
+
+
 def test_only_the_force_types_a_scene_uses_are_built():
     kinds = [f.kind for f in build_text(CHAIN).system.forces]
     assert sorted(kinds) == ["drag", "gravity", "spring"]
