@@ -1,8 +1,9 @@
-"""How much other work on the machine slows a numpy cloth run: a busy second process, and a
-thread in the same process compressing without pause (LZ4, zstd), as the log writer's thread
-does for a few percent of a run. Backs two claims of docs/performance.md: the run loop and the
-diagnostics use no BLAS (whose threads stall when the other core is busy), and LZ4 holds the GIL
-for more of its work than zstd.
+"""How much other work on the machine slows a numpy cloth run: a busy second process (CRC32 or
+LZ4 in a loop), and a thread in the same process compressing without pause (LZ4, zstd), as the
+log writer's thread does for a few percent of a run. Backs two claims of docs/performance.md: the
+run loop and the diagnostics use no BLAS (whose threads stall when the other core is busy), and
+an LZ4 thread in the same process costs the run far more than a process doing the same work,
+although lz4 releases the GIL while it compresses.
 
     python benchmarks/thread_interference.py    # about a minute; prints a Markdown table
 """
@@ -27,6 +28,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 from performance import cloth_text  # noqa: E402
 
 BUSY_PROCESS = "import zlib, os\ndata = os.urandom(1 << 22)\nwhile True:\n    zlib.crc32(data)\n"
+LZ4_PROCESS = "import lz4.frame, os\ndata = os.urandom(1 << 20) * 4\nwhile True:\n    lz4.frame.compress(data)\n"
 
 
 def run_seconds(built, settings, repeats: int = 3) -> float:
@@ -56,8 +58,8 @@ def with_thread(work, measure) -> float:
         thread.join()
 
 
-def with_process(measure) -> float:
-    process = subprocess.Popen([sys.executable, "-c", BUSY_PROCESS])
+def with_process(measure, code: str = BUSY_PROCESS) -> float:
+    process = subprocess.Popen([sys.executable, "-c", code])
     try:
         time.sleep(0.3)
         return measure()
@@ -73,6 +75,7 @@ def main() -> None:
     alone = measure()
     rows = [
         ("a busy second process (CRC32 in a loop)", with_process(measure)),
+        ("a second process compressing LZ4 without pause", with_process(measure, LZ4_PROCESS)),
         ("a thread compressing LZ4 without pause", with_thread(lz4.frame.compress, measure)),
         ("a thread compressing zstd without pause", with_thread(zstandard.compress, measure)),
     ]

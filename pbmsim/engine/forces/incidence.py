@@ -14,8 +14,9 @@ Two ways to add in that order:
 * **CSR matvec** (scipy's ``csr_matvecs`` kernel, f += A·source with A the chunk's 0/1 incidence
   matrix, one row per particle the chunk touches, one entry per spring end; each entry adds a
   whole row of d components): one compiled pass, each particle's entries in spring order.
-  Measured 2× faster than ``np.add.at`` on an 8k-spring chunk, and cheaper on a 9-spring chain
-  too. Its cost also grows with the particles the chunk spans, so it is used when those are not
+  Measured 4.7× faster than the ``np.add.at`` path below on an 8k-spring chunk of a cloth (3.3
+  against 15.6 ns per spring) and 3.8× on a 9-spring chain (0.8 against 3.0 µs per call). Its
+  cost also grows with the particles the chunk spans, so it is used when those are not
   many more than its entries — any mesh numbered in order; springs between particles far apart
   in numbering use:
 * **1-D ``np.add.at``** of the same values in the same order.
@@ -23,9 +24,10 @@ Two ways to add in that order:
 A's entries are all 1 (so one shared array of ones serves every chunk, instead of 8 bytes of ±1
 per entry), which is why the first ends get −F: multiplying by 1 is exact, and x + (−F) is x − F
 exactly, so A·source adds what ``np.add.at`` adds. An entry per spring end rather than per
-component (scipy's ``csr_matvec`` on d times as many entries, as before) reads 24 bytes of index
-and ones per spring instead of 72; on the 100×100 and 316×316 cloths, with the forces in dead
-gather rows, it made a spring evaluation 5–10 % faster.
+component (scipy's ``csr_matvec`` on d times as many entries) reads 24 bytes of index and ones
+per spring instead of 72: a large cloth's evaluation is limited by memory traffic, and with the
+forces in dead gather rows and spring.py's other byte cuts it went from 25.1 to 22.9 ns per
+spring at 100×100 and from 29.6 to 25.0 at 316×316 (A/B in one process).
 """
 
 from __future__ import annotations
