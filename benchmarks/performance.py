@@ -81,13 +81,18 @@ def run_loop(text: str, backend: str, steps: int, *, diagnostics: bool = False):
     built = build(pbmsim.loads(text))
     settings = RunSettings.from_scene(built, backend=backend)
     settings = replace(settings, duration=steps * settings.dt, diagnostics=diagnostics)
-    return lambda: run(built, settings)
+
+    def go():
+        return run(built, settings)
+
+    go.built = built
+    return go
 
 
 def run_loop_cost(text: str, backend: str, steps: int, *, diagnostics: bool = False) -> tuple[float, int]:
-    """Seconds per step of ``run_loop``, best of 3."""
-    seconds = best_of(run_loop(text, backend, steps, diagnostics=diagnostics), 3)
-    return seconds / steps, build(pbmsim.loads(text)).spring_count
+    """Seconds per step of ``run_loop``, best of 3, and the scene's spring count."""
+    go = run_loop(text, backend, steps, diagnostics=diagnostics)
+    return best_of(go, 3) / steps, go.built.spring_count
 
 
 def derivatives(built, backend: str, calls: int):

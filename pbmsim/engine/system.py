@@ -18,8 +18,8 @@ import numpy as np
 from pbmsim.engine.forces.base import Force, row_dot
 
 
-#: Entries of the state's halves above which a uniform 1/m is applied as one float (below, numpy's
-#: conversion of a float operand at every call costs more than reading the array).
+#: Free particles' entries (free particles × d) above which a uniform 1/m is applied as one float
+#: (below, numpy's conversion of a float operand at every call costs more than reading the array).
 _SCALAR_ABOVE = 4096
 
 

@@ -112,3 +112,5 @@ def test_overlapping_force_blocks_are_refused():
     a, b = np.arange(10), np.arange(1, 11)
     with pytest.raises(ValueError, match="without overlapping"):
         ChunkScatter(a, b, np.empty((100, 3)), 0, 5, *shared_buffers(10, 3))
+    with pytest.raises(ValueError, match="without overlapping"):
+        ChunkScatter(a, b, np.empty((100, 3)), -5, 20, *shared_buffers(10, 3))

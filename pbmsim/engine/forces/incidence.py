@@ -58,7 +58,7 @@ class ChunkScatter:
         if source.ndim != 2 or not source.flags.c_contiguous:
             raise ValueError("source must be a C-contiguous (rows, d) array (add reads it by rows)")
         rows, d = source.shape
-        if abs(plus_at - minus_at) < k or max(plus_at, minus_at) + k > rows:
+        if abs(plus_at - minus_at) < k or min(plus_at, minus_at) < 0 or max(plus_at, minus_at) + k > rows:
             raise ValueError(f"the +F and −F blocks of {k} rows must fit in source without overlapping")
         self._source = source.reshape(-1)
         #: Where the law writes the chunk's forces: (k, d) views of ``source``.

@@ -36,10 +36,10 @@ import numpy as np
 from pbmsim.engine.forces.base import row_dot, scatter_add
 from pbmsim.engine.forces.incidence import ChunkScatter, shared_buffers
 
-#: Springs per chunk: 8k springs keep a chunk's buffers (1.4 MB) within one core's 2 MiB L2;
+#: Springs per chunk: 8k springs keep what a chunk touches (about 1.3 MB) within one core's 2 MiB L2;
 #: 4k–16k measured alike on the 100×100 and 316×316 cloths, 2k slower (per-call overhead).
 CHUNK = 8192
-#: "Few" springs: a chunk of up to this many takes its forces as one (d, k) product (per-call
+#: "Few" springs: a chunk of up to this many takes its forces as one (k, d)·(k, 1) product (per-call
 #: overhead dominates), a larger one as d 1-D products (the strided loop dominates); a scene with
 #: more damped springs than this gathers from [x v] rows (``_prepare_interleaved``).
 FEW = 2048
@@ -228,8 +228,9 @@ def _uniform_or_array(values: np.ndarray) -> float | np.ndarray:
     spring less per parameter, which on a large cloth come from main memory at every
     evaluation. The same products either way, so the same bits. (On a few springs a float
     operand costs more than it saves: numpy converts it at every call.)"""
-    first = values[0]
-    return float(first) if len(values) > FEW and np.all(values == first) else values
+    # Compared bit for bit: 0.0 == −0.0, but the sign of a zero parameter can reach a force.
+    same = len(values) > FEW and bool(np.all(values.view(np.uint64) == values[:1].view(np.uint64)))
+    return float(values[0]) if same else values
 
 
 def _rows(a: np.ndarray, row: np.dtype) -> np.ndarray:
