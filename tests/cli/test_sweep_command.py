@@ -172,7 +172,9 @@ def test_ctrl_c_stops_a_pool_sweep_with_every_started_log_finished_as_interrupte
     )
     deadline = time.monotonic() + 30
     try:
-        while len(list(out.glob("*.partial"))) < 2 and time.monotonic() < deadline:  # both workers are running
+        # Both workers are running: their logs are started (header and scene written and flushed;
+        # an interrupt before that removes a log instead, with nothing simulated to keep).
+        while sum(p.stat().st_size > 0 for p in out.glob("*.partial")) < 2 and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(0.5)
         os.killpg(process.pid, signal.SIGINT)  # Ctrl-C reaches the whole process group
