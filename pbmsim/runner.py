@@ -294,7 +294,7 @@ def run(
                 # A sum is a cheap finiteness screen; confirm element-wise only when it trips. (Not
                 # y·y: BLAS runs a long dot on threads that stall when the other core is busy; and
                 # np.add.reduce, not y.sum(), which goes through a Python wrapper.)
-                if not math.isfinite(np.add.reduce(y_new)) and not np.isfinite(y_new).all():
+                if not math.isfinite(np.add.reduce(y_new, axis=None)) and not np.isfinite(y_new).all():
                     raise _non_finite(run_.system, settings, t, h, run_.y, y_new, result)
                 t = target if last else t + h
                 run_.y = y_new
