@@ -89,8 +89,8 @@ class Springs:
             scatter_add(f, self.linear_b, -fa)
 
     def _prepare(self, n: int, d: int) -> None:
-        """Per chunk: both ends' indices as one array (for one gather), the same shifted by n
-        (their velocities' rows in the state), the chunk's scatter, its parameters and its views
+        """Per chunk: both ends' indices as one array (for one gather), in the split layout the
+        same shifted by n (their velocities' rows in the state), the chunk's scatter, its parameters and its views
         of the shared buffers — so the hot loop only unpacks a tuple."""
         m = len(self.spring_a)
         size = min(CHUNK, m)
@@ -107,7 +107,10 @@ class Springs:
         for start in range(0, m, size):
             s = slice(start, min(start + size, m))
             k = s.stop - s.start
-            both = np.concatenate([self.spring_a[s], self.spring_b[s], self.spring_a[s] + n, self.spring_b[s] + n])
+            # The split layout's one take from the state also needs the velocities' rows (shifted
+            # by n); the interleaved layout gathers [x v] rows by the ends alone.
+            ends_of = [self.spring_a[s], self.spring_b[s]]
+            both = np.concatenate(ends_of if interleaved else [*ends_of, ends_of[0] + n, ends_of[1] + n])
             ends = both[: 2 * k]  # a view: no second copy of the indices
             g = gathered[: 4 * d * k].reshape(4 * k, d)
             plus_at = 2 * k if interleaved else k
@@ -139,7 +142,7 @@ class Springs:
         for chunk in chunks:
             ends = chunk[0]
             k = len(ends) // 2
-            g = gathered.reshape(-1)[: 2 * k * 2 * d].reshape(2 * k, 2 * d)
+            g = gathered[: 4 * d * k].reshape(2 * k, 2 * d)
             first, second = g[:k], g[k:]
             chunk_views.append((ends, g.view(both_rows).reshape(-1), first, second,
                                 _columns(first[:, :d]), _columns(first[:, d:])))
