@@ -6,6 +6,7 @@ size; peak memory.
     pip install -e ".[bench]"                 # numba and warp-lang (C needs a cc on PATH)
     python benchmarks/performance.py          # prints Markdown tables (about 3 minutes)
     python benchmarks/performance.py --quick  # smaller repeat counts
+    python benchmarks/performance.py --only logging   # one table (repeat --only for more)
 
 Every scene comes from benchmarks/scenes/ in the project's own format. Timings are the best of
 several repeats after a warm-up (on a shared machine the minimum is the most repeatable
@@ -270,12 +271,17 @@ def startup(folder: Path) -> None:
     print(f"| heavy modules imported by the CLI and run loop before a scene asks | {imports or 'none'} |\n")
 
 
+#: The benchmark's names for LogWriter's ``writes``.
+WRITES = {"process (default)": "auto", "thread": "thread", "calling thread": "calling"}
+
+
 def logging_overhead(folder: Path, quick: bool) -> None:
     """What a log adds to a run's wall time: the same run (diagnostics on, the scene's output
-    interval) without a log, with the default log (written by a background thread) and with
-    every write on the simulating thread, interleaved and best of several (a shared machine
-    varies by more than the logging costs between single runs). Each log goes to a new file, as
-    ``pbmsim run`` does; the time the simulating thread spends in the log sink is shown too."""
+    interval) without a log, with the default log (``writes="auto"``: a forked writing process
+    for these frames), with a background thread instead, and with every write on the simulating
+    thread, interleaved and best of several (a shared machine varies by more than the logging
+    costs between single runs). Each log goes to a new file, as ``pbmsim run`` does; the time
+    the simulating thread spends in the log sink is shown too."""
     from pbmsim.log import run_log
     from pbmsim.log.writer import LogWriter
 
@@ -293,15 +299,15 @@ def logging_overhead(folder: Path, quick: bool) -> None:
     def one_run(n: int, duration: float, writes: str | None = None, compression: str = "lz4",
                 diagnostics: bool = True) -> tuple[float, float, int, int]:
         """(run seconds, seconds in the sink on this thread, frames, log bytes) of one run;
-        ``writes``: None (no log), "background" or "calling thread"."""
+        ``writes``: None (no log) or a key of WRITES."""
         built = build(pbmsim.loads(cloth_text(n)))
         settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
         if writes is None:
             started = time.perf_counter()
             result = run(built, settings)
             return time.perf_counter() - started, 0.0, result.frames, 0
-        path = folder / f"logging_{n}_{writes.replace(' ', '_')}_{compression}.mcap"
-        writer = LogWriter(path, flush_seconds=2.0, compression=compression, background=writes == "background")
+        path = folder / f"logging_{n}_{WRITES[writes]}_{compression}.mcap"
+        writer = LogWriter(path, flush_seconds=2.0, compression=compression, writes=WRITES[writes])
         writer.finish = timed(writer.finish)
         spent[0] = 0.0
         sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
@@ -325,10 +331,10 @@ def logging_overhead(folder: Path, quick: bool) -> None:
     print("| cloth | log writes | compression | frames | bare run [s] | run with diagnostics [s] | with log [s] "
           "| log | log + diagnostics | in sink [s] | log [MB] |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
-    cases = [("background", "lz4"), ("calling thread", "lz4"), ("background", "zstd"), ("calling thread", "zstd"),
-             ("background", "none"), ("calling thread", "none")]
+    cases = [("process (default)", "lz4"), ("thread", "lz4"), ("calling thread", "lz4"),
+             ("process (default)", "zstd"), ("thread", "zstd"), ("process (default)", "none")]
     for n, duration in ((100, 0.5), (316, 0.1)):
-        sized = cases if n == 100 else cases[:3]  # a 316×316 run is long: the default and zstd
+        sized = cases if n == 100 else cases[:4]  # a 316×316 run is long: lz4 three ways, and zstd
         one_run(n, duration)  # warm-up
         best: dict = {}
         for _ in range(repeats):
@@ -407,6 +413,8 @@ def memory_table() -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="fewer repeats (a minute instead of several)")
+    parser.add_argument("--only", choices=sorted(TABLES), action="append",
+                        help="print only this table (repeatable); all of them by default")
     args = parser.parse_args()
     cpu = platform.processor() or platform.machine()
     try:
@@ -422,13 +430,21 @@ def main() -> None:
     print(f"machine: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {versions}\n")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        cloth_table(args.quick, folder)
-        chain_table(args.quick)
-        startup(folder)
-        logging_overhead(folder, args.quick)
-        implicit_table(args.quick)
-        scaling_table(args.quick)
-        memory_table()
+        for name, table in TABLES.items():
+            if args.only is None or name in args.only:
+                table(folder, args.quick)
+
+
+#: The tables in the order they are printed, each as (folder for scratch files, quick).
+TABLES = {
+    "cloth": lambda folder, quick: cloth_table(quick, folder),
+    "chain": lambda folder, quick: chain_table(quick),
+    "startup": lambda folder, quick: startup(folder),
+    "logging": lambda folder, quick: logging_overhead(folder, quick),
+    "implicit": lambda folder, quick: implicit_table(quick),
+    "scaling": lambda folder, quick: scaling_table(quick),
+    "memory": lambda folder, quick: memory_table(),
+}
 
 
 if __name__ == "__main__":

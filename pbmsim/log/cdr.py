@@ -54,25 +54,23 @@ def encoded_size(nx: int, nv: int) -> int:
     return _X_START + 8 * nx + _V_LEN.size + 8 * nv
 
 
-def encode_state(t: float, step: int, layout: int, x: np.ndarray, v: np.ndarray) -> bytearray:
-    """Encode one frame. ``x`` and ``v`` are float64 arrays of any shape, taken flat row-major.
-
-    Returns a bytearray (mcap copies it into the chunk, so one copy of the arrays is all we pay).
-    """
+def state_parts(t: float, step: int, layout: int, x: np.ndarray, v: np.ndarray) -> list:
+    """One frame's message as four buffers to be written one after another: the head, ``x``,
+    len(v) with its padding, ``v``. ``x`` and ``v`` are float64 arrays of any shape, taken flat
+    row-major; contiguous ones are passed as they are (views, not copies), so the caller copies
+    the arrays once, where it writes the message."""
     x = np.ascontiguousarray(x, dtype=_F8).reshape(-1)
     v = np.ascontiguousarray(v, dtype=_F8).reshape(-1)
     nx, nv = x.size, v.size
     if nx >= 2**32 or nv >= 2**32:
         raise ValueError("state arrays longer than 2**32 - 1 values do not fit a CDR sequence")
-    buf = bytearray(encoded_size(nx, nv))  # zero-filled, so the padding is zero
-    buf[:4] = ENCAPSULATION
-    _HEAD.pack_into(buf, 4, t, step, layout, nx)
-    v_len_at = _X_START + 8 * nx
-    _V_LEN.pack_into(buf, v_len_at, nv)
-    # Copy the raw bytes (not the values) so that NaN payloads are kept bit for bit.
-    np.frombuffer(buf, dtype=_F8, count=nx, offset=_X_START)[:] = x
-    np.frombuffer(buf, dtype=_F8, count=nv, offset=v_len_at + _V_LEN.size)[:] = v
-    return buf
+    # The arrays travel as raw bytes (not values), so NaN payloads are kept bit for bit.
+    return [ENCAPSULATION + _HEAD.pack(t, step, layout, nx), x, _V_LEN.pack(nv), v]
+
+
+def encode_state(t: float, step: int, layout: int, x: np.ndarray, v: np.ndarray) -> bytearray:
+    """Encode one frame into one buffer (see :func:`state_parts`)."""
+    return bytearray(b"".join(state_parts(t, step, layout, x, v)))
 
 
 def decode_state(data: bytes) -> State:

@@ -30,8 +30,9 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from pbmsim.errors import LogError, Position
+from pbmsim.log import forked
 from pbmsim.log.background import OrderedWorker
-from pbmsim.log.cdr import STATE_SCHEMA, STATE_SCHEMA_NAME, encode_state
+from pbmsim.log.cdr import STATE_SCHEMA, STATE_SCHEMA_NAME, state_parts
 
 PROFILE = "pbmsim"
 RUN_METADATA = "pbmsim.run"
@@ -86,6 +87,15 @@ def _pbmsim_version() -> str:
 #: Chunk compressions by name: ``lz4`` (the default), ``zstd``, ``none``.
 COMPRESSIONS = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
 
+#: Who writes the messages after the first state frame: ``auto`` (a process for frames of
+#: ``PROCESS_FRAME_BYTES`` or more where :mod:`pbmsim.log.forked` is available, else a thread),
+#: ``process``, ``thread``, or ``calling`` (the calling thread, every message handed to the OS
+#: before the call returns).
+WRITES = ("auto", "process", "thread", "calling")
+#: State frames from this size [bytes] on are written by a process with ``writes="auto"``: a
+#: 100×100 cloth's frame is 480 kB, a 32×32 cloth's 49 kB (docs/performance.md, *Logging*).
+PROCESS_FRAME_BYTES = 1 << 18
+
 
 class LogWriter:
     """Writes to ``<final>.partial`` and renames to ``final`` on finish, so a finished log is never
@@ -102,12 +112,15 @@ class LogWriter:
     With ``force``, a stale ``.partial`` is removed at once, but an existing log at ``path`` is
     replaced only when :meth:`finish` renames the new one over it.
 
-    With ``background`` (the default) the messages after :meth:`start` are chunked, compressed
-    and written by one background thread (:mod:`pbmsim.log.background`), in order, so the bytes
-    are the same as without it. A write that fails there is reported by the next ``write_*``,
-    :meth:`finish` or ``add_json_channel`` call, with the same message and clean-up. A killed
-    process then also loses the few messages still queued (at most three); ``flush_seconds=0``
-    writes on the calling thread, every message handed to the OS before the call returns.
+    From the first state frame on, the messages are chunked, compressed and written elsewhere
+    (``writes``, see :data:`WRITES`): by a forked process for large frames
+    (:mod:`pbmsim.log.forked`), else by one background thread (:mod:`pbmsim.log.background`),
+    in order, so the bytes are the same as on the calling thread. A write that fails there is
+    reported by the next ``write_*``, :meth:`finish` or ``add_json_channel`` call, with the same
+    message and clean-up. A killed run then also loses the few messages still queued for the
+    thread (at most three), or, with a process, the message being sent when it died (the process
+    keeps the rest); ``flush_seconds=0`` writes on the calling thread, every message handed to
+    the OS before the call returns.
     """
 
     def __init__(
@@ -118,8 +131,10 @@ class LogWriter:
         chunk_size: int = 1 << 20,
         flush_seconds: float = 2.0,
         compression: str = "lz4",
-        background: bool = True,
+        writes: str = "auto",
     ):
+        if writes not in WRITES:
+            raise ValueError(f"writes must be one of {', '.join(WRITES)}, not {writes!r}")
         self.path = Path(path)
         self.partial = partial_path(self.path)
         self._force = force
@@ -148,9 +163,12 @@ class LogWriter:
         self._messages = 0
         self._last_flush = time.monotonic()
         # flush_seconds = 0 asks for every message to reach the OS before the call returns.
-        self._background = background and flush_seconds > 0
-        #: The thread that writes messages after ``start`` (None before, after, and without one).
-        self._worker: OrderedWorker | None = None
+        self._writes = writes if flush_seconds > 0 else "calling"
+        #: The thread or process that writes messages from the first state frame on (None
+        #: before, after, and without one). A process owns the mcap writer and the file: this
+        #: process's copies of them are not touched again.
+        self._worker: OrderedWorker | forked.ForkedWorker | None = None
+        self._hand_over = False  # whether the first state frame still has to start the worker
 
     # -- public API -----------------------------------------------------------------------------
 
@@ -176,8 +194,7 @@ class LogWriter:
                 self._sequence[topic] = 0
             self._flush()
         self._state = "started"
-        if self._background:
-            self._worker = OrderedWorker()
+        self._hand_over = self._writes != "calling"
 
     def add_json_channel(self, topic: str, schema_name: str, schema: bytes) -> None:
         """Register one more JSON channel (e.g. a Foxglove visualization) on a started log;
@@ -185,17 +202,15 @@ class LogWriter:
         self._require("started", "add a channel to")
         if topic in self._channels:
             raise ValueError(f"the channel {topic!r} is already registered")
-        self._drain()  # the mcap writer is not thread-safe: the background writes come first
-        with self._io(f"registering {topic}"):
-            registered = self._mcap.register_schema(schema_name, "jsonschema", bytes(schema))
-            self._channels[topic] = self._mcap.register_channel(topic, "json", registered)
+        self._channels[topic] = self._on_owner(f"registering {topic}", "_register_json", topic, schema_name,
+                                               bytes(schema))
         self._sequence[topic] = 0
 
     def write_json(self, topic: str, t: float, data: bytes) -> None:
         """Write an already encoded JSON message on a channel of ``add_json_channel`` at ``t`` [s]."""
         if topic not in self._channels:
             raise ValueError(f"no channel {topic!r}; register it with add_json_channel first")
-        self._add(topic, t, data if isinstance(data, bytes) else bytes(data))  # written later: a copy
+        self._add(topic, t, [data if isinstance(data, bytes) else bytes(data)])  # written later: a copy
 
     def write_state(self, t: float, step: int, layout: int, x: np.ndarray, v: np.ndarray) -> None:
         """Write one frame at simulated time ``t`` [s]: positions ``x`` [m] and velocities ``v``
@@ -206,18 +221,18 @@ class LogWriter:
             raise ValueError(f"positions {x.shape} and velocities {v.shape} must have the same shape")
         _check_uint("step", step, 64)
         _check_uint("layout", layout, 32)
-        self._add(STATE_TOPIC, t, encode_state(t, step, layout, x, v))
+        self._add(STATE_TOPIC, t, state_parts(t, step, layout, x, v))
 
     def write_diagnostics(self, t: float, values: dict[str, Any]) -> None:
         """Write the diagnostics of the frame at ``t`` [s]: numbers, lists or nested dicts (numpy
         scalars and arrays are fine); NaN and inf become null, since JSON cannot hold them."""
-        self._add(DIAGNOSTICS_TOPIC, t, _json(_with_time(t, values, "diagnostics")))
+        self._add(DIAGNOSTICS_TOPIC, t, [_json(_with_time(t, values, "diagnostics"))])
 
     def write_event(self, t: float, event: dict[str, Any]) -> None:
         """Write an event at ``t`` [s]; ``event`` needs a string ``kind``; ``t`` is added to it."""
         if not isinstance(event.get("kind"), str) or not event["kind"]:
             raise ValueError(f"an event needs a non-empty string 'kind', got {event!r}")
-        self._add(EVENTS_TOPIC, t, _json(_with_time(t, event, "event")))
+        self._add(EVENTS_TOPIC, t, [_json(_with_time(t, event, "event"))])
 
     def finish(self, run_end: dict[str, str]) -> Path:
         """Write ``pbmsim.run_end`` and the summary, fsync, rename the partial file to the final
@@ -225,16 +240,9 @@ class LogWriter:
         :class:`LogError` and keep the complete log at the partial path."""
         self._require("started", "finish")
         run_end = _str_dict("run_end", run_end)
-        self._drain()
+        self._on_owner("finishing the log", "_finish_file", run_end)
         self._stop_worker()
-        with self._io("finishing the log"):
-            # Close the open chunk first, so that a run_end on disk means every frame is there.
-            self._mcap.flush()
-            self._mcap.add_metadata(RUN_END_METADATA, run_end)
-            self._mcap.finish()
-            self._file.flush()
-            os.fsync(self._file.fileno())
-            self._file.close()
+        self._file.close()  # this process's copy, when a process wrote it (it holds no bytes)
         self._state = "failed"  # until the rename has worked; abort() must not delete a whole log
         self._publish()
         self._state = "finished"
@@ -254,7 +262,7 @@ class LogWriter:
         return self
 
     def __exit__(self, *exc_info: object) -> None:
-        if self._state not in ("open", "started"):  # finished, aborted, failed: no thread left
+        if self._state not in ("open", "started"):  # finished, aborted, failed: no worker left
             return
         try:
             if exc_info[0] is None:
@@ -262,16 +270,17 @@ class LogWriter:
             else:
                 with suppress(Exception):  # already failing: clean up, do not mask that error
                     self._drain()
-        finally:
+        except BaseException:
             self._stop_worker(discard=True)
+            raise
         if self._state not in ("open", "started"):
             return
         if self._messages == 0:
             self.abort()
             return
         # Keep the frames: close the open chunk so the partial log reads like a killed run's.
-        with suppress(OSError):
-            self._mcap.flush()
+        with suppress(OSError, LogError):
+            self._on_owner("leaving the log", "_leave_file")
         self._close_quietly()
         self._state = "left"
 
@@ -309,6 +318,13 @@ class LogWriter:
         """Turn an OSError into a LogError; on a full disk remove the partial file too."""
         try:
             yield
+        except forked.WorkerGone:
+            self._state = "failed"
+            self._close_quietly()
+            raise self._error(
+                f"the process writing the log ended unexpectedly while {doing} (killed?); what was "
+                f"written so far is in {self.partial}; run again"
+            ) from None
         except OSError as exc:
             self._state = "failed"
             self._close_quietly()
@@ -325,44 +341,113 @@ class LogWriter:
                 f"{self.partial}; fix the cause and run again"
             ) from exc
 
-    def _add(self, topic: str, t: float, data: bytes | bytearray) -> None:
+    def _add(self, topic: str, t: float, parts: list) -> None:
+        """Write one message; ``parts``: its bytes as buffers, one after another (not copied
+        before this call returns, so they may be views of arrays that change later)."""
         self._require("started", "write")
         ns = _time_ns(t)
         doing = f"writing {topic}"
-        message = (self._channels[topic], ns, data, self._sequence[topic])
-        if self._worker is None:
+        channel, sequence = self._channels[topic], self._sequence[topic]
+        if self._hand_over and topic == STATE_TOPIC:
+            self._start_worker(sum(memoryview(p).nbytes for p in parts))
+        worker = self._worker
+        if worker is None:
             with self._io(doing):
-                self._write_message(*message)
+                self._write_message(channel, ns, sequence, _joined(parts))
         else:
-            self._report_background_failure()  # a frame that failed to write stops the run here
-            self._worker.submit(doing, self._write_message, *message)
+            self._report_background_failure(doing)  # a frame that failed to write stops the run here
+            if isinstance(worker, forked.ForkedWorker):
+                with self._io(doing):
+                    worker.submit(doing, "_write_message", channel, ns, sequence, payload=parts)
+            else:
+                worker.submit(doing, self._write_message, channel, ns, sequence, _joined(parts))
         # MCAP sequence numbers are uint32: wrap rather than fail after 4 billion messages.
         self._sequence[topic] = (self._sequence[topic] + 1) % (1 << 32)
         self._messages += 1
 
-    def _write_message(self, channel: int, ns: int, data: bytes | bytearray, sequence: int) -> None:
-        """On the background thread when there is one; ``data`` is not used by anyone else."""
+    def _start_worker(self, frame_bytes: int) -> None:
+        """Hand the writes over to a process or a thread, as ``writes`` says, at the first frame
+        (``frame_bytes`` [bytes]: its message's size)."""
+        self._hand_over = False
+        writes = self._writes
+        if writes == "auto":
+            writes = "process" if frame_bytes >= PROCESS_FRAME_BYTES else "thread"
+        if writes == "process" and forked.AVAILABLE:
+            with self._io("handing the log to its writing process"):
+                self._file.flush()  # nothing buffered here may be written twice, here and there
+                self._worker = forked.ForkedWorker(self, on_eof="_leave_file")
+            self._mcap = None  # the process's copy is the live one from now on
+        else:
+            self._worker = OrderedWorker()
+
+    def _on_owner(self, doing: str, name: str, *args: Any) -> Any:
+        """``self.<name>(*args)`` where the mcap writer lives, after the writes sent before: in
+        the writing process if there is one, else here (the thread, if any, is idle by then)."""
+        self._drain()
+        worker = self._worker
+        with self._io(doing):
+            if not isinstance(worker, forked.ForkedWorker):
+                return getattr(self, name)(*args)
+            result = worker.call(doing, name, *args)
+        self._report_background_failure()  # the call was skipped after an earlier failure
+        return result
+
+    def _write_message(self, channel: int, ns: int, sequence: int, data: bytes | bytearray) -> None:
+        """Where the mcap writer lives (a process, a thread or here); ``data`` is not used by
+        anyone else."""
         self._mcap.add_message(channel, ns, data, ns, sequence)
         if time.monotonic() - self._last_flush >= self._flush_seconds:
             self._flush()
 
+    def _register_json(self, topic: str, schema_name: str, schema: bytes) -> int:
+        registered = self._mcap.register_schema(schema_name, "jsonschema", schema)
+        return self._mcap.register_channel(topic, "json", registered)
+
+    def _finish_file(self, run_end: dict[str, str]) -> None:
+        # Close the open chunk first, so that a run_end on disk means every frame is there.
+        self._mcap.flush()
+        self._mcap.add_metadata(RUN_END_METADATA, run_end)
+        self._mcap.finish()
+        self._file.flush()
+        os.fsync(self._file.fileno())
+        self._file.close()
+
+    def _leave_file(self) -> None:
+        """Close the open chunk and the file, keeping every message written so far."""
+        if self._file.closed:
+            return
+        try:
+            self._mcap.flush()
+        finally:
+            self._file.close()
+
     def _drain(self) -> None:
         """Wait for the background writes; report one that failed as if it had failed here."""
         if self._worker is not None:
-            self._worker.wait()
+            with self._io("waiting for the log's writes"):
+                self._worker.wait()
             self._report_background_failure()
 
-    def _report_background_failure(self) -> None:
-        failure = self._worker.failure if self._worker is not None else None
-        if failure is None:
+    def _report_background_failure(self, doing: str = "writing the log") -> None:
+        worker = self._worker
+        if worker is None:
             return
-        doing, exc = failure
+        if isinstance(worker, forked.ForkedWorker):
+            with self._io(doing):
+                worker.poll()
+        if worker.failure is None:
+            return
+        doing, exc = worker.failure
         if isinstance(exc, OSError):
             with self._io(doing):  # the same message and clean-up as a write on this thread
                 raise exc
-        # Anything else (a bug, MemoryError) is raised once, as on this thread; the writer goes on
-        # without its thread, so that finish(), abort() or leaving a with-block still work.
-        self._stop_worker(discard=True)
+        # Anything else (a bug, MemoryError) is raised once, as on this thread. A process goes
+        # on with the next call; without a process the writer goes on without its thread. Either
+        # way finish(), abort() or leaving a with-block still work.
+        if isinstance(worker, forked.ForkedWorker):
+            worker.resume()
+        else:
+            self._stop_worker(discard=True)
         raise exc
 
     def _stop_worker(self, *, discard: bool = False) -> None:
@@ -416,6 +501,11 @@ class LogWriter:
         self._stop_worker(discard=True)
         with suppress(OSError):
             self._file.close()
+
+
+def _joined(parts: list) -> bytes:
+    """One message's bytes from its parts: the one copy of its arrays this process makes."""
+    return parts[0] if len(parts) == 1 else b"".join(parts)
 
 
 def _time_ns(t: float) -> int:

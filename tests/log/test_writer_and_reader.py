@@ -279,18 +279,21 @@ class FullDisk(io.BufferedWriter):
 
 
 #: flush_seconds = 0 writes each message on the calling thread; a tiny positive interval writes
-#: and flushes each one on the background thread, where the error then happens.
-WRITING_THREADS = pytest.mark.parametrize("flush_seconds", [0.0, 1e-9], ids=["calling-thread", "background-thread"])
+#: and flushes each one on the background thread or in the writing process, where the error then
+#: happens (the FullDisk file is inherited by the forked process).
+WRITERS = [{"flush_seconds": 0.0}, {"flush_seconds": 1e-9, "writes": "thread"},
+           {"flush_seconds": 1e-9, "writes": "process"}]
+WRITING_THREADS = pytest.mark.parametrize("where", WRITERS, ids=["calling-thread", "background-thread", "process"])
 
 
 @WRITING_THREADS
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EFBIG], ids=["no-space", "file-too-large"])
 @pytest.mark.parametrize("room", [0, 200, 5000])
 def test_a_full_disk_or_a_file_size_limit_becomes_a_log_error_and_removes_the_partial(tmp_path, monkeypatch, room, code,
-                                                                                      flush_seconds):
+                                                                                      where):
     monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, room, code))
     with pytest.raises(LogError) as caught:
-        write_log(tmp_path / "run.mcap", frames=40, flush_seconds=flush_seconds)
+        write_log(tmp_path / "run.mcap", frames=40, **where)
     (problem,) = caught.value.problems
     assert problem.position.file == str(tmp_path / "run.mcap")
     assert problem.message.startswith("disk full or file too large while ")
@@ -299,20 +302,23 @@ def test_a_full_disk_or_a_file_size_limit_becomes_a_log_error_and_removes_the_pa
 
 
 @WRITING_THREADS
-def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, monkeypatch, flush_seconds):
+def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, monkeypatch, where):
     monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, 5000, errno.EIO))
     with pytest.raises(LogError, match="cannot write the log.*run.mcap.partial"):
-        write_log(tmp_path / "run.mcap", flush_seconds=flush_seconds)
+        write_log(tmp_path / "run.mcap", **where)
     assert [p.name for p in tmp_path.iterdir()] == ["run.mcap.partial"]
 
 
+@pytest.mark.parametrize("writes", ["thread", "process"])
 @pytest.mark.parametrize("flush_seconds", [math.inf, 1e-9])
-def test_writing_on_the_background_thread_gives_the_same_bytes_as_on_the_calling_thread(tmp_path, flush_seconds):
-    # Enough frames for several chunks of the default size, so chunks close on the background thread.
+def test_writing_on_the_background_thread_or_process_gives_the_same_bytes_as_on_the_calling_thread(
+        tmp_path, flush_seconds, writes):
+    # Enough frames for several chunks of the default size, so chunks close in the background.
     frames = 300
-    quiet = write_log(tmp_path / "a.mcap", frames=frames, flush_seconds=flush_seconds, background=False,
+    quiet = write_log(tmp_path / "a.mcap", frames=frames, flush_seconds=flush_seconds, writes="calling",
                       chunk_size=1 << 14)
-    threaded = write_log(tmp_path / "b.mcap", frames=frames, flush_seconds=flush_seconds, chunk_size=1 << 14)
+    threaded = write_log(tmp_path / "b.mcap", frames=frames, flush_seconds=flush_seconds, chunk_size=1 << 14,
+                         writes=writes)
     if flush_seconds == math.inf:  # chunk boundaries by size only: byte for byte the same file
         assert quiet.read_bytes() == threaded.read_bytes()
     a, b = read_log(quiet), read_log(threaded)

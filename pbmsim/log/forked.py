@@ -1,0 +1,335 @@
+"""A forked child process that runs a log's writes in order, while the simulation goes on.
+
+Why a process and not only the thread of :mod:`pbmsim.log.background`: the same LZ4 work costs
+a numpy cloth run about ten times more from a thread of the simulating process than from another
+process (``python benchmarks/thread_interference.py``), although lz4 releases the GIL. So for
+large frames the writes leave the process. The child is a fork of the writer at the moment it
+hands over: it inherits the started mcap writer and the open file, and runs the writer's own
+methods on them, by name, in the order they were sent, so the log's bytes are the same as on the
+calling thread. A frame's arrays go straight from the state into the pipe (``os.writev``): the
+kernel's copy is the only one the simulating process pays.
+
+Wire format, parent to child: ``<I Q`` (length of the pickled call, length of the raw payload),
+the pickled ``(what, name, args, reply)``, then the payload, which is passed as the last argument.
+Child to parent: ``<I`` and a pickled reply: ``("ok", result)``, ``("skipped", None)`` or
+``("failed", what, error)``, the last also sent on its own when a call without a reply fails.
+After a failure the child skips calls until ``resume`` (the parent has reported it by then).
+
+Signals: the child ignores SIGINT and SIGTERM, which a terminal or ``kill -- -pgid`` sends to the
+whole process group: the parent catches them and finishes the log through the child. If the
+parent dies, the child reads end-of-file and closes the log as a killed run leaves it (the frames
+it received are kept). Only on Linux (``AVAILABLE``): fork is what makes the hand-over cheap
+(about a millisecond, against 60–80 ms for a fresh interpreter importing mcap), and elsewhere
+forking a process with threads of system libraries is not safe.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import select
+import signal
+import struct
+import sys
+import warnings
+import weakref
+from contextlib import suppress
+from typing import Any, Sequence
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no forked writer (AVAILABLE is False)
+    fcntl = None
+
+#: Whether logs can be written by a forked process on this platform.
+AVAILABLE = sys.platform.startswith("linux") and hasattr(os, "fork")
+
+_CALL = struct.Struct("<IQ")
+#: Names of the calls the child answers itself (not methods of the target).
+_STOP, _PING, _RESUME = "", ".", "!"
+_REPLY = struct.Struct("<I")
+_F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux's value; the name is Python >= 3.10
+#: Seconds between checks that the child is still there while waiting on it.
+_POLL = 0.1
+#: Signals the parent handles by finishing the log, which the child must therefore survive.
+_SHIELDED = {signal.SIGINT, signal.SIGTERM}
+#: The pipe ends of every live worker, closed in each new child so that a child never holds
+#: another child's pipe open (which would hide the parent's death from it).
+_LIVE: "weakref.WeakSet[ForkedWorker]" = weakref.WeakSet()
+
+
+class WorkerGone(RuntimeError):
+    """The child ended without being asked to (killed, or a bug in it)."""
+
+
+class ForkedWorker:
+    """Runs methods of ``target`` (as it is at this moment, copied by fork) in a child process.
+
+    :meth:`submit` sends a call and returns at once; :meth:`call` waits for its result and raises
+    its exception. A failed :meth:`submit` is kept in ``failure`` (polled by :meth:`poll`, and by
+    every later call); the owner reports it and calls :meth:`resume`. ``on_eof`` names the method
+    the child runs when the parent goes away without :meth:`stop`.
+    """
+
+    def __init__(self, target: Any, *, on_eof: str):
+        #: (what, exception) of the first submitted call that failed, or None.
+        self.failure: tuple[str, BaseException] | None = None
+        self._unsent: list[memoryview] = []  # the rest of a call that a signal interrupted
+        from_parent, to_child = os.pipe()  # (read end, write end)
+        from_child, to_parent = os.pipe()
+        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)  # no Ctrl-C before SIG_IGN
+        try:
+            with warnings.catch_warnings():
+                # Python >= 3.12 warns about forking a process with threads (numpy's BLAS pool).
+                # The child runs only the log writer's Python and zlib/lz4/zstd: no BLAS, no
+                # lock another thread could hold.
+                warnings.simplefilter("ignore", DeprecationWarning)
+                pid = os.fork()
+            if pid == 0:  # the child: never returns
+                _child(target, on_eof, from_parent, to_parent, (to_child, from_child))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        os.close(from_parent)
+        os.close(to_parent)
+        self.pid = pid
+        self._to_child, self._from_child = to_child, from_child
+        os.set_blocking(to_child, False)  # so a full pipe can be waited on interruptibly
+        with suppress(OSError):  # room for two 100×100 frames: fewer wake-ups of either side
+            fcntl.fcntl(to_child, _F_SETPIPE_SZ, 1 << 20)
+        _LIVE.add(self)
+
+    # -- sending --------------------------------------------------------------------------------
+
+    def submit(self, what: str, name: str, *args: Any, payload: Sequence[Any] = ()) -> None:
+        """Run ``target.name(*args, joined payload)`` after everything sent before. ``payload``:
+        buffers (bytes, contiguous arrays) sent as they are, without a copy on this side."""
+        self.poll()
+        self._send(what, name, args, payload, reply=False)
+
+    def call(self, what: str, name: str, *args: Any) -> Any:
+        """Run ``target.name(*args)`` after everything sent before and return its result; its
+        exception is raised here. A failure of an earlier :meth:`submit` is kept in ``failure``
+        and this call is skipped (returns None)."""
+        self.poll()
+        self._send(what, name, args, (), reply=True)
+        while True:
+            reply = self._read_reply(block=True)
+            if reply[0] == "failed" and len(reply) == 4:  # this call's own failure
+                raise reply[2]
+            if reply[0] in ("ok", "skipped"):
+                return reply[1]
+
+    def wait(self) -> None:
+        """Return when every call sent so far has run (or been skipped)."""
+        self.call("waiting for the log's writes", _PING)
+
+    def resume(self) -> None:
+        """After the owner has reported ``failure``: run the calls sent from now on."""
+        self.failure = None
+        self._send("resuming", _RESUME, (), (), reply=False)
+
+    def poll(self) -> None:
+        """Take in the failures the child has reported so far (into ``failure``)."""
+        while self._read_reply(block=False) is not None:
+            pass
+
+    def stop(self, *, discard: bool = False) -> None:
+        """End the child: after the calls already sent, or at once with ``discard``."""
+        if self.pid is None:
+            return
+        if discard:
+            self._kill()
+            return
+        try:
+            self.call("stopping the log's writer", _STOP)
+        except WorkerGone:
+            pass
+        self._reap(block=True)
+
+    # -- internals ------------------------------------------------------------------------------
+
+    def _send(self, what: str, name: str, args: tuple, payload: Sequence[Any], *, reply: bool) -> None:
+        self._finish_unsent()
+        head = pickle.dumps((what, name, args, reply), protocol=pickle.HIGHEST_PROTOCOL)
+        views = [memoryview(p).cast("B") for p in payload]
+        size = sum(v.nbytes for v in views)
+        self._unsent = [memoryview(_CALL.pack(len(head), size) + head), *(v for v in views if v.nbytes)]
+        try:
+            self._finish_unsent()
+        except BaseException:  # interrupted: the rest goes first next time, so keep its bytes as
+            self._unsent = [memoryview(bytes(v)) for v in self._unsent]  # they are now
+            raise
+
+    def _finish_unsent(self) -> None:
+        """Write what is left of the last call. Signals are blocked around each write and its
+        bookkeeping, so an interrupt between the two cannot lose track of what was sent (the
+        stream would be corrupt); it arrives in the interruptible wait instead, and the rest of
+        the call goes first next time."""
+        while self._unsent:
+            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)
+            try:
+                try:
+                    sent = os.writev(self._to_child, self._unsent[:64])  # IOV_MAX is 1024 on Linux
+                except BlockingIOError:
+                    sent = 0
+                except BrokenPipeError:
+                    self._unsent = []
+                    raise self._gone() from None
+                while sent:
+                    first = self._unsent[0]
+                    if sent >= first.nbytes:
+                        sent -= first.nbytes
+                        self._unsent.pop(0)
+                    else:
+                        self._unsent[0] = first[sent:]
+                        sent = 0
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+            if self._unsent:
+                select.select([self._from_child], [self._to_child], [], _POLL)
+                self._check_alive()
+
+    def _read_reply(self, *, block: bool):
+        """One reply from the child, or None when ``block`` is false and none has arrived. A
+        reported failure of a submitted call is kept in ``failure`` (and returned)."""
+        while True:
+            ready = select.select([self._from_child], [], [], _POLL if block else 0)[0]
+            if ready:
+                break
+            if not block:
+                return None
+            self._check_alive()
+        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)  # a reply is read whole
+        try:
+            head = _read_exactly(self._from_child, _REPLY.size)
+            body = None if head is None else _read_exactly(self._from_child, _REPLY.unpack(head)[0])
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+        if body is None:
+            raise self._gone()
+        reply = pickle.loads(body)
+        if reply[0] == "failed" and len(reply) == 3:  # a submitted call's failure, sent on its own
+            if self.failure is None:
+                self.failure = (reply[1], reply[2])
+        return reply
+
+    def _check_alive(self) -> None:
+        if self._reap(block=False):
+            raise self._gone()
+
+    def _gone(self) -> WorkerGone:
+        self._kill()
+        return WorkerGone("the log's writing process has ended unexpectedly")
+
+    def _kill(self) -> None:
+        if self.pid is not None:
+            try:
+                os.kill(self.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self._reap(block=True)
+
+    def _reap(self, *, block: bool) -> bool:
+        """Collect the child if it has ended (waiting for it with ``block``); True if it has."""
+        if self.pid is None:
+            return True
+        try:
+            pid, _ = os.waitpid(self.pid, 0 if block else os.WNOHANG)
+        except ChildProcessError:  # reaped elsewhere (a SIGCHLD handler of the program)
+            pid = self.pid
+        if pid == 0:
+            return False
+        self.pid = None
+        for fd in (self._to_child, self._from_child):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        _LIVE.discard(self)
+        return True
+
+    def __del__(self) -> None:  # a forgotten worker must not leave a child behind
+        if getattr(self, "pid", None) is not None:
+            self._kill()
+
+
+def _read_exactly(fd: int, n: int) -> bytearray | None:
+    """``n`` bytes from ``fd``, or None at end-of-file."""
+    buffer = bytearray(n)
+    view, got = memoryview(buffer), 0
+    while got < n:
+        read = os.readv(fd, [view[got:]])
+        if read == 0:
+            return None
+        got += read
+    return buffer
+
+
+def _child(target: Any, on_eof: str, from_parent: int, to_parent: int, parent_ends: tuple[int, int]) -> None:
+    """The child's whole life: run calls until told to stop or the parent is gone; never returns."""
+    code = 0
+    try:
+        for sig in _SHIELDED:
+            signal.signal(sig, signal.SIG_IGN)
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _SHIELDED)
+        for fd in parent_ends:
+            os.close(fd)
+        for other in list(_LIVE):
+            for fd in (other._to_child, other._from_child):
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        _serve(target, on_eof, from_parent, to_parent)
+    except BaseException as exc:  # nothing may escape into the parent's copy of the program
+        # A bug here, not a user's mistake: one line, and the parent reports the lost writer.
+        with suppress(Exception):
+            os.write(2, f"pbmsim: the log's writing process failed: {type(exc).__name__}: {exc}\n".encode())
+        code = 1
+    finally:
+        os._exit(code)
+
+
+def _serve(target: Any, on_eof: str, from_parent: int, to_parent: int) -> None:
+    failed = False
+
+    def reply(*message: Any) -> None:
+        try:
+            body = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception:  # an exception that does not pickle: send its text instead
+            kind, what, error, *rest = message
+            body = pickle.dumps((kind, what, RuntimeError(f"{type(error).__name__}: {error}"), *rest))
+        os.write(to_parent, _REPLY.pack(len(body)) + body)
+
+    while True:
+        head = _read_exactly(from_parent, _CALL.size)
+        if head is None:  # the parent is gone: keep what was written, as a killed run would
+            getattr(target, on_eof)()
+            return
+        call_size, payload_size = _CALL.unpack(head)
+        what, name, args, wants_reply = pickle.loads(_read_exactly(from_parent, call_size))
+        payload = _read_exactly(from_parent, payload_size) if payload_size else None
+        if name == _RESUME:
+            failed = False
+            continue
+        if name == _STOP:
+            reply("ok", None)
+            return
+        if name == _PING:
+            reply("skipped" if failed else "ok", None)
+            continue
+        if failed:
+            if wants_reply:
+                reply("skipped", None)
+            continue
+        try:
+            result = getattr(target, name)(*args, *(() if payload is None else (payload,)))
+        except BaseException as exc:
+            if wants_reply:
+                reply("failed", what, exc, "own")
+            else:
+                failed = True
+                reply("failed", what, exc)
+            continue
+        if wants_reply:
+            reply("ok", result)
