@@ -6,14 +6,18 @@ process (``python benchmarks/thread_interference.py``), although lz4 releases th
 large frames the writes leave the process. The child is a fork of the writer at the moment it
 hands over: it inherits the started mcap writer and the open file, and runs the writer's own
 methods on them, by name, in the order they were sent, so the log's bytes are the same as on the
-calling thread. A frame's arrays go straight from the state into the pipe (``os.writev``): the
-kernel's copy is the only one the simulating process pays.
+calling thread. A frame's arrays are copied once, from the state straight into a ring of
+shared memory that the child reads them from (a 480 kB frame costs the simulating process about
+0.1 ms there, against 0.3 ms to write it into a pipe); only payloads too large for the ring go
+through the pipe (``os.writev``, the kernel's copy being the only one).
 
-Wire format, parent to child: ``<I Q`` (length of the pickled call, length of the raw payload),
-the pickled ``(what, name, args, reply)``, then the payload, which is passed as the last argument.
-Child to parent: ``<I`` and a pickled reply: ``("ok", result)``, ``("skipped", None)`` or
-``("failed", what, error)``, the last also sent on its own when a call without a reply fails.
-After a failure the child skips calls until ``resume`` (the parent has reported it by then).
+Wire format, parent to child: ``<I Q`` (length of the pickled call, length of the raw payload
+that follows in the pipe), the pickled ``(what, name, args, reply, ring)``, then that payload;
+``ring`` is None or the (offset, size, end position) of a payload in the ring. The payload is passed as the last
+argument. Child to parent: ``<I`` and a pickled reply: ``("ok", result)``, ``("skipped", None)``,
+``("freed", end)`` (the ring up to ``end`` may be reused) or ``("failed", what, error)``, the last
+also sent on its own when a call without a reply fails. After a failure the child skips calls
+until ``resume`` (the parent has reported it by then).
 
 Signals: the child ignores SIGINT and SIGTERM, which a terminal or ``kill -- -pgid`` sends to the
 whole process group: the parent catches them and finishes the log through the child. If the
@@ -25,12 +29,15 @@ forking a process with threads of system libraries is not safe.
 
 from __future__ import annotations
 
+import math
+import mmap
 import os
 import pickle
 import select
 import signal
 import struct
 import sys
+import time
 import warnings
 import weakref
 from contextlib import suppress
@@ -49,6 +56,11 @@ _CALL = struct.Struct("<IQ")
 _STOP, _PING, _RESUME = "", ".", "!"
 _REPLY = struct.Struct("<I")
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux's value; the name is Python >= 3.10
+#: Smallest ring of shared memory [bytes]; LogWriter makes it four frames when that is more.
+RING_MIN = 1 << 20
+#: Seconds between looks at the child's replies between frames: how late a failed write may be
+#: reported (with the thread, the next message reports it).
+_POLL_EVERY = 0.02
 #: Seconds between checks that the child is still there while waiting on it.
 _POLL = 0.1
 #: Signals the parent handles by finishing the log, which the child must therefore survive.
@@ -71,10 +83,15 @@ class ForkedWorker:
     the child runs when the parent goes away without :meth:`stop`.
     """
 
-    def __init__(self, target: Any, *, on_eof: str):
+    def __init__(self, target: Any, *, on_eof: str, ring_bytes: int = RING_MIN):
         #: (what, exception) of the first submitted call that failed, or None.
         self.failure: tuple[str, BaseException] | None = None
         self._unsent: list[memoryview] = []  # the rest of a call that a signal interrupted
+        # The ring: payloads are placed at increasing positions (offset = position % size), each
+        # in one piece; the child reports how far it has read ("freed").
+        self._ring = mmap.mmap(-1, ring_bytes)  # shared with the child: anonymous, MAP_SHARED
+        self._placed = self._freed = 0
+        self._polled = -math.inf  # when poll() last looked at the replies [s, monotonic]
         from_parent, to_child = os.pipe()  # (read end, write end)
         from_child, to_parent = os.pipe()
         old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)  # no Ctrl-C before SIG_IGN
@@ -86,7 +103,7 @@ class ForkedWorker:
                 warnings.simplefilter("ignore", DeprecationWarning)
                 pid = os.fork()
             if pid == 0:  # the child: never returns
-                _child(target, on_eof, from_parent, to_parent, (to_child, from_child))
+                _child(target, on_eof, from_parent, to_parent, (to_child, from_child), self._ring)
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
         os.close(from_parent)
@@ -102,15 +119,13 @@ class ForkedWorker:
 
     def submit(self, what: str, name: str, *args: Any, payload: Sequence[Any] = ()) -> None:
         """Run ``target.name(*args, joined payload)`` after everything sent before. ``payload``:
-        buffers (bytes, contiguous arrays) sent as they are, without a copy on this side."""
-        self.poll()
+        buffers (bytes, contiguous arrays), copied once, into the ring or the pipe."""
         self._send(what, name, args, payload, reply=False)
 
     def call(self, what: str, name: str, *args: Any) -> Any:
         """Run ``target.name(*args)`` after everything sent before and return its result; its
         exception is raised here. A failure of an earlier :meth:`submit` is kept in ``failure``
         and this call is skipped (returns None)."""
-        self.poll()
         self._send(what, name, args, (), reply=True)
         while True:
             reply = self._read_reply(block=True)
@@ -129,7 +144,12 @@ class ForkedWorker:
         self._send("resuming", _RESUME, (), (), reply=False)
 
     def poll(self) -> None:
-        """Take in the failures the child has reported so far (into ``failure``)."""
+        """Take in the failures the child has reported so far (into ``failure``), at most every
+        ``_POLL_EVERY`` seconds: each look costs system calls (tens of µs on a virtual machine)."""
+        now = time.monotonic()
+        if now - self._polled < _POLL_EVERY:
+            return
+        self._polled = now
         while self._read_reply(block=False) is not None:
             pass
 
@@ -150,15 +170,37 @@ class ForkedWorker:
 
     def _send(self, what: str, name: str, args: tuple, payload: Sequence[Any], *, reply: bool) -> None:
         self._finish_unsent()
-        head = pickle.dumps((what, name, args, reply), protocol=pickle.HIGHEST_PROTOCOL)
         views = [memoryview(p).cast("B") for p in payload]
         size = sum(v.nbytes for v in views)
+        ring = self._place(views, size) if payload else None
+        if ring is not None:
+            views, size = [], 0
+        head = pickle.dumps((what, name, args, reply, ring), protocol=pickle.HIGHEST_PROTOCOL)
         self._unsent = [memoryview(_CALL.pack(len(head), size) + head), *(v for v in views if v.nbytes)]
         try:
             self._finish_unsent()
         except BaseException:  # interrupted: the rest goes first next time, so keep its bytes as
             self._unsent = [memoryview(bytes(v)) for v in self._unsent]  # they are now
             raise
+
+    def _place(self, views: list[memoryview], size: int) -> tuple[int, int, int] | None:
+        """Copy a payload into the ring, once there is room; its (offset, size, end position),
+        or None if it is larger than half the ring (it then goes through the pipe)."""
+        capacity = len(self._ring)
+        if size > capacity // 2:
+            return None
+        start = self._placed
+        if start % capacity + size > capacity:  # one piece: skip the rest of the ring
+            start += capacity - start % capacity
+        while start + size - self._freed > capacity:  # wait for the child to read on
+            self._read_reply(block=True)
+        offset = start % capacity
+        with memoryview(self._ring) as ring:  # released even if a signal interrupts the copy
+            for view in views:
+                ring[offset:offset + view.nbytes] = view
+                offset += view.nbytes
+        self._placed = start + size
+        return start % capacity, size, self._placed
 
     def _finish_unsent(self) -> None:
         """Write what is left of the last call. Signals are blocked around each write and its
@@ -208,7 +250,9 @@ class ForkedWorker:
         if body is None:
             raise self._gone()
         reply = pickle.loads(body)
-        if reply[0] == "failed" and len(reply) == 3:  # a submitted call's failure, sent on its own
+        if reply[0] == "freed":
+            self._freed = reply[1]
+        elif reply[0] == "failed" and len(reply) == 3:  # a submitted call's failure, sent on its own
             if self.failure is None:
                 self.failure = (reply[1], reply[2])
         return reply
@@ -245,6 +289,8 @@ class ForkedWorker:
                 os.close(fd)
             except OSError:
                 pass
+        with suppress(BufferError):  # a view still held by a traceback: unmapped when it goes
+            self._ring.close()
         _LIVE.discard(self)
         return True
 
@@ -265,7 +311,8 @@ def _read_exactly(fd: int, n: int) -> bytearray | None:
     return buffer
 
 
-def _child(target: Any, on_eof: str, from_parent: int, to_parent: int, parent_ends: tuple[int, int]) -> None:
+def _child(target: Any, on_eof: str, from_parent: int, to_parent: int, parent_ends: tuple[int, int],
+           ring: mmap.mmap) -> None:
     """The child's whole life: run calls until told to stop or the parent is gone; never returns."""
     code = 0
     try:
@@ -280,7 +327,7 @@ def _child(target: Any, on_eof: str, from_parent: int, to_parent: int, parent_en
                     os.close(fd)
                 except OSError:
                     pass
-        _serve(target, on_eof, from_parent, to_parent)
+        _serve(target, on_eof, from_parent, to_parent, memoryview(ring))
     except BaseException as exc:  # nothing may escape into the parent's copy of the program
         # A bug here, not a user's mistake: one line, and the parent reports the lost writer.
         with suppress(Exception):
@@ -290,7 +337,7 @@ def _child(target: Any, on_eof: str, from_parent: int, to_parent: int, parent_en
         os._exit(code)
 
 
-def _serve(target: Any, on_eof: str, from_parent: int, to_parent: int) -> None:
+def _serve(target: Any, on_eof: str, from_parent: int, to_parent: int, ring: memoryview) -> None:
     failed = False
 
     def reply(*message: Any) -> None:
@@ -307,29 +354,43 @@ def _serve(target: Any, on_eof: str, from_parent: int, to_parent: int) -> None:
             getattr(target, on_eof)()
             return
         call_size, payload_size = _CALL.unpack(head)
-        what, name, args, wants_reply = pickle.loads(_read_exactly(from_parent, call_size))
+        what, name, args, wants_reply, in_ring = pickle.loads(_read_exactly(from_parent, call_size))
         payload = _read_exactly(from_parent, payload_size) if payload_size else None
-        if name == _RESUME:
-            failed = False
-            continue
-        if name == _STOP:
-            reply("ok", None)
-            return
-        if name == _PING:
-            reply("skipped" if failed else "ok", None)
-            continue
-        if failed:
-            if wants_reply:
-                reply("skipped", None)
-            continue
+        if in_ring is not None:
+            offset, size, end = in_ring
+            payload = ring[offset:offset + size]  # mcap copies it into its chunk before it is freed
         try:
-            result = getattr(target, name)(*args, *(() if payload is None else (payload,)))
-        except BaseException as exc:
-            if wants_reply:
-                reply("failed", what, exc, "own")
-            else:
-                failed = True
-                reply("failed", what, exc)
-            continue
+            failed = _run(target, what, name, args, wants_reply, payload, failed, reply)
+        finally:
+            if in_ring is not None:
+                reply("freed", end)
+        if failed is None:  # told to stop
+            return
+
+
+def _run(target: Any, what: str, name: str, args: tuple, wants_reply: bool, payload, failed: bool,
+         reply) -> bool | None:
+    """Answer one call; whether the child is failed (skipping calls) afterwards, None to stop."""
+    if name == _RESUME:
+        return False
+    if name == _STOP:
+        reply("ok", None)
+        return None
+    if name == _PING:
+        reply("skipped" if failed else "ok", None)
+        return failed
+    if failed:
         if wants_reply:
-            reply("ok", result)
+            reply("skipped", None)
+        return True
+    try:
+        result = getattr(target, name)(*args, *(() if payload is None else (payload,)))
+    except BaseException as exc:
+        if wants_reply:
+            reply("failed", what, exc, "own")
+            return False
+        reply("failed", what, exc)
+        return True
+    if wants_reply:
+        reply("ok", result)
+    return False

@@ -309,12 +309,17 @@ def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, mon
     assert [p.name for p in tmp_path.iterdir()] == ["run.mcap.partial"]
 
 
-@pytest.mark.parametrize("writes", ["thread", "process"])
+@pytest.mark.parametrize("writes", ["thread", "process", "process-small-ring"])
 @pytest.mark.parametrize("flush_seconds", [math.inf, 1e-9])
 def test_writing_on_the_background_thread_or_process_gives_the_same_bytes_as_on_the_calling_thread(
-        tmp_path, flush_seconds, writes):
+        tmp_path, monkeypatch, flush_seconds, writes):
     # Enough frames for several chunks of the default size, so chunks close in the background.
     frames = 300
+    if writes == "process-small-ring":  # four frames of shared memory: it wraps every few frames
+        import pbmsim.log.forked as forked
+
+        monkeypatch.setattr(forked, "RING_MIN", 0)
+        writes = "process"
     quiet = write_log(tmp_path / "a.mcap", frames=frames, flush_seconds=flush_seconds, writes="calling",
                       chunk_size=1 << 14)
     threaded = write_log(tmp_path / "b.mcap", frames=frames, flush_seconds=flush_seconds, chunk_size=1 << 14,
