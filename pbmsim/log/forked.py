@@ -78,8 +78,9 @@ class ForkedWorker:
     """Runs methods of ``target`` (as it is at this moment, copied by fork) in a child process.
 
     :meth:`submit` sends a call and returns at once; :meth:`call` waits for its result and raises
-    its exception. A failed :meth:`submit` is kept in ``failure`` (polled by :meth:`poll`, and by
-    every later call); the owner reports it and calls :meth:`resume`. ``on_eof`` names the method
+    its exception. A failed :meth:`submit` is kept in ``failure`` (taken in by :meth:`poll`, which
+    the owner calls before each submit, and by :meth:`call`); the owner reports it and calls
+    :meth:`resume`. Raises OSError if the process cannot be made (nothing is left open then). ``on_eof`` names the method
     the child runs when the parent goes away without :meth:`stop`.
     """
 
@@ -96,14 +97,13 @@ class ForkedWorker:
         from_child, to_parent = os.pipe()
         old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)  # no Ctrl-C before SIG_IGN
         try:
-            with warnings.catch_warnings():
-                # Python >= 3.12 warns about forking a process with threads (numpy's BLAS pool).
-                # The child runs only the log writer's Python and zlib/lz4/zstd: no BLAS, no
-                # lock another thread could hold.
-                warnings.simplefilter("ignore", DeprecationWarning)
-                pid = os.fork()
-            if pid == 0:  # the child: never returns
-                _child(target, on_eof, from_parent, to_parent, (to_child, from_child), self._ring)
+            try:
+                pid = self._fork(target, on_eof, from_parent, to_parent, to_child, from_child)
+            except OSError:  # no process to be had (a process limit, no memory)
+                for fd in (from_parent, to_child, from_child, to_parent):
+                    os.close(fd)
+                self._ring.close()
+                raise
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
         os.close(from_parent)
@@ -114,6 +114,17 @@ class ForkedWorker:
         with suppress(OSError):  # room for two 100×100 frames: fewer wake-ups of either side
             fcntl.fcntl(to_child, _F_SETPIPE_SZ, 1 << 20)
         _LIVE.add(self)
+
+    def _fork(self, target, on_eof, from_parent, to_parent, to_child, from_child) -> int:
+        with warnings.catch_warnings():
+            # Python >= 3.12 warns about forking a process with threads (numpy's BLAS pool). The
+            # child runs only the log writer's Python and zlib/lz4/zstd: no BLAS, no lock another
+            # thread could hold.
+            warnings.simplefilter("ignore", DeprecationWarning)
+            pid = os.fork()
+        if pid == 0:  # the child: never returns
+            _child(target, on_eof, from_parent, to_parent, (to_child, from_child), self._ring)
+        return pid
 
     # -- sending --------------------------------------------------------------------------------
 
@@ -346,7 +357,10 @@ def _serve(target: Any, on_eof: str, from_parent: int, to_parent: int, ring: mem
         except Exception:  # an exception that does not pickle: send its text instead
             kind, what, error, *rest = message
             body = pickle.dumps((kind, what, RuntimeError(f"{type(error).__name__}: {error}"), *rest))
-        os.write(to_parent, _REPLY.pack(len(body)) + body)
+        try:
+            os.write(to_parent, _REPLY.pack(len(body)) + body)
+        except BrokenPipeError:  # the parent is gone: write what it sent, then close the log
+            pass
 
     while True:
         head = _read_exactly(from_parent, _CALL.size)

@@ -375,9 +375,13 @@ class LogWriter:
         if writes == "process" and forked.AVAILABLE:
             with self._io("handing the log to its writing process"):
                 self._file.flush()  # nothing buffered here may be written twice, here and there
-                # Four frames of shared memory: the child reads one while the next are placed.
-                ring = max(forked.RING_MIN, 4 * frame_bytes)
+            # Four frames of shared memory: the child reads one while the next are placed.
+            ring = max(forked.RING_MIN, 4 * frame_bytes)
+            try:
                 self._worker = forked.ForkedWorker(self, on_eof="_leave_file", ring_bytes=ring)
+            except OSError:  # no process to be had: the thread writes the same bytes
+                self._worker = OrderedWorker()
+                return
             self._mcap = None  # the process's copy is the live one from now on
         else:
             self._worker = OrderedWorker()

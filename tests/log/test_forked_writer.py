@@ -134,7 +134,7 @@ def test_the_writing_process_keeps_every_frame_sent_to_it_when_the_run_is_killed
         time.sleep(0.02)
     log = read_log(tmp_path / "run.mcap.partial")
     assert (log.truncated, log.status, log.run_end) == (True, "truncated", None)
-    assert [f.x.tolist() for f in log.frames] == [[float(i)] * 4 for i in range(5)]
+    assert [f.x.tolist() for f in log.frames] == [[float(i)] * 4 for i in range(5)], done.stderr.decode()
 
 
 def _alive(pid: int) -> bool:
@@ -176,3 +176,16 @@ def test_ctrl_c_to_the_whole_process_group_is_survived_by_the_writing_process_an
     assert log.status == "interrupted" and len(log.frames) in (counted, counted + 1) and counted >= 3
     assert all(f.x.tobytes() == np.full((5000, 3), float(i)).tobytes() for i, f in enumerate(log.frames))
     assert not math.isnan(log.frames[-1].t)
+
+
+def test_when_no_process_can_be_made_the_thread_writes_the_log_and_no_descriptor_is_left_open(tmp_path, monkeypatch):
+    def no_fork():
+        raise BlockingIOError(11, "Resource temporarily unavailable")
+
+    monkeypatch.setattr(forked.os, "fork", no_fork)
+    open_before = len(os.listdir("/proc/self/fd"))
+    w = started(tmp_path / "run.mcap", writes="process")
+    w.write_state(0.0, 0, 0, *frame(0))
+    assert isinstance(w._worker, OrderedWorker)
+    assert len(os.listdir("/proc/self/fd")) == open_before + 1  # the log file only
+    assert len(read_log(w.finish({"status": "ok"})).frames) == 1
