@@ -272,7 +272,7 @@ def startup(folder: Path) -> None:
 
 
 #: The benchmark's names for LogWriter's ``writes``.
-WRITES = {"process (default)": "auto", "thread": "thread", "calling thread": "calling"}
+LOG_WRITES = {"process (default)": "auto", "thread": "thread", "calling thread": "calling"}
 
 
 def logging_overhead(folder: Path, quick: bool) -> None:
@@ -299,15 +299,15 @@ def logging_overhead(folder: Path, quick: bool) -> None:
     def one_run(n: int, duration: float, writes: str | None = None, compression: str = "lz4",
                 diagnostics: bool = True) -> tuple[float, float, int, int]:
         """(run seconds, seconds in the sink on this thread, frames, log bytes) of one run;
-        ``writes``: None (no log) or a key of WRITES."""
+        ``writes``: None (no log) or a key of LOG_WRITES."""
         built = build(pbmsim.loads(cloth_text(n)))
         settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
         if writes is None:
             started = time.perf_counter()
             result = run(built, settings)
             return time.perf_counter() - started, 0.0, result.frames, 0
-        path = folder / f"logging_{n}_{WRITES[writes]}_{compression}.mcap"
-        writer = LogWriter(path, flush_seconds=2.0, compression=compression, writes=WRITES[writes])
+        path = folder / f"logging_{n}_{LOG_WRITES[writes]}_{compression}.mcap"
+        writer = LogWriter(path, flush_seconds=2.0, compression=compression, writes=LOG_WRITES[writes])
         writer.finish = timed(writer.finish)
         spent[0] = 0.0
         sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event

@@ -7,23 +7,26 @@ large frames the writes leave the process. The child is a fork of the writer at 
 hands over: it inherits the started mcap writer and the open file, and runs the writer's own
 methods on them, by name, in the order they were sent, so the log's bytes are the same as on the
 calling thread. A frame's arrays are copied once, from the state straight into a ring of
-shared memory that the child reads them from (a 480 kB frame costs the simulating process about
-0.1 ms there, against 0.3 ms to write it into a pipe); only payloads too large for the ring go
-through the pipe (``os.writev``, the kernel's copy being the only one).
+shared memory that the child reads them from (a 480 kB frame cost the simulating process about
+0.08 ms there, against 0.28 ms to write it into a pipe, timed inside a 100×100 cloth run when
+this was written); small payloads (JSON) and those too large for the ring go through the pipe
+(``os.writev``, the kernel's copy being the only one).
 
 Wire format, parent to child: ``<I Q`` (length of the pickled call, length of the raw payload
 that follows in the pipe), the pickled ``(what, name, args, reply, ring)``, then that payload;
-``ring`` is None or the (offset, size, end position) of a payload in the ring. The payload is passed as the last
-argument. Child to parent: ``<I`` and a pickled reply: ``("ok", result)``, ``("skipped", None)``,
-``("freed", end)`` (the ring up to ``end`` may be reused) or ``("failed", what, error)``, the last
-also sent on its own when a call without a reply fails. After a failure the child skips calls
-until ``resume`` (the parent has reported it by then).
+``ring`` is None or the (offset, size, end position) of a payload in the ring. The payload is
+passed as the last argument. Child to parent: ``<I`` and a pickled reply: ``("ok", result)``,
+``("skipped", None)``, ``("failed", what, error)`` (the call that asked for a reply failed),
+``("failure", what, error)`` (a call without a reply failed; sent at once) or ``("freed", end)``
+(the ring up to position ``end`` may be reused). After a failure the child skips calls until
+``resume`` (the parent has reported it by then).
 
 Signals: the child ignores SIGINT and SIGTERM, which a terminal or ``kill -- -pgid`` sends to the
 whole process group: the parent catches them and finishes the log through the child. If the
 parent dies, the child reads end-of-file and closes the log as a killed run leaves it (the frames
 it received are kept). Only on Linux (``AVAILABLE``): fork is what makes the hand-over cheap
-(about a millisecond, against 60–80 ms for a fresh interpreter importing mcap), and elsewhere
+(2–3 ms for a 100×100 cloth's process, against 60–80 ms for a fresh interpreter importing mcap,
+both measured when this was written), and elsewhere
 forking a process with threads of system libraries is not safe.
 """
 
@@ -58,6 +61,9 @@ _REPLY = struct.Struct("<I")
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux's value; the name is Python >= 3.10
 #: Smallest ring of shared memory [bytes]; LogWriter makes it four frames when that is more.
 RING_MIN = 1 << 20
+#: Payloads from this size [bytes] on go through the ring; smaller ones (a frame's JSON
+#: diagnostics) ride in the pipe with their call, which spares the child's "freed" reply.
+_RING_FROM = 1 << 12
 #: Seconds between looks at the child's replies between frames: how late a failed write may be
 #: reported (with the thread, the next message reports it).
 _POLL_EVERY = 0.02
@@ -80,8 +86,8 @@ class ForkedWorker:
     :meth:`submit` sends a call and returns at once; :meth:`call` waits for its result and raises
     its exception. A failed :meth:`submit` is kept in ``failure`` (taken in by :meth:`poll`, which
     the owner calls before each submit, and by :meth:`call`); the owner reports it and calls
-    :meth:`resume`. Raises OSError if the process cannot be made (nothing is left open then). ``on_eof`` names the method
-    the child runs when the parent goes away without :meth:`stop`.
+    :meth:`resume`. ``on_eof`` names the method the child runs when the parent goes away without
+    :meth:`stop`. Raises OSError if the process cannot be made (nothing is left open then).
     """
 
     def __init__(self, target: Any, *, on_eof: str, ring_bytes: int = RING_MIN):
@@ -140,7 +146,7 @@ class ForkedWorker:
         self._send(what, name, args, (), reply=True)
         while True:
             reply = self._read_reply(block=True)
-            if reply[0] == "failed" and len(reply) == 4:  # this call's own failure
+            if reply[0] == "failed":
                 raise reply[2]
             if reply[0] in ("ok", "skipped"):
                 return reply[1]
@@ -183,7 +189,7 @@ class ForkedWorker:
         self._finish_unsent()
         views = [memoryview(p).cast("B") for p in payload]
         size = sum(v.nbytes for v in views)
-        ring = self._place(views, size) if payload else None
+        ring = self._place(views, size) if payload and size >= _RING_FROM else None
         if ring is not None:
             views, size = [], 0
         head = pickle.dumps((what, name, args, reply, ring), protocol=pickle.HIGHEST_PROTOCOL)
@@ -263,7 +269,7 @@ class ForkedWorker:
         reply = pickle.loads(body)
         if reply[0] == "freed":
             self._freed = reply[1]
-        elif reply[0] == "failed" and len(reply) == 3:  # a submitted call's failure, sent on its own
+        elif reply[0] == "failure":
             if self.failure is None:
                 self.failure = (reply[1], reply[2])
         return reply
@@ -401,9 +407,9 @@ def _run(target: Any, what: str, name: str, args: tuple, wants_reply: bool, payl
         result = getattr(target, name)(*args, *(() if payload is None else (payload,)))
     except BaseException as exc:
         if wants_reply:
-            reply("failed", what, exc, "own")
+            reply("failed", what, exc)
             return False
-        reply("failed", what, exc)
+        reply("failure", what, exc)
         return True
     if wants_reply:
         reply("ok", result)

@@ -388,12 +388,14 @@ class LogWriter:
 
     def _on_owner(self, doing: str, name: str, *args: Any) -> Any:
         """``self.<name>(*args)`` where the mcap writer lives, after the writes sent before: in
-        the writing process if there is one, else here (the thread, if any, is idle by then)."""
-        self._drain()
+        the writing process if there is one (which runs calls in order), else here once the
+        thread, if any, is idle."""
         worker = self._worker
-        with self._io(doing):
-            if not isinstance(worker, forked.ForkedWorker):
+        if not isinstance(worker, forked.ForkedWorker):
+            self._drain()
+            with self._io(doing):
                 return getattr(self, name)(*args)
+        with self._io(doing):
             result = worker.call(doing, name, *args)
         self._report_background_failure()  # the call was skipped after an earlier failure
         return result
@@ -434,12 +436,12 @@ class LogWriter:
                 self._worker.wait()
             self._report_background_failure()
 
-    def _report_background_failure(self, doing: str = "writing the log") -> None:
+    def _report_background_failure(self, checking: str = "writing the log") -> None:
         worker = self._worker
         if worker is None:
             return
         if isinstance(worker, forked.ForkedWorker):
-            with self._io(doing):
+            with self._io(checking):  # the process may have died
                 worker.poll()
         if worker.failure is None:
             return

@@ -112,39 +112,6 @@ def test_an_interrupt_while_a_frame_is_half_sent_loses_no_byte_of_it(tmp_path, m
     assert log.frames[1].x.tobytes() == expected.tobytes() == log.frames[1].v.tobytes()
 
 
-def test_the_writing_process_keeps_every_frame_sent_to_it_when_the_run_is_killed(tmp_path):
-    path = tmp_path / "run.mcap"
-    script = (
-        "import os, signal, sys, numpy as np\n"
-        "from pathlib import Path\n"
-        "from pbmsim.log.writer import LogWriter\n"
-        "w = LogWriter(Path(sys.argv[1]), flush_seconds=3600, writes='process')\n"
-        "w.start(run={'scene': 'k'}, scene_name='k.yaml', scene_bytes=b'k: 1\\n')\n"
-        "for i in range(5):\n"
-        "    w.write_state(i * 0.5, i, 0, np.full(4, float(i)), np.zeros(4))\n"
-        "print(w._worker.pid, flush=True)\n"
-        "os.kill(os.getpid(), signal.SIGKILL)\n"
-    )
-    env = {**os.environ, "PYTHONPATH": str(REPO)}
-    done = subprocess.run([sys.executable, "-c", script, str(path)], env=env, capture_output=True, timeout=60)
-    assert done.returncode == -signal.SIGKILL, done.stderr.decode()
-    child = int(done.stdout)
-    deadline = time.monotonic() + 30
-    while _alive(child) and time.monotonic() < deadline:  # it closes the log when its input ends
-        time.sleep(0.02)
-    log = read_log(tmp_path / "run.mcap.partial")
-    assert (log.truncated, log.status, log.run_end) == (True, "truncated", None)
-    assert [f.x.tolist() for f in log.frames] == [[float(i)] * 4 for i in range(5)], done.stderr.decode()
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    return True
-
-
 def test_ctrl_c_to_the_whole_process_group_is_survived_by_the_writing_process_and_the_log_is_finished(tmp_path):
     path = tmp_path / "run.mcap"
     script = (

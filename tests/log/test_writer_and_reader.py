@@ -18,6 +18,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
+import pbmsim.log.forked as forked
 import pbmsim.log.writer as writer_module
 from pbmsim.errors import LogError
 from pbmsim.log import LogWriter, read_log
@@ -316,9 +317,8 @@ def test_writing_on_the_background_thread_or_process_gives_the_same_bytes_as_on_
     # Enough frames for several chunks of the default size, so chunks close in the background.
     frames = 300
     if writes == "process-small-ring":  # four frames of shared memory: it wraps every few frames
-        import pbmsim.log.forked as forked
-
         monkeypatch.setattr(forked, "RING_MIN", 0)
+        monkeypatch.setattr(forked, "_RING_FROM", 0)  # these small frames too
         writes = "process"
     quiet = write_log(tmp_path / "a.mcap", frames=frames, flush_seconds=flush_seconds, writes="calling",
                       chunk_size=1 << 14)
@@ -380,24 +380,31 @@ def test_an_unexpected_error_on_the_background_thread_is_raised_once_and_the_log
     assert [f.t for f in log.frames] == [0.0, 1.0]
 
 
-def test_a_killed_run_leaves_a_partial_log_with_every_flushed_frame(tmp_path):
+@pytest.mark.parametrize("writer", [
+    "flush_seconds=0",  # every message handed to the OS before the call returns
+    pytest.param("flush_seconds=3600, writes='process'", id="writing-process",  # it outlives the run
+                 marks=pytest.mark.skipif(not forked.AVAILABLE, reason="a forked writer on Linux only")),
+])
+def test_a_killed_run_leaves_a_partial_log_with_every_flushed_frame(tmp_path, writer):
     path = tmp_path / "run.mcap"
     script = (
         "import os, signal, sys, numpy as np\n"
         "from pathlib import Path\n"
         "from pbmsim.log.writer import LogWriter\n"
-        "w = LogWriter(Path(sys.argv[1]), flush_seconds=0)\n"
+        f"w = LogWriter(Path(sys.argv[1]), {writer})\n"
         "w.start(run={'scene': 'k'}, scene_name='k.yaml', scene_bytes=b'k: 1\\n')\n"
         "for i in range(5):\n"
-        "    w.write_state(i * 0.5, i, 0, np.full(4, float(i)), np.zeros(4))\n"
+        "    w.write_state(i * 0.5, i, 0, np.full(1000, float(i)), np.zeros(1000))\n"  # 16 kB: in the ring
         "os.kill(os.getpid(), signal.SIGKILL)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(REPO)}
+    # Returns once its output ends: once a writing process, which shares it, has closed the log.
     done = subprocess.run([sys.executable, "-c", script, str(path)], env=env, capture_output=True, timeout=60)
     assert done.returncode == -signal.SIGKILL, done.stderr.decode()
     log = read_log(tmp_path / "run.mcap.partial")
-    assert (log.truncated, log.status, log.run_end, log.run) == (True, "truncated", None, {"scene": "k"})
-    assert [f.x.tolist() for f in log.frames] == [[float(i)] * 4 for i in range(5)]
+    assert (log.truncated, log.status, log.run_end, log.run) == (True, "truncated", None, {"scene": "k"}), \
+        done.stderr.decode()
+    assert [f.x.tolist() for f in log.frames] == [[float(i)] * 1000 for i in range(5)]
     assert (log.truncated_after, log.scene_bytes) == (2.0, b"k: 1\n")
 
 
