@@ -24,10 +24,18 @@ passed as the last argument. Child to parent: ``<I`` and a pickled reply: ``("ok
 Signals: the child ignores SIGINT and SIGTERM, which a terminal or ``kill -- -pgid`` sends to the
 whole process group: the parent catches them and finishes the log through the child. If the
 parent dies, the child reads end-of-file and closes the log as a killed run leaves it (the frames
-it received are kept). Only on Linux (``AVAILABLE``): fork is what makes the hand-over cheap
-(2–3 ms for a 100×100 cloth's process, against 60–80 ms for a fresh interpreter importing mcap,
-both measured when this was written), and elsewhere
-forking a process with threads of system libraries is not safe.
+it received are kept).
+
+Costs the simulation is spared: calls submitted with ``hold`` (a frame's state, diagnostics and
+viz) go in one write, which wakes the child once; the replies are taken with one read, at most
+every ``_POLL_EVERY``; when no call is waiting the child runs ``on_idle`` (the log writer syncs
+what it has written to disk there, so that the last fsync is short); and the parent does not
+wait for a stopped child to exit (tearing down its copy of a 100×100 cloth's process took about
+3 ms): it is reaped when the next worker starts or stops.
+
+Only on Linux (``AVAILABLE``): fork is what makes the hand-over cheap (2–3 ms for a 100×100
+cloth's process, against 60–80 ms for a fresh interpreter importing mcap, both measured when
+this was written), and elsewhere forking a process with threads of system libraries is not safe.
 """
 
 from __future__ import annotations
@@ -59,7 +67,7 @@ _CALL = struct.Struct("<IQ")
 _STOP, _PING, _RESUME = "", ".", "!"
 _REPLY = struct.Struct("<I")
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux's value; the name is Python >= 3.10
-#: Smallest ring of shared memory [bytes]; LogWriter makes it four frames when that is more.
+#: Smallest ring of shared memory [bytes]; LogWriter makes it two frames when that is more.
 RING_MIN = 1 << 20
 #: Payloads from this size [bytes] on go through the ring; smaller ones (a frame's JSON
 #: diagnostics) ride in the pipe with their call, which spares the child's "freed" reply.
@@ -74,6 +82,8 @@ _SHIELDED = {signal.SIGINT, signal.SIGTERM}
 #: The pipe ends of every live worker, closed in each new child so that a child never holds
 #: another child's pipe open (which would hide the parent's death from it).
 _LIVE: "weakref.WeakSet[ForkedWorker]" = weakref.WeakSet()
+#: Children told to stop that may not have exited yet (reaped by ``_reap_exited``).
+_EXITING: set[int] = set()
 
 
 class WorkerGone(RuntimeError):
@@ -87,13 +97,17 @@ class ForkedWorker:
     its exception. A failed :meth:`submit` is kept in ``failure`` (taken in by :meth:`poll`, which
     the owner calls before each submit, and by :meth:`call`); the owner reports it and calls
     :meth:`resume`. ``on_eof`` names the method the child runs when the parent goes away without
-    :meth:`stop`. Raises OSError if the process cannot be made (nothing is left open then).
+    :meth:`stop`; ``on_idle``, one it runs whenever no call is waiting (its failure is reported
+    as a failed :meth:`submit` would be). Raises OSError if the process cannot be made (nothing
+    is left open then).
     """
 
-    def __init__(self, target: Any, *, on_eof: str, ring_bytes: int = RING_MIN):
+    def __init__(self, target: Any, *, on_eof: str, on_idle: str | None = None, ring_bytes: int = RING_MIN):
         #: (what, exception) of the first submitted call that failed, or None.
         self.failure: tuple[str, BaseException] | None = None
-        self._unsent: list[memoryview] = []  # the rest of a call that a signal interrupted
+        self._unsent: list[memoryview] = []  # held calls, or the rest of one a signal interrupted
+        self._replies = bytearray()  # bytes from the child not yet taken as replies
+        _reap_exited()
         # The ring: payloads are placed at increasing positions (offset = position % size), each
         # in one piece; the child reports how far it has read ("freed").
         self._ring = mmap.mmap(-1, ring_bytes)  # shared with the child: anonymous, MAP_SHARED
@@ -104,7 +118,7 @@ class ForkedWorker:
         old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)  # no Ctrl-C before SIG_IGN
         try:
             try:
-                pid = self._fork(target, on_eof, from_parent, to_parent, to_child, from_child)
+                pid = self._fork(target, (on_eof, on_idle), from_parent, to_parent, to_child, from_child)
             except OSError:  # no process to be had (a process limit, no memory)
                 for fd in (from_parent, to_child, from_child, to_parent):
                     os.close(fd)
@@ -117,11 +131,12 @@ class ForkedWorker:
         self.pid = pid
         self._to_child, self._from_child = to_child, from_child
         os.set_blocking(to_child, False)  # so a full pipe can be waited on interruptibly
+        os.set_blocking(from_child, False)  # so a look at the replies is one read
         with suppress(OSError):  # room for two 100×100 frames: fewer wake-ups of either side
             fcntl.fcntl(to_child, _F_SETPIPE_SZ, 1 << 20)
         _LIVE.add(self)
 
-    def _fork(self, target, on_eof, from_parent, to_parent, to_child, from_child) -> int:
+    def _fork(self, target, hooks, from_parent, to_parent, to_child, from_child) -> int:
         with warnings.catch_warnings():
             # Python >= 3.12 warns about forking a process with threads (numpy's BLAS pool). The
             # child runs only the log writer's Python and zlib/lz4/zstd: no BLAS, no lock another
@@ -129,15 +144,22 @@ class ForkedWorker:
             warnings.simplefilter("ignore", DeprecationWarning)
             pid = os.fork()
         if pid == 0:  # the child: never returns
-            _child(target, on_eof, from_parent, to_parent, (to_child, from_child), self._ring)
+            _child(target, hooks, from_parent, to_parent, (to_child, from_child), self._ring)
         return pid
 
     # -- sending --------------------------------------------------------------------------------
 
-    def submit(self, what: str, name: str, *args: Any, payload: Sequence[Any] = ()) -> None:
+    def submit(self, what: str, name: str, *args: Any, payload: Sequence[Any] = (), hold: bool = False) -> None:
         """Run ``target.name(*args, joined payload)`` after everything sent before. ``payload``:
-        buffers (bytes, contiguous arrays), copied once, into the ring or the pipe."""
-        self._send(what, name, args, payload, reply=False)
+        buffers (bytes, contiguous arrays), copied once, into the ring or the pipe. With
+        ``hold`` the call may wait here until :meth:`flush` or the next call that is not held,
+        so that several reach the child in one write (each write that wakes the child cost the
+        sender 15–35 µs on this project's test machine)."""
+        self._send(what, name, args, payload, reply=False, hold=hold)
+
+    def flush(self) -> None:
+        """Send the held calls."""
+        self._finish_unsent()
 
     def call(self, what: str, name: str, *args: Any) -> Any:
         """Run ``target.name(*args)`` after everything sent before and return its result; its
@@ -167,11 +189,13 @@ class ForkedWorker:
         if now - self._polled < _POLL_EVERY:
             return
         self._polled = now
-        while self._read_reply(block=False) is not None:
+        self._read_more(block=False)
+        while self._take_reply() is not None:
             pass
 
     def stop(self, *, discard: bool = False) -> None:
-        """End the child: after the calls already sent, or at once with ``discard``."""
+        """End the child: after the calls already sent, or at once with ``discard``. Returns
+        once the child has answered; it exits on its own and is reaped later."""
         if self.pid is None:
             return
         if discard:
@@ -180,20 +204,28 @@ class ForkedWorker:
         try:
             self.call("stopping the log's writer", _STOP)
         except WorkerGone:
-            pass
-        self._reap(block=True)
+            return  # reaped
+        if not self._reap(block=False):
+            _EXITING.add(self.pid)
+            self._release()
+        _reap_exited()
 
     # -- internals ------------------------------------------------------------------------------
 
-    def _send(self, what: str, name: str, args: tuple, payload: Sequence[Any], *, reply: bool) -> None:
-        self._finish_unsent()
+    def _send(self, what: str, name: str, args: tuple, payload: Sequence[Any], *, reply: bool,
+              hold: bool = False) -> None:
         views = [memoryview(p).cast("B") for p in payload]
         size = sum(v.nbytes for v in views)
         ring = self._place(views, size) if payload and size >= _RING_FROM else None
         if ring is not None:
             views, size = [], 0
         head = pickle.dumps((what, name, args, reply, ring), protocol=pickle.HIGHEST_PROTOCOL)
-        self._unsent = [memoryview(_CALL.pack(len(head), size) + head), *(v for v in views if v.nbytes)]
+        held = hold and not reply
+        if held and size < _RING_FROM:  # a small view of an array is copied: cheaper than a write
+            views = [v if v.readonly else memoryview(bytes(v)) for v in views]
+        self._unsent += [memoryview(_CALL.pack(len(head), size) + head), *(v for v in views if v.nbytes)]
+        if held and all(v.readonly for v in views):  # only what cannot change waits (a large array: sent now)
+            return
         try:
             self._finish_unsent()
         except BaseException:  # interrupted: the rest goes first next time, so keep its bytes as
@@ -210,6 +242,7 @@ class ForkedWorker:
         if start % capacity + size > capacity:  # one piece: skip the rest of the ring
             start += capacity - start % capacity
         while start + size - self._freed > capacity:  # wait for the child to read on
+            self._finish_unsent()  # the held calls first: freeing the ring may need them
             self._read_reply(block=True)
         offset = start % capacity
         with memoryview(self._ring) as ring:  # released even if a signal interrupts the copy
@@ -252,21 +285,46 @@ class ForkedWorker:
         """One reply from the child, or None when ``block`` is false and none has arrived. A
         reported failure of a submitted call is kept in ``failure`` (and returned)."""
         while True:
-            ready = select.select([self._from_child], [], [], _POLL if block else 0)[0]
-            if ready:
-                break
-            if not block:
+            reply = self._take_reply()
+            if reply is not None:
+                return reply
+            if not self._read_more(block=block):
                 return None
-            self._check_alive()
-        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)  # a reply is read whole
-        try:
-            head = _read_exactly(self._from_child, _REPLY.size)
-            body = None if head is None else _read_exactly(self._from_child, _REPLY.unpack(head)[0])
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
-        if body is None:
-            raise self._gone()
-        reply = pickle.loads(body)
+
+    def _read_more(self, *, block: bool) -> bool:
+        """Add what the child has written to ``_replies``: one read, after waiting for something
+        to read with ``block``; False if there was nothing (only without ``block``)."""
+        while True:
+            if block and not select.select([self._from_child], [], [], _POLL)[0]:
+                self._check_alive()
+                continue
+            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)  # no byte read is lost
+            try:
+                try:
+                    data = os.read(self._from_child, 1 << 16)
+                except BlockingIOError:
+                    data = None
+                else:
+                    self._replies += data
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+            if data == b"":
+                raise self._gone()
+            if data is not None:
+                return True
+            if not block:
+                return False
+
+    def _take_reply(self):
+        """The next whole reply in ``_replies``, or None; "freed" and "failure" are noted."""
+        buffered = self._replies
+        if len(buffered) < _REPLY.size:
+            return None
+        end = _REPLY.size + _REPLY.unpack_from(buffered)[0]
+        if len(buffered) < end:
+            return None
+        reply = pickle.loads(buffered[_REPLY.size:end])
+        del buffered[:end]
         if reply[0] == "freed":
             self._freed = reply[1]
         elif reply[0] == "failure":
@@ -300,6 +358,11 @@ class ForkedWorker:
             pid = self.pid
         if pid == 0:
             return False
+        self._release()
+        return True
+
+    def _release(self) -> None:
+        """Close this end of the pipes and the ring; the child is no longer this worker's."""
         self.pid = None
         for fd in (self._to_child, self._from_child):
             try:
@@ -309,11 +372,21 @@ class ForkedWorker:
         with suppress(BufferError):  # a view still held by a traceback: unmapped when it goes
             self._ring.close()
         _LIVE.discard(self)
-        return True
 
     def __del__(self) -> None:  # a forgotten worker must not leave a child behind
         if getattr(self, "pid", None) is not None:
             self._kill()
+
+
+def _reap_exited() -> None:
+    """Collect the stopped children that have exited since (without waiting for the others)."""
+    for pid in list(_EXITING):
+        try:
+            done = os.waitpid(pid, os.WNOHANG)[0] != 0
+        except ChildProcessError:  # reaped elsewhere (a SIGCHLD handler of the program)
+            done = True
+        if done:
+            _EXITING.discard(pid)
 
 
 def _read_exactly(fd: int, n: int) -> bytearray | None:
@@ -328,8 +401,8 @@ def _read_exactly(fd: int, n: int) -> bytearray | None:
     return buffer
 
 
-def _child(target: Any, on_eof: str, from_parent: int, to_parent: int, parent_ends: tuple[int, int],
-           ring: mmap.mmap) -> None:
+def _child(target: Any, hooks: tuple[str, str | None], from_parent: int, to_parent: int,
+           parent_ends: tuple[int, int], ring: mmap.mmap) -> None:
     """The child's whole life: run calls until told to stop or the parent is gone; never returns."""
     code = 0
     try:
@@ -344,7 +417,7 @@ def _child(target: Any, on_eof: str, from_parent: int, to_parent: int, parent_en
                     os.close(fd)
                 except OSError:
                     pass
-        _serve(target, on_eof, from_parent, to_parent, memoryview(ring))
+        _serve(target, hooks, from_parent, to_parent, memoryview(ring))
     except BaseException as exc:  # nothing may escape into the parent's copy of the program
         # A bug here, not a user's mistake: one line, and the parent reports the lost writer.
         with suppress(Exception):
@@ -354,7 +427,8 @@ def _child(target: Any, on_eof: str, from_parent: int, to_parent: int, parent_en
         os._exit(code)
 
 
-def _serve(target: Any, on_eof: str, from_parent: int, to_parent: int, ring: memoryview) -> None:
+def _serve(target: Any, hooks: tuple[str, str | None], from_parent: int, to_parent: int, ring: memoryview) -> None:
+    on_eof, on_idle = hooks
     failed = False
 
     def reply(*message: Any) -> None:
@@ -369,6 +443,12 @@ def _serve(target: Any, on_eof: str, from_parent: int, to_parent: int, ring: mem
             pass
 
     while True:
+        if on_idle is not None and not failed and not select.select([from_parent], [], [], 0)[0]:
+            try:
+                getattr(target, on_idle)()
+            except BaseException as exc:
+                reply("failure", "writing the log to disk", exc)
+                failed = True
         head = _read_exactly(from_parent, _CALL.size)
         if head is None:  # the parent is gone: keep what was written, as a killed run would
             getattr(target, on_eof)()

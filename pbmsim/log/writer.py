@@ -95,6 +95,10 @@ WRITES = ("auto", "process", "thread", "calling")
 #: State frames from this size [bytes] on are written by a process with ``writes="auto"``: a
 #: 100×100 cloth's frame is 480 kB, a 32×32 cloth's 49 kB (docs/performance.md, *Logging*).
 PROCESS_FRAME_BYTES = 1 << 18
+#: A writing process syncs the log to disk between calls once this much [bytes] is unsynced, so
+#: that finish() waits for the fsync of the last few MB only (a 15 MB log's whole fsync took
+#: 6–7 ms of a 1 s run's finish on this project's test machine).
+SYNC_BYTES = 1 << 22
 
 
 class LogWriter:
@@ -162,6 +166,7 @@ class LogWriter:
         self._sequence: dict[str, int] = {}
         self._messages = 0
         self._last_flush = time.monotonic()
+        self._synced = 0  # bytes of the file known to be on disk (see _sync_written)
         # flush_seconds = 0 asks for every message to reach the OS before the call returns.
         self._writes = writes if flush_seconds > 0 else "calling"
         #: The thread or process that writes messages from the first state frame on (None
@@ -169,6 +174,7 @@ class LogWriter:
         #: process's copies of them are not touched again.
         self._worker: OrderedWorker | forked.ForkedWorker | None = None
         self._hand_over = False  # whether the first state frame still has to start the worker
+        self._batching = 0  # depth of batch() blocks
 
     # -- public API -----------------------------------------------------------------------------
 
@@ -211,6 +217,21 @@ class LogWriter:
         if topic not in self._channels:
             raise ValueError(f"no channel {topic!r}; register it with add_json_channel first")
         self._add(topic, t, [data if isinstance(data, bytes) else bytes(data)])  # written later: a copy
+
+    @contextmanager
+    def batch(self) -> Iterator[None]:
+        """Messages written inside the block (e.g. one frame's state, diagnostics and viz) reach a
+        writing process together at its end: one wake-up of the process instead of one per
+        message. The same bytes either way; without a process it changes nothing."""
+        self._batching += 1
+        try:
+            yield
+        finally:
+            self._batching -= 1
+        # Not on an exception: what is held goes first with the next message, or with finish().
+        if not self._batching and isinstance(self._worker, forked.ForkedWorker):
+            with self._io("writing the log"):
+                self._worker.flush()
 
     def write_state(self, t: float, step: int, layout: int, x: np.ndarray, v: np.ndarray) -> None:
         """Write one frame at simulated time ``t`` [s]: positions ``x`` [m] and velocities ``v``
@@ -358,7 +379,8 @@ class LogWriter:
             self._report_background_failure(doing)  # a frame that failed to write stops the run here
             if isinstance(worker, forked.ForkedWorker):
                 with self._io(doing):
-                    worker.submit(doing, "_write_message", channel, ns, sequence, payload=parts)
+                    worker.submit(doing, "_write_message", channel, ns, sequence, payload=parts,
+                                  hold=self._batching > 0)
             else:
                 worker.submit(doing, self._write_message, channel, ns, sequence, _joined(parts))
         # MCAP sequence numbers are uint32: wrap rather than fail after 4 billion messages.
@@ -375,10 +397,13 @@ class LogWriter:
         if writes == "process" and forked.AVAILABLE:
             with self._io("handing the log to its writing process"):
                 self._file.flush()  # nothing buffered here may be written twice, here and there
-            # Four frames of shared memory: the child reads one while the next are placed.
-            ring = max(forked.RING_MIN, 4 * frame_bytes)
+            # Two frames of shared memory: the child reads one while the next is placed. Each
+            # page of it costs a page fault on the first lap (2.7 µs each on this project's test
+            # machine: 4,700 of them at 316×316 with four frames, paid for by the run).
+            ring = max(forked.RING_MIN, 2 * frame_bytes)
             try:
-                self._worker = forked.ForkedWorker(self, on_eof="_leave_file", ring_bytes=ring)
+                self._worker = forked.ForkedWorker(self, on_eof="_leave_file", on_idle="_sync_written",
+                                                   ring_bytes=ring)
             except OSError:  # no process to be had: the thread writes the same bytes
                 self._worker = OrderedWorker()
                 return
@@ -419,6 +444,16 @@ class LogWriter:
         self._file.flush()
         os.fsync(self._file.fileno())
         self._file.close()
+
+    def _sync_written(self) -> None:
+        """In a writing process, between calls: fdatasync the file once ``SYNC_BYTES`` more have
+        been written since the last time. The bytes are those they would be anyway; the fsync
+        of :meth:`_finish_file` then has little left to do."""
+        if self._file.closed or self._file.tell() - self._synced < SYNC_BYTES:
+            return
+        self._file.flush()
+        os.fdatasync(self._file.fileno())
+        self._synced = self._file.tell()
 
     def _leave_file(self) -> None:
         """Close the open chunk and the file, keeping every message written so far."""

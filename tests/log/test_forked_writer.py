@@ -1,6 +1,7 @@
 """Logs written by a forked process (pbmsim.log.forked): the same bytes, every failure reported
 as on the calling thread, and nothing lost to a signal or a death on either side."""
 
+import errno
 import math
 import os
 import signal
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 import pbmsim.log.forked as forked
+import pbmsim.log.writer as writer_module
 from pbmsim.errors import LogError
 from pbmsim.log import LogWriter, read_log
 from pbmsim.log.background import OrderedWorker
@@ -156,3 +158,97 @@ def test_when_no_process_can_be_made_the_thread_writes_the_log_and_no_descriptor
     assert isinstance(w._worker, OrderedWorker)
     assert len(os.listdir("/proc/self/fd")) == open_before + 1  # the log file only
     assert len(read_log(w.finish({"status": "ok"})).frames) == 1
+
+
+def test_one_frame_written_in_a_batch_reaches_the_writing_process_in_one_write(tmp_path, monkeypatch):
+    writes = []
+    real_writev = os.writev
+
+    def counted(fd, buffers):
+        writes.append(fd)
+        return real_writev(fd, buffers)
+
+    monkeypatch.setattr(os, "writev", counted)  # only the parent sends with writev
+    w = started(tmp_path / "run.mcap", writes="process")
+    for i in range(20):
+        with w.batch():
+            w.write_state(i * 0.01, i, 0, *frame(i))
+            w.write_diagnostics(i * 0.01, {"kinetic": float(i)})
+            w.write_event(i * 0.01, {"kind": "mark"})
+    assert len(writes) == 20
+    log = read_log(w.finish({"status": "ok"}))
+    assert (len(log.frames), len(log.diagnostics), len(log.events)) == (20, 20, 20)
+
+
+def test_an_array_sent_through_the_pipe_in_a_batch_is_sent_before_the_run_can_change_it(tmp_path):
+    w = started(tmp_path / "run.mcap", writes="process")
+    w.write_state(0.0, 0, 0, *frame(0))  # a small first frame: the ring is its smallest
+    big = np.arange(3 * 200_000, dtype=np.float64).reshape(-1, 3)  # 9.6 MB: too large for the ring
+    expected = big.copy()
+    with w.batch():
+        w.write_state(0.01, 1, 0, big, big)
+        big[:] = -1.0
+        w.write_diagnostics(0.01, {"kinetic": 1.0})
+    log = read_log(w.finish({"status": "ok"}))
+    assert log.frames[1].x.tobytes() == expected.tobytes() == log.frames[1].v.tobytes()
+
+
+def test_what_a_batch_held_when_it_was_interrupted_is_written_with_the_next_message(tmp_path):
+    w = started(tmp_path / "run.mcap", writes="process")
+    with pytest.raises(KeyboardInterrupt):
+        with w.batch():
+            w.write_state(0.0, 0, 0, *frame(0))
+            w.write_diagnostics(0.0, {"kinetic": 1.0})
+            raise KeyboardInterrupt
+    assert w._worker._unsent  # held, not lost
+    log = read_log(w.finish({"status": "interrupted"}))
+    assert [f.t for f in log.frames] == [0.0] and [d["kinetic"] for d in log.diagnostics] == [1.0]
+
+
+def test_a_writing_process_syncs_the_log_to_disk_as_it_goes(tmp_path, monkeypatch):
+    synced = tmp_path / "synced.txt"
+    real_fdatasync = os.fdatasync
+
+    def recorded(fd):  # the forked process inherits it, and records in a file
+        real_fdatasync(fd)
+        with open(synced, "a") as out:
+            out.write(f"{os.getpid()} {os.fstat(fd).st_size}\n")
+
+    monkeypatch.setattr(os, "fdatasync", recorded)
+    monkeypatch.setattr(writer_module, "SYNC_BYTES", 1 << 16)
+    w = started(tmp_path / "run.mcap", writes="process", chunk_size=1 << 14, compression="none")
+    for i in range(20):
+        w.write_state(i * 0.01, i, 0, *frame(i, 1000))  # 48 kB a frame
+        w._worker.wait()  # then the process has nothing to do: it syncs what it has written
+    records = [tuple(map(int, line.split())) for line in synced.read_text().splitlines()]
+    sizes = [size for _, size in records]
+    assert {pid for pid, _ in records} == {w._worker.pid}
+    assert len(sizes) >= 5 and sizes == sorted(sizes) and all(b - a >= 1 << 16 for a, b in zip(sizes, sizes[1:]))
+    assert len(read_log(w.finish({"status": "ok"})).frames) == 20
+
+
+def test_a_failed_sync_in_the_writing_process_becomes_a_log_error_that_keeps_the_partial(tmp_path, monkeypatch):
+    def failing(fd):
+        raise OSError(errno.EIO, "Input/output error")
+
+    monkeypatch.setattr(os, "fdatasync", failing)
+    monkeypatch.setattr(writer_module, "SYNC_BYTES", 1)
+    w = started(tmp_path / "run.mcap", writes="process", chunk_size=1 << 14)
+    with pytest.raises(LogError, match=r"cannot write the log while writing the log to disk \(Input/output error\)"):
+        for i in range(20):
+            w.write_state(i * 0.01, i, 0, *frame(i, 1000))
+            w._worker.wait()
+    assert [p.name for p in tmp_path.iterdir()] == ["run.mcap.partial"]
+
+
+def test_a_finished_logs_writing_process_exits_on_its_own_and_is_reaped(tmp_path):
+    w = started(tmp_path / "run.mcap", writes="process")
+    w.write_state(0.0, 0, 0, *frame(0))
+    pid = w._worker.pid
+    w.finish({"status": "ok"})
+    deadline = time.monotonic() + 30
+    while pid in forked._EXITING and time.monotonic() < deadline:  # reaped once it has exited
+        time.sleep(0.01)
+        forked._reap_exited()
+    with pytest.raises(ChildProcessError):  # no zombie left: it is no child of ours any more
+        os.waitpid(pid, os.WNOHANG)

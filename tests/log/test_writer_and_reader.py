@@ -1,5 +1,6 @@
 """Writing and reading pbmsim logs: round trips, file handling, damage of every kind, interop."""
 
+import contextlib
 import errno
 import io
 import json
@@ -45,17 +46,19 @@ def frame(i: int, n: int = 16) -> tuple[np.ndarray, np.ndarray]:
     return x, v
 
 
-def write_log(path: Path, frames: int = 40, **kwargs) -> Path:
-    """Write a typical log: one state and one diagnostics message per frame, a few events."""
+def write_log(path: Path, frames: int = 40, *, batched: bool = False, **kwargs) -> Path:
+    """Write a typical log: one state and one diagnostics message per frame, a few events;
+    ``batched``: each frame's messages in one ``batch()``, as a run's log sink writes them."""
     kwargs.setdefault("flush_seconds", math.inf)  # chunk boundaries by size only: deterministic
     w = LogWriter(path, **kwargs)
     w.start(run=RUN, scene_name="scene.yaml", scene_bytes=SCENE)
     for i in range(frames):
         t = i * 0.01
-        w.write_state(t, 10 * i, i // 20, *frame(i))
-        w.write_diagnostics(t, {"kinetic_energy": 0.5 * i, "residual": math.nan if i == 3 else 1e-12})
-        if i % 10 == 0:
-            w.write_event(t, {"kind": "collision", "a": i, "b": i + 1})
+        with w.batch() if batched else contextlib.nullcontext():
+            w.write_state(t, 10 * i, i // 20, *frame(i))
+            w.write_diagnostics(t, {"kinetic_energy": 0.5 * i, "residual": math.nan if i == 3 else 1e-12})
+            if i % 10 == 0:
+                w.write_event(t, {"kind": "collision", "a": i, "b": i + 1})
     return w.finish(RUN_END)
 
 
@@ -310,20 +313,21 @@ def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, mon
     assert [p.name for p in tmp_path.iterdir()] == ["run.mcap.partial"]
 
 
+@pytest.mark.parametrize("batched", [False, True], ids=["one-by-one", "batched"])
 @pytest.mark.parametrize("writes", ["thread", "process", "process-small-ring"])
 @pytest.mark.parametrize("flush_seconds", [math.inf, 1e-9])
 def test_writing_on_the_background_thread_or_process_gives_the_same_bytes_as_on_the_calling_thread(
-        tmp_path, monkeypatch, flush_seconds, writes):
+        tmp_path, monkeypatch, flush_seconds, writes, batched):
     # Enough frames for several chunks of the default size, so chunks close in the background.
     frames = 300
-    if writes == "process-small-ring":  # four frames of shared memory: it wraps every few frames
+    if writes == "process-small-ring":  # two frames of shared memory: it wraps every other frame
         monkeypatch.setattr(forked, "RING_MIN", 0)
         monkeypatch.setattr(forked, "_RING_FROM", 0)  # these small frames too
         writes = "process"
     quiet = write_log(tmp_path / "a.mcap", frames=frames, flush_seconds=flush_seconds, writes="calling",
                       chunk_size=1 << 14)
     threaded = write_log(tmp_path / "b.mcap", frames=frames, flush_seconds=flush_seconds, chunk_size=1 << 14,
-                         writes=writes)
+                         writes=writes, batched=batched)
     if flush_seconds == math.inf:  # chunk boundaries by size only: byte for byte the same file
         assert quiet.read_bytes() == threaded.read_bytes()
     a, b = read_log(quiet), read_log(threaded)
