@@ -323,43 +323,36 @@ def logging_overhead(folder: Path, quick: bool) -> None:
         return total, spent[0], result.frames, size
 
     print("### Logging overhead (numpy, the scene's output interval: a frame every 20 steps)\n")
-    print("Wall time of the same run with and without a log, in interleaved rounds (each runs every "
-          "column once; 11 rounds at 100×100, 7 at 316×316). *log*: against the run without a log but "
-          "with the per-frame diagnostics (energies, momentum) a log records; *log + diagnostics*: "
-          "against the bare simulation, i.e. all that `pbmsim run` adds. Each is given two ways: from "
-          "the best run of each column, and as the median over the rounds of the round's own ratio "
-          "(robust to a slow spell that lands on one column's best). *in sink*: the simulating "
-          "thread's time inside the log sink (best run).\n")
+    print("Wall time of the same run with and without a log, the best of interleaved rounds (each runs "
+          "every column once; 11 rounds at 100×100, 7 at 316×316). *log*: against the run without a log "
+          "but with the per-frame diagnostics (energies, momentum) a log records; *log + diagnostics*: "
+          "against the bare simulation, i.e. all that `pbmsim run` adds. *in sink*: the simulating "
+          "thread's time inside the log sink.\n")
     print("| cloth | log writes | compression | frames | bare run [s] | run with diagnostics [s] | with log [s] "
-          "| log, best | log, median | log + diagnostics, best | log + diagnostics, median | in sink [s] "
-          "| log [MB] |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| log | log + diagnostics | in sink [s] | log [MB] |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     cases = [("process (default)", "lz4"), ("thread", "lz4"), ("calling thread", "lz4"),
              ("process (default)", "zstd"), ("thread", "zstd"), ("process (default)", "none")]
     for n, duration, rounds in ((100, 0.5, 11), (316, 0.1, 7)):
         rounds = 3 if quick else rounds
         sized = cases if n == 100 else cases[:4]  # a 316×316 run is long: lz4 three ways, and zstd
         one_run(n, duration)  # warm-up
-        measured: dict = {key: [] for key in ["bare", "diagnosed", *sized]}
+        best: dict = {}
         for _ in range(rounds):
-            for key in measured:
+            for key in ["bare", "diagnosed", *sized]:
                 if key == "bare":
-                    measured[key].append(one_run(n, duration, diagnostics=False))
+                    measured = one_run(n, duration, diagnostics=False)
                 elif key == "diagnosed":
-                    measured[key].append(one_run(n, duration))
+                    measured = one_run(n, duration)
                 else:
-                    measured[key].append(one_run(n, duration, *key))
-        seconds = {key: [m[0] for m in runs] for key, runs in measured.items()}
-        bare, diagnosed = min(seconds["bare"]), min(seconds["diagnosed"])
-
-        def median_over_rounds(key: str, against: str) -> float:
-            return float(np.median([a / b - 1 for a, b in zip(seconds[key], seconds[against])])) * 100
-
+                    measured = one_run(n, duration, *key)
+                if key not in best or measured[0] < best[key][0]:
+                    best[key] = measured
+        bare, diagnosed = best["bare"][0], best["diagnosed"][0]
         for key in sized:
-            total, in_sink, frames, size = min(measured[key])
+            total, in_sink, frames, size = best[key]
             print(f"| {n}×{n} | {key[0]} | {key[1]} | {frames} | {bare:.3f} | {diagnosed:.3f} | {total:.3f} | "
-                  f"{(total - diagnosed) / diagnosed * 100:+.1f} % | {median_over_rounds(key, 'diagnosed'):+.1f} % | "
-                  f"{(total - bare) / bare * 100:+.1f} % | {median_over_rounds(key, 'bare'):+.1f} % | "
+                  f"{(total - diagnosed) / diagnosed * 100:+.1f} % | {(total - bare) / bare * 100:+.1f} % | "
                   f"{in_sink:.3f} | {size / 1e6:.1f} |")
     print()
 
