@@ -44,6 +44,13 @@ class OrderedWorker:
                 self._check_alive()
                 done.wait(_POLL)  # a timeout, so a lost wake-up (Ctrl-C inside put) cannot hang
 
+    def poll(self) -> None:
+        """Nothing to take in: a failure is in ``failure`` as soon as it happens (the forked
+        worker's ``poll`` reads it from the process)."""
+
+    def flush(self) -> None:
+        """Nothing is held: every call is queued when it is submitted."""
+
     def stop(self, *, discard: bool = False) -> None:
         """End the thread after the calls already submitted (skipping them with ``discard``)."""
         self._discard = self._discard or discard

@@ -229,7 +229,7 @@ class LogWriter:
         finally:
             self._batching -= 1
         # Not on an exception: what is held goes first with the next message, or with finish().
-        if not self._batching and isinstance(self._worker, forked.ForkedWorker):
+        if not self._batching and self._worker is not None:
             with self._io("writing the log"):
                 self._worker.flush()
 
@@ -475,9 +475,8 @@ class LogWriter:
         worker = self._worker
         if worker is None:
             return
-        if isinstance(worker, forked.ForkedWorker):
-            with self._io(checking):  # the process may have died
-                worker.poll()
+        with self._io(checking):  # a process may have died
+            worker.poll()
         if worker.failure is None:
             return
         doing, exc = worker.failure
