@@ -4,9 +4,10 @@ Python objects; the 10-particle chain; start-up; logging overhead; implicit Eule
 size; peak memory.
 
     pip install -e ".[bench]"                 # numba and warp-lang (C needs a cc on PATH)
-    python benchmarks/performance.py          # prints Markdown tables (about 3 minutes)
+    python benchmarks/performance.py          # prints Markdown tables (the two logging ones take 6 minutes)
     python benchmarks/performance.py --quick  # smaller repeat counts
     python benchmarks/performance.py --only logging   # one table (repeat --only for more)
+    python benchmarks/performance.py --only logging_ab   # the default log alone, 21 alternating rounds
 
 Every scene comes from benchmarks/scenes/ in the project's own format. Timings are the best of
 several repeats after a warm-up (on a shared machine the minimum is the most repeatable
@@ -275,16 +276,20 @@ def startup(folder: Path) -> None:
 LOG_WRITES = {"process (default)": "auto", "thread": "thread", "calling thread": "calling"}
 
 
-def logging_overhead(folder: Path, quick: bool) -> None:
-    """What a log adds to a run's wall time: the same run (diagnostics on, the scene's output
-    interval) without a log, with the default log (``writes="auto"``: a forked writing process
-    for these frames), with a background thread instead, and with every write on the simulating
-    thread, interleaved and best of several (a shared machine varies by more than the logging
-    costs between single runs). Each log goes to a new file, as ``pbmsim run`` does; the time
-    the simulating thread spends in the log sink is shown too."""
+def logged_run(folder: Path, n: int, duration: float, writes: str | None = None, compression: str = "lz4",
+               diagnostics: bool = True) -> tuple[float, float, int, int]:
+    """(run seconds, seconds in the log sink on the simulating thread, frames, log bytes) of one
+    run of the n×n cloth for ``duration`` [s] of simulated time on numpy; ``writes``: None (no
+    log) or a key of LOG_WRITES. The log goes to a new file, as ``pbmsim run`` does."""
     from pbmsim.log import run_log
     from pbmsim.log.writer import LogWriter
 
+    built = build(pbmsim.loads(cloth_text(n)))
+    settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
+    if writes is None:
+        started = time.perf_counter()
+        result = run(built, settings)
+        return time.perf_counter() - started, 0.0, result.frames, 0
     spent = [0.0]
 
     def timed(method):
@@ -296,32 +301,33 @@ def logging_overhead(folder: Path, quick: bool) -> None:
                 spent[0] += time.perf_counter() - started
         return wrapper
 
-    def one_run(n: int, duration: float, writes: str | None = None, compression: str = "lz4",
-                diagnostics: bool = True) -> tuple[float, float, int, int]:
-        """(run seconds, seconds in the sink on this thread, frames, log bytes) of one run;
-        ``writes``: None (no log) or a key of LOG_WRITES."""
-        built = build(pbmsim.loads(cloth_text(n)))
-        settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
-        if writes is None:
-            started = time.perf_counter()
-            result = run(built, settings)
-            return time.perf_counter() - started, 0.0, result.frames, 0
-        path = folder / f"logging_{n}_{LOG_WRITES[writes]}_{compression}.mcap"
-        writer = LogWriter(path, flush_seconds=2.0, compression=compression, writes=LOG_WRITES[writes])
-        writer.finish = timed(writer.finish)
-        spent[0] = 0.0
-        sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
-        run_log.LogSink.frame, run_log.LogSink.event = timed(sink_frame), timed(sink_event)
-        try:
-            started = time.perf_counter()
-            result = run_log.record_run(built, settings, writer, command=["benchmark"])[0]
-            total = time.perf_counter() - started
-        finally:
-            run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
-        size = path.stat().st_size
-        path.unlink()  # outside the timing: the next run writes a new file, as pbmsim run does
-        return total, spent[0], result.frames, size
+    path = folder / f"logging_{n}_{LOG_WRITES[writes]}_{compression}.mcap"
+    writer = LogWriter(path, flush_seconds=2.0, compression=compression, writes=LOG_WRITES[writes])
+    writer.finish = timed(writer.finish)
+    sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
+    run_log.LogSink.frame, run_log.LogSink.event = timed(sink_frame), timed(sink_event)
+    try:
+        started = time.perf_counter()
+        result = run_log.record_run(built, settings, writer, command=["benchmark"])[0]
+        total = time.perf_counter() - started
+    finally:
+        run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
+    size = path.stat().st_size
+    path.unlink()  # outside the timing: the next run writes a new file, as pbmsim run does
+    return total, spent[0], result.frames, size
 
+
+#: The logging tables' cloths: (N, simulated seconds, interleaved rounds).
+LOGGED_CLOTHS = ((100, 0.5, 11), (316, 0.1, 7))
+
+
+def logging_overhead(folder: Path, quick: bool) -> None:
+    """What a log adds to a run's wall time: the same run (diagnostics on, the scene's output
+    interval) without a log, with the default log (``writes="auto"``: a forked writing process
+    for these frames), with a background thread instead, and with every write on the simulating
+    thread, interleaved and best of several (a shared machine varies by more than the logging
+    costs between single runs). The time the simulating thread spends in the log sink is shown
+    too."""
     print("### Logging overhead (numpy, the scene's output interval: a frame every 20 steps)\n")
     print("Wall time of the same run with and without a log, the best of interleaved rounds (each runs "
           "every column once; 11 rounds at 100×100, 7 at 316×316). *log*: against the run without a log "
@@ -333,19 +339,19 @@ def logging_overhead(folder: Path, quick: bool) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     cases = [("process (default)", "lz4"), ("thread", "lz4"), ("calling thread", "lz4"),
              ("process (default)", "zstd"), ("thread", "zstd"), ("process (default)", "none")]
-    for n, duration, rounds in ((100, 0.5, 11), (316, 0.1, 7)):
+    for n, duration, rounds in LOGGED_CLOTHS:
         rounds = 3 if quick else rounds
         sized = cases if n == 100 else cases[:4]  # a 316×316 run is long: lz4 three ways, and zstd
-        one_run(n, duration)  # warm-up
+        logged_run(folder, n, duration)  # warm-up
         best: dict = {}
         for _ in range(rounds):
             for key in ["bare", "diagnosed", *sized]:
                 if key == "bare":
-                    measured = one_run(n, duration, diagnostics=False)
+                    measured = logged_run(folder, n, duration, diagnostics=False)
                 elif key == "diagnosed":
-                    measured = one_run(n, duration)
+                    measured = logged_run(folder, n, duration)
                 else:
-                    measured = one_run(n, duration, *key)
+                    measured = logged_run(folder, n, duration, *key)
                 if key not in best or measured[0] < best[key][0]:
                     best[key] = measured
         bare, diagnosed = best["bare"][0], best["diagnosed"][0]
@@ -354,6 +360,31 @@ def logging_overhead(folder: Path, quick: bool) -> None:
             print(f"| {n}×{n} | {key[0]} | {key[1]} | {frames} | {bare:.3f} | {diagnosed:.3f} | {total:.3f} | "
                   f"{(total - diagnosed) / diagnosed * 100:+.1f} % | {(total - bare) / bare * 100:+.1f} % | "
                   f"{in_sink:.3f} | {size / 1e6:.1f} |")
+    print()
+
+
+def logging_ab(folder: Path, quick: bool) -> None:
+    """The default log's cost alone, measured more finely than in the logging table: the run
+    with diagnostics and the same run with the default log, alternating for many rounds, so that
+    each column's best and each round's ratio come from runs seconds apart."""
+    rounds = 5 if quick else 21
+    print(f"### Logging overhead, A/B ({rounds} rounds alternating the run with diagnostics and the same run "
+          "with the default log)\n")
+    print("*best*: the best logged run against the best unlogged one; *median*: the median over the rounds "
+          "of each round's own ratio; *in sink*: median over the rounds.\n")
+    print("| cloth | run with diagnostics, best [s] | with log, best [s] | log, best | log, median | in sink [s] |")
+    print("|---|---|---|---|---|---|")
+    for n, duration, _ in LOGGED_CLOTHS:
+        logged_run(folder, n, duration, "process (default)")  # warm-up
+        plain, logged = [], []
+        for _ in range(rounds):
+            plain.append(logged_run(folder, n, duration))
+            logged.append(logged_run(folder, n, duration, "process (default)"))
+        best_plain, best_logged = min(r[0] for r in plain), min(r[0] for r in logged)
+        ratios = [b[0] / a[0] - 1 for a, b in zip(plain, logged)]
+        in_sink = float(np.median([r[1] for r in logged]))
+        print(f"| {n}×{n} | {best_plain:.3f} | {best_logged:.3f} | {(best_logged / best_plain - 1) * 100:+.1f} % | "
+              f"{float(np.median(ratios)) * 100:+.1f} % | {in_sink:.3f} |")
     print()
 
 
@@ -442,6 +473,7 @@ TABLES = {
     "chain": lambda folder, quick: chain_table(quick),
     "startup": lambda folder, quick: startup(folder),
     "logging": lambda folder, quick: logging_overhead(folder, quick),
+    "logging_ab": lambda folder, quick: logging_ab(folder, quick),
     "implicit": lambda folder, quick: implicit_table(quick),
     "scaling": lambda folder, quick: scaling_table(quick),
     "memory": lambda folder, quick: memory_table(),
