@@ -329,8 +329,9 @@ def logging_overhead(folder: Path, quick: bool) -> None:
     costs between single runs). The time the simulating thread spends in the log sink is shown
     too."""
     print("### Logging overhead (numpy, the scene's output interval: a frame every 20 steps)\n")
+    counts = ", ".join(f"{3 if quick else rounds} rounds at {n}×{n}" for n, _, rounds in LOGGED_CLOTHS)
     print("Wall time of the same run with and without a log, the best of interleaved rounds (each runs "
-          "every column once; 11 rounds at 100×100, 7 at 316×316). *log*: against the run without a log "
+          f"every column once; {counts}). *log*: against the run without a log "
           "but with the per-frame diagnostics (energies, momentum) a log records; *log + diagnostics*: "
           "against the bare simulation, i.e. all that `pbmsim run` adds. *in sink*: the simulating "
           "thread's time inside the log sink.\n")
