@@ -19,13 +19,14 @@ def _one_by_one(f, a, b, force):
     return f
 
 
-def _scatter(f, a, b, force, plus_at=0, minus_at=None, source_rows=None):
+def _scatter(f, a, b, force, plus_at=0, minus_at=None, source_rows=None, signed=False):
     d, k = f.shape[1], len(a)
-    minus_at = k if minus_at is None else minus_at
+    minus_at = None if signed else k if minus_at is None else minus_at
     source = np.full((source_rows or 2 * k, d), np.nan)  # what the blocks do not cover must not be read
     scatter = ChunkScatter(a, b, source, plus_at, minus_at, *shared_buffers(k, d))
     scatter.plus_f[...] = force  # +F for the second ends
-    scatter.minus_f[...] = -force  # −F for the first ends
+    if not signed:
+        scatter.minus_f[...] = -force  # −F for the first ends
     out = f.copy()
     scatter.add(out.reshape(-1))
     return out, scatter
@@ -106,6 +107,27 @@ def test_forces_read_from_blocks_anywhere_in_a_larger_buffer_add_the_same_bits(m
     out, scatter = _scatter(f, a, b, force, plus_at=3 * k + 5, minus_at=k, source_rows=5 * k)
     assert (scatter._matvecs is not None) == use_csr
     assert np.array_equal(out, _one_by_one(f, a, b, force))
+
+
+@pytest.mark.parametrize("use_csr", [True, False])
+def test_a_signed_chunk_adds_minus_its_forces_to_the_first_ends_without_a_minus_block_to_the_bit(
+        monkeypatch, use_csr):
+    if not use_csr:
+        monkeypatch.setattr(incidence, "_csr_matvecs", lambda: None)
+    rng = np.random.default_rng(5)
+    side = 12
+    grid = np.arange(side * side).reshape(side, side)
+    a = np.concatenate([grid[:, :-1].ravel(), grid[:-1, :].ravel(), grid[:-1, :-1].ravel()])
+    b = np.concatenate([grid[:, 1:].ravel(), grid[1:, :].ravel(), grid[1:, 1:].ravel()])
+    order = np.argsort(a, kind="stable")
+    a, b = a[order], b[order]
+    f = rng.normal(size=(side * side, 3))
+    force = _forces(rng, len(a), 3)
+    force[:5] = 0.0  # and zeros, whose sign must come out as from −F
+    out, scatter = _scatter(f, a, b, force, plus_at=len(a), signed=True)
+    assert scatter.minus_f is None and (scatter._matvecs is not None) == use_csr
+    expected = _one_by_one(f, a, b, force)
+    assert np.array_equal(out.view(np.uint64), expected.view(np.uint64))
 
 
 def test_overlapping_force_blocks_are_refused():

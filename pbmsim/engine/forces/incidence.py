@@ -28,6 +28,12 @@ component (scipy's ``csr_matvec`` on d times as many entries) reads 24 bytes of 
 per spring instead of 72: a large cloth's evaluation is limited by memory traffic, and with the
 forces in dead gather rows and spring.py's other byte cuts it went from 25.1 to 22.9 ns per
 spring at 100×100 and from 29.6 to 25.0 at 316×316 (A/B in one process).
+
+A law of one chunk (a small scene, all in cache) is ``signed`` instead: its entries are −1 for
+the first ends and +1 for the second, both reading +F, so the law need not form −F. Its entries
+array is then no larger than the shared ones, and the pass that negated +F is gone: 85.6–86.8
+against 87.2–89.2 µs per evaluation of the 32×32 cloth (best of 9, three A/B pairs of
+processes). Exact too: (−1)·F is −F.
 """
 
 from __future__ import annotations
@@ -48,26 +54,32 @@ class ChunkScatter:
     """``add(f_flat)`` adds one chunk's forces into a flat (n·d) accumulator: ``plus_f`` (+F, k
     rows of d) to the second ends and ``minus_f`` (−F) to the first ends, both rows of the (R, d)
     C-contiguous array ``source`` from rows ``plus_at`` and ``minus_at`` (they must not overlap).
+    With ``minus_at=None`` (*signed*) there is no −F block (``minus_f`` is None): the first ends
+    get −1 times +F.
 
     ``ones`` (1.0s, at least 2·k) and ``scratch`` (at least 2·d·k floats) are shared by all chunks
-    (from ``shared_buffers``), so that no chunk holds a per-spring array of values."""
+    (from ``shared_buffers``), so that no chunk holds a per-spring array of values (a signed
+    chunk does: its ±1 entries)."""
 
-    def __init__(self, a: np.ndarray, b: np.ndarray, source: np.ndarray, plus_at: int, minus_at: int,
+    def __init__(self, a: np.ndarray, b: np.ndarray, source: np.ndarray, plus_at: int, minus_at: int | None,
                  ones: np.ndarray, scratch: np.ndarray):
         k = len(a)
         if source.ndim != 2 or not source.flags.c_contiguous:
             raise ValueError("source must be a C-contiguous (rows, d) array (add reads it by rows)")
         rows, d = source.shape
-        if abs(plus_at - minus_at) < k or min(plus_at, minus_at) < 0 or max(plus_at, minus_at) + k > rows:
+        signed = minus_at is None
+        starts = (plus_at,) if signed else (plus_at, minus_at)
+        if (not signed and abs(plus_at - minus_at) < k) or min(starts) < 0 or max(starts) + k > rows:
             raise ValueError(f"the +F and −F blocks of {k} rows must fit in source without overlapping")
         self._source = source.reshape(-1)
-        #: Where the law writes the chunk's forces: (k, d) views of ``source``.
-        self.plus_f, self.minus_f = source[plus_at : plus_at + k], source[minus_at : minus_at + k]
+        #: Where the law writes the chunk's forces: (k, d) views of ``source`` (no −F when signed).
+        self.plus_f = source[plus_at : plus_at + k]
+        self.minus_f = None if signed else source[minus_at : minus_at + k]
         # Entries in the order they must be added: per spring, first end then second — as
         # (particle, row of source).
         particles = np.stack([a, b], axis=1).ravel()
         spring = np.arange(k)
-        sources = np.stack([minus_at + spring, plus_at + spring], axis=1).ravel()
+        sources = np.stack([(plus_at if signed else minus_at) + spring, plus_at + spring], axis=1).ravel()
         first, last = int(particles.min()), int(particles.max()) + 1
         matvecs = _csr_matvecs()
         if matvecs is not None and last - first <= SPAN_PER_ENTRY * len(particles):
@@ -76,7 +88,10 @@ class ChunkScatter:
             self._indptr = np.zeros(last - first + 1, np.int32)
             np.cumsum(counts, out=self._indptr[1:])
             self._indices = sources[order].astype(np.int32)
-            self._ones = ones[: len(particles)]
+            if signed:  # −1 for a first end, +1 for a second, in the entries' order
+                self._ones = np.tile([-1.0, 1.0], k)[order]
+            else:
+                self._ones = ones[: len(particles)]
             self._rows, self._matvecs = slice(first * d, last * d), matvecs
             self._shape = (last - first, rows, d)
         else:
@@ -90,7 +105,10 @@ class ChunkScatter:
         else:
             # The values in the entries' order ((k, 2, d): −F then +F per spring), copied into a
             # contiguous buffer: np.add.at is 6× slower on a strided or multi-dimensional operand.
-            np.copyto(self._values[:, 0], self.minus_f)
+            if self.minus_f is None:
+                np.negative(self.plus_f, self._values[:, 0])
+            else:
+                np.copyto(self._values[:, 0], self.minus_f)
             np.copyto(self._values[:, 1], self.plus_f)
             np.add.at(f_flat, self._slots, self._values.reshape(-1))
 

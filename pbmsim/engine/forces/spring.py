@@ -114,7 +114,9 @@ class Springs:
             ends = both[: 2 * k]  # a view: no second copy of the indices
             g = gathered[: 4 * d * k].reshape(4 * k, d)
             plus_at = 2 * k if interleaved else k
-            scatter = ChunkScatter(self.spring_a[s], self.spring_b[s], g, plus_at, 3 * k, ones, scratch)
+            # A law of one chunk adds −F as −1·(+F) (incidence.py: "signed"), sparing a pass.
+            minus_at = None if m <= size else 3 * k
+            scatter = ChunkScatter(self.spring_a[s], self.spring_b[s], g, plus_at, minus_at, ones, scratch)
             ex, ev = g[: 2 * k], g[2 * k :]
             parameters = (_uniform_or_array(arr[s]) for arr in (self.spring_ks, self.spring_kd, self._ks_rest))
             chunks.append((
@@ -270,7 +272,8 @@ def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, d
             np.multiply(column, scale, out)
     else:  # but on a few springs, one call is cheaper than d
         np.multiply(dx, scale_column, plus_f)  # scale_column: inv_length as (k, 1), made once
-    np.negative(plus_f, minus_f)
+    if minus_f is not None:  # else the scatter adds −1·(+F) to the first ends
+        np.negative(plus_f, minus_f)
     add_pair_forces(f_flat)
 
 
