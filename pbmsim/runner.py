@@ -164,6 +164,8 @@ class _Integration:
             solver = CollidingStepper(solver, self.system.walls, on_event=self.event)
             self.y = solver.start(self.system.time, self.y, s.dt or s.interval)
         self.solver = solver
+        #: What of a step's result the finiteness screen reads (walls change v after the step: all).
+        self.screened = getattr(solver, "screened", None) or (lambda y_new: y_new)
         self.mouse = next((f for f in self.system.forces if f.kind == "mouse"), None)
         #: The solver's many-steps-in-one-call method, when this run can use it (compiled backend,
         #: fixed step, no mouse spring whose work is summed step by step).
@@ -294,7 +296,8 @@ def run(
                 # A sum is a cheap finiteness screen; confirm element-wise only when it trips. (Not
                 # y·y: BLAS runs a long dot on threads that stall when the other core is busy; and
                 # np.add.reduce, not y.sum(), which goes through a Python wrapper.)
-                if not math.isfinite(np.add.reduce(y_new, axis=None)) and not np.isfinite(y_new).all():
+                if (not math.isfinite(np.add.reduce(run_.screened(y_new), axis=None))
+                        and not np.isfinite(y_new).all()):
                     raise _non_finite(run_.system, settings, t, h, run_.y, y_new, result)
                 t = target if last else t + h
                 run_.y = y_new

@@ -10,7 +10,9 @@ A fixed-step solver
 3. counts every derivative evaluation in ``nfev`` (as scipy's ``OdeSolver`` does), whichever
    system method it went through;
 4. keeps no state across steps that a discontinuity could invalidate, except through ``reset()``,
-   which the run loop calls after anything changes the state from outside.
+   which the run loop calls after anything changes the state from outside;
+5. may name, with ``screened(y_new)``, a part of a step's result that is finite only if all of
+   it is: the run loop's finiteness screen then reads only that part.
 """
 
 from __future__ import annotations
@@ -49,6 +51,10 @@ class FixedStepSolver:
 
     def reset(self) -> None:
         """Forget anything carried from the previous step (the state was changed from outside)."""
+
+    def screened(self, y_new: np.ndarray) -> np.ndarray:
+        """The part of ``y_new`` (a result of ``step``) that is finite only if all of it is."""
+        return y_new
 
     def stats(self) -> dict[str, int]:
         return {"steps": self.steps, "nfev": self.nfev}

@@ -29,6 +29,12 @@ class SymplecticEuler(FixedStepSolver):
         np.add(x_new, y[:half], x_new)
         return out
 
+    def screened(self, y_new):
+        """The positions alone: x⁺ = x + h v⁺ with h > 0 is ±inf or NaN wherever v⁺ is, so a
+        non-finite velocity always reaches its position in the same step (and x was finite).
+        Half the run loop's screen: on the 316×316 cloth the screen reads 4.8 MB a step."""
+        return y_new[: y_new.size // 2]
+
     def advance(self, t, y, dt, target, slack):
         """The run loop's steps from ``t`` to ``target`` (dt, then one shortened step landing on
         ``target``) in one compiled call, when the system's forces are all compiled and there
