@@ -1,8 +1,11 @@
-"""Helpers for tests: scenes written as YAML text inside the test itself."""
+"""Helpers for tests: scenes written as YAML text inside the test itself, and a stand-in system
+for solver tests."""
 
 from __future__ import annotations
 
 import textwrap
+
+import numpy as np
 
 import pbmsim
 from pbmsim.engine.build import build
@@ -105,3 +108,16 @@ def default_sigint() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+class GivenAccelerations:
+    """A stand-in system for solver tests whose accelerations are given (any values: huge, inf,
+    NaN), whatever the state."""
+
+    space_dim = 3
+
+    def __init__(self, a):
+        self.a = a
+
+    def acceleration(self, t, y, out=None):
+        return np.copyto(out, self.a) if out is not None else self.a.copy()

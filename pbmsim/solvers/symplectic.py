@@ -11,6 +11,12 @@ import numpy as np
 from pbmsim.solvers.base import FixedStepSolver
 
 
+#: Entries of x and v updated together (256 kB per array): the kick and the drift of one block
+#: stay in cache between their passes. On the 316×316 cloth this took 0.1–0.2 ms off a 10–12 ms
+#: step (interleaved single steps, best and median); a smaller state is one block.
+BLOCK = 1 << 15
+
+
 class SymplecticEuler(FixedStepSolver):
     """v⁺ = v + h a(t, x, v);  x⁺ = x + h v⁺  (semi-implicit Euler, order 1)."""
 
@@ -20,13 +26,16 @@ class SymplecticEuler(FixedStepSolver):
         half = y.size // 2
         out = np.empty_like(y)
         x_new, v_new = out[:half], out[half:]
+        x, v = y[:half], y[half:]
         # In place, without temporaries the size of the state (the same sums: + is commutative).
         # Outputs passed positionally: ``v *= h`` costs twice a ufunc call, which shows on small scenes.
         self.acceleration(t, y, out=v_new)
-        np.multiply(v_new, h, v_new)
-        np.add(v_new, y[half:], v_new)
-        np.multiply(v_new, h, x_new)
-        np.add(x_new, y[:half], x_new)
+        if half <= BLOCK:
+            _kick_drift(x, v, x_new, v_new, h)
+        else:
+            for start in range(0, half, BLOCK):
+                block = slice(start, start + BLOCK)
+                _kick_drift(x[block], v[block], x_new[block], v_new[block], h)
         return out
 
     def screened(self, y_new):
@@ -50,6 +59,14 @@ class SymplecticEuler(FixedStepSolver):
         self.steps += steps + (bad is not None)
         self.nfev += steps + (bad is not None)
         return y, t, steps, bad
+
+
+def _kick_drift(x, v, x_new, v_new, h) -> None:
+    """v_new = v + h·v_new (which holds a on entry), then x_new = x + h·v_new, in place."""
+    np.multiply(v_new, h, v_new)
+    np.add(v_new, v, v_new)
+    np.multiply(v_new, h, x_new)
+    np.add(x_new, x, x_new)
 
 
 class VelocityVerlet(FixedStepSolver):

@@ -7,17 +7,7 @@ import pytest
 from pbmsim.solvers import make_solver
 from pbmsim.solvers.symplectic import SymplecticEuler
 
-
-class _Accelerations:
-    """A stand-in system whose accelerations are given: finite, huge, inf or NaN."""
-
-    space_dim = 3
-
-    def __init__(self, a: np.ndarray):
-        self.a = a
-
-    def acceleration(self, t, y, out=None):
-        return np.copyto(out, self.a) if out is not None else self.a.copy()
+from helpers import GivenAccelerations
 
 
 @pytest.mark.parametrize("h", [1e-9, 1e-3, 1.0, 1e3])
@@ -30,7 +20,7 @@ def test_a_symplectic_euler_step_is_finite_exactly_when_its_positions_are(h):
         a = rng.normal(size=n)
         picked = rng.random(n) < 0.3
         a[picked] = rng.choice(specials, size=picked.sum())
-        solver = SymplecticEuler(_Accelerations(a))
+        solver = SymplecticEuler(GivenAccelerations(a))
         with np.errstate(all="ignore"):  # overflow is the point (the run loop ignores it too)
             y_new = solver.step(0.0, y, h)
         assert np.isfinite(solver.screened(y_new)).all() == np.isfinite(y_new).all()
@@ -39,4 +29,4 @@ def test_a_symplectic_euler_step_is_finite_exactly_when_its_positions_are(h):
 def test_other_methods_screen_their_whole_result():
     y_new = np.arange(6.0)
     for method in ("euler", "midpoint", "rk4", "verlet"):
-        assert make_solver(method, _Accelerations(np.zeros(3))).screened(y_new) is y_new
+        assert make_solver(method, GivenAccelerations(np.zeros(3))).screened(y_new) is y_new
