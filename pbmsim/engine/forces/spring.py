@@ -89,9 +89,9 @@ class Springs:
             scatter_add(f, self.linear_b, -fa)
 
     def _prepare(self, n: int, d: int) -> None:
-        """Per chunk: both ends' indices as one array (for one gather), in the split layout the
-        same shifted by n (their velocities' rows in the state), the chunk's scatter, its parameters and its views
-        of the shared buffers — so the hot loop only unpacks a tuple."""
+        """Per chunk: both ends' indices as one array (for one gather; in the split layout also
+        shifted by n, their velocities' rows in the state), the chunk's scatter, its parameters
+        and its views of the shared buffers — so the hot loop only unpacks a tuple."""
         m = len(self.spring_a)
         size = min(CHUNK, m)
         row = np.dtype((np.void, 8 * d))
@@ -115,7 +115,7 @@ class Springs:
             g = gathered[: 4 * d * k].reshape(4 * k, d)
             plus_at = 2 * k if interleaved else k
             # A law of one chunk adds −F as −1·(+F) (incidence.py: "signed"), sparing a pass.
-            minus_at = None if m <= size else 3 * k
+            minus_at = None if m <= CHUNK else 3 * k
             scatter = ChunkScatter(self.spring_a[s], self.spring_b[s], g, plus_at, minus_at, ones, scratch)
             ex, ev = g[: 2 * k], g[2 * k :]
             parameters = (_uniform_or_array(arr[s]) for arr in (self.spring_ks, self.spring_kd, self._ks_rest))
