@@ -13,6 +13,19 @@ from pbmsim.engine.build import build
 FIXED_STEP_SOLVERS = ["euler", "midpoint", "rk4", "symplectic_euler", "verlet"]
 
 
+def grid_spring_ends(nx: int, ny: int, *, both_shears: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """End indices (a, b) of an nx×ny grid's structural and shear springs, particle i + nx·j at
+    column i of row j, sorted by first end (as ``Springs`` holds them)."""
+    grid = np.arange(nx * ny).reshape(ny, nx)
+    pairs = [(grid[:, :-1], grid[:, 1:]), (grid[:-1, :], grid[1:, :]), (grid[:-1, :-1], grid[1:, 1:])]
+    if both_shears:
+        pairs.append((grid[:-1, 1:], grid[1:, :-1]))
+    a = np.concatenate([first.ravel() for first, _ in pairs])
+    b = np.concatenate([second.ravel() for _, second in pairs])
+    order = np.argsort(a, kind="stable")
+    return a[order], b[order]
+
+
 def scene_text(body: str, *, dim: int = 2, duration: float = 1.0, method: str = "rk4",
                dt: float = 0.01, interval: float = 0.125, name: str = "test") -> str:
     """A complete scene around ``body`` (particles, forces …)."""

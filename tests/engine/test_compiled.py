@@ -13,6 +13,7 @@ import pytest
 import pbmsim
 from pbmsim.errors import SceneError, SimulationFailure
 from pbmsim.engine import compiled
+from pbmsim.engine.forces import runs
 from pbmsim.engine.build import build
 from pbmsim.runner import RunSettings, run
 from helpers import scene_text
@@ -51,22 +52,55 @@ def _assert_bit_identical(text: str, **overrides):
     assert np.array_equal(x0, x1, equal_nan=True) and np.array_equal(v0, v1, equal_nan=True)
 
 
+def _assert_same_failure(text: str):
+    """Both backends stop at the same step, for the same reason, with the same last state."""
+    failures = {}
+    for backend in ("numpy", "compiled"):
+        built = build(pbmsim.loads(text))
+        with pytest.raises(SimulationFailure) as caught:
+            run(built, RunSettings.from_scene(built, backend=backend))
+        failures[backend] = caught.value
+    assert failures["numpy"].reason == failures["compiled"].reason
+    assert failures["numpy"].result.steps == failures["compiled"].result.steps
+    assert np.array_equal(failures["numpy"].result.state, failures["compiled"].result.state)
+
+
 @pytest.mark.parametrize("scene", SCENES, ids=lambda p: p.stem)
 def test_every_example_scene_gives_bit_identical_frames_on_both_backends(scene):
     _assert_bit_identical(scene.read_text())
 
 
+@pytest.mark.parametrize("size", ["7x5", "20x16"])  # 20×16: its spring families are offset runs
 @pytest.mark.parametrize("method", ["symplectic_euler", "verlet", "rk4", "euler", "midpoint", "implicit_euler"])
-def test_a_damped_3d_cloth_with_drag_is_bit_identical_on_both_backends_for_every_fixed_step_solver(method):
-    _assert_bit_identical(scene_text(DAMPED_CLOTH_3D, dim=3, method=method, dt=0.002, duration=0.5))
+def test_a_damped_3d_cloth_with_drag_is_bit_identical_on_both_backends_for_every_fixed_step_solver(method, size):
+    nx, ny = size.split("x")
+    cloth = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", f"nx: {nx}, ny: {ny}").replace("cloth[6,0]", f"cloth[{int(nx) - 1},0]")
+    _assert_bit_identical(scene_text(cloth, dim=3, method=method, dt=0.002, duration=0.5))
 
 
-def test_a_cloth_of_several_chunks_of_springs_is_bit_identical_on_both_backends():
+def test_a_cloth_blowing_up_on_offset_runs_stops_at_the_same_step_and_state_on_both_backends():
+    stiff = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", "nx: 20, ny: 16").replace("cloth[6,0]", "cloth[19,0]")
+    stiff = stiff.replace("ks: 80,", "ks: 1.0e7,")
+    text = scene_text(stiff, dim=3, method="symplectic_euler", dt=0.01, duration=5.0)
+    assert next(f for f in build(pbmsim.loads(text)).system.forces if f.kind == "spring")._runs is not None
+    _assert_same_failure(text)
+
+
+def _layouts(monkeypatch, layout: str) -> None:
+    """``chunks``: no offset runs (runs.py), so a generated cloth takes the gathered chunks."""
+    if layout == "chunks":
+        monkeypatch.setattr(runs, "MIN_RUN", 10**9)
+
+
+@pytest.mark.parametrize("layout", ["runs", "chunks"])
+def test_a_cloth_of_several_chunks_of_springs_is_bit_identical_on_both_backends(monkeypatch, layout):
     from pbmsim.engine.forces.spring import CHUNK
 
+    _layouts(monkeypatch, layout)
     cloth = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", "nx: 60, ny: 50").replace('"cloth[6,0]"', '"cloth[59,0]"')
     text = scene_text(cloth, dim=3, method="symplectic_euler", dt=0.002, duration=0.02, interval=0.01)
-    assert build(pbmsim.loads(text)).spring_count > CHUNK  # the chunked path, with its per-column products
+    springs = next(f for f in build(pbmsim.loads(text)).system.forces if f.kind == "spring")
+    assert springs.count > CHUNK and (springs._runs is not None) == (layout == "runs")
     _assert_bit_identical(text)
 
 
@@ -80,10 +114,13 @@ def test_springs_between_particles_far_apart_in_numbering_are_bit_identical_on_b
     _assert_bit_identical(scene_text(body, dim=2, method="symplectic_euler", dt=0.001, duration=0.2))
 
 
-def test_a_damped_cloth_whose_last_chunk_is_small_is_bit_identical_on_both_backends():
-    # 8914 springs: one full chunk and a last one of 722, below FEW (the broadcast-product size).
+@pytest.mark.parametrize("layout", ["runs", "chunks"])
+def test_a_damped_cloth_whose_last_chunk_is_small_is_bit_identical_on_both_backends(monkeypatch, layout):
+    # 8914 springs: one full chunk and a last one of 722, below FEW (the broadcast-product size);
+    # as runs, two blocks of about 4500 slots.
     from pbmsim.engine.forces.spring import CHUNK, FEW
 
+    _layouts(monkeypatch, layout)
     cloth = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", "nx: 50, ny: 46").replace('"cloth[6,0]"', '"cloth[49,0]"')
     text = scene_text(cloth, dim=3, method="symplectic_euler", dt=0.002, duration=0.01, interval=0.01)
     assert 0 < build(pbmsim.loads(text)).spring_count % CHUNK <= FEW
@@ -111,15 +148,7 @@ def test_a_blow_up_on_the_compiled_path_names_the_same_time_and_particle_as_nump
         "forces:\n  - {type: spring, a: a, b: b, ks: 1.0e6, rest: 0.5}\n  - {type: gravity}\n",
         dim=2, method="symplectic_euler", dt=0.01, duration=5.0,
     )
-    failures = {}
-    for backend in ("numpy", "compiled"):
-        built = build(pbmsim.loads(text))
-        with pytest.raises(SimulationFailure) as caught:
-            run(built, RunSettings.from_scene(built, backend=backend))
-        failures[backend] = caught.value
-    assert failures["numpy"].reason == failures["compiled"].reason
-    assert failures["numpy"].result.steps == failures["compiled"].result.steps
-    assert np.array_equal(failures["numpy"].result.state, failures["compiled"].result.state)
+    _assert_same_failure(text)
 
 
 def test_auto_chooses_numpy_for_a_small_run_and_compiled_for_a_large_one():

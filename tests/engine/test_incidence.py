@@ -8,6 +8,7 @@ import pytest
 
 from pbmsim.engine.forces import incidence
 from pbmsim.engine.forces.incidence import ChunkScatter, shared_buffers
+from helpers import grid_spring_ends
 
 
 def _one_by_one(f, a, b, force):
@@ -30,15 +31,6 @@ def _scatter(f, a, b, force, plus_at=0, minus_at=None, source_rows=None, signed=
     out = f.copy()
     scatter.add(out.reshape(-1))
     return out, scatter
-
-
-def _cloth_springs(side):
-    """End indices of a side×side cloth's structural and shear springs, sorted by first end."""
-    grid = np.arange(side * side).reshape(side, side)
-    a = np.concatenate([grid[:, :-1].ravel(), grid[:-1, :].ravel(), grid[:-1, :-1].ravel()])
-    b = np.concatenate([grid[:, 1:].ravel(), grid[1:, :].ravel(), grid[1:, 1:].ravel()])
-    order = np.argsort(a, kind="stable")
-    return a[order], b[order]
 
 
 def _forces(rng, k, d):
@@ -74,7 +66,7 @@ def test_springs_between_far_apart_particles_add_by_add_at_in_the_same_order_to_
 def test_without_scipys_kernel_a_cloth_chunk_adds_the_same_bits_by_add_at(monkeypatch):
     rng = np.random.default_rng(3)
     side = 20
-    a, b = _cloth_springs(side)
+    a, b = grid_spring_ends(side, side, both_shears=False)
     f = rng.normal(size=(side * side, 3))
     force = _forces(rng, len(a), 3)
     with_csr, scatter = _scatter(f, a, b, force)
@@ -121,7 +113,7 @@ def test_a_signed_chunk_adds_minus_its_forces_to_the_first_ends_without_a_minus_
         monkeypatch.setattr(incidence, "_csr_matvecs", lambda: None)
     rng = np.random.default_rng(5)
     side = 12
-    a, b = _cloth_springs(side)
+    a, b = grid_spring_ends(side, side, both_shears=False)
     f = rng.normal(size=(side * side, 3))
     force = _forces(rng, len(a), 3)
     force[:5] = 0.0  # and zeros, whose sign must come out as from −F

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.engine.forces.spring import FEW, _uniform_or_array
+from pbmsim.engine.forces.spring_law import FEW, one_float_or_array as _uniform_or_array
 
 
 def test_a_large_chunks_shared_parameter_is_one_float_and_a_mixed_one_stays_an_array():

@@ -98,7 +98,7 @@ class CompiledForces:
             elif force.kind == "drag":
                 self.drag = np.ascontiguousarray(force.k[:, 0], np.float64)
             else:
-                self.springs = (force.spring_a, force.spring_b, force.spring_ks, force.spring_kd, force._ks_rest)
+                self.springs = force.evaluation_order()  # runs' slots, then chunks: the numpy path's order
                 self.damped, self.eps2 = force._damped, force.length_epsilon**2
             compiled += 1
         #: The force objects still evaluated by numpy, after the compiled ones.

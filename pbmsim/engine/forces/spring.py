@@ -12,8 +12,13 @@ Two cases need care (HARD_CASES S9): the direction n is undefined when l = 0.
 * A spring with r > 0 whose ends coincide (l below 1e-12 of the scene's size) adds no force in
   that evaluation, instead of NaN. It is a measure-zero event; the next evaluation restores it.
 
-Speed (issue 7, see docs/performance.md): the law's springs are evaluated in chunks of
-``CHUNK`` springs into buffers allocated once, so every temporary stays in the L2 cache and no
+Speed (issue 7, see docs/performance.md): springs that a generator laid out in families of one
+index offset (a grid's rows, columns and diagonals, a chain) are *offset runs*, evaluated on
+slices of the state with no gather and no scatter (``runs.py``); the rest, and every spring of
+a scene without long runs, go in gathered chunks. The law's per-spring arithmetic is one
+function for both (``spring_law.scale_into``).
+
+The chunked springs are evaluated in chunks of ``CHUNK`` springs into buffers allocated once, so every temporary stays in the L2 cache and no
 array is allocated per evaluation (re-mapping large temporaries each step cost 20–40 % in page
 faults). Each chunk gathers both ends with one ``np.take`` of rows and adds both ends' forces
 with one compiled CSR matvec (``incidence.py``) — the fewest calls per spring, which is also
@@ -25,8 +30,9 @@ are dead by then, a parameter shared by a whole chunk is one float, and operatio
 one of their inputs where the algebra allows. On a small scene the cost is per call instead:
 ufuncs get their output positionally (``out=`` costs about 45 ns a call more) and reductions
 are called as ``np.add.reduce`` and ``np.minimum.reduce`` (``a.min()`` goes through a Python
-wrapper). Every path performs the same floating-point
-operations in the same order, so they and the compiled backend agree bit for bit.
+wrapper). Every path performs the same floating-point operations, and adds them into each
+particle's accumulator in the order of ``evaluation_order``, which is the compiled backend's
+loop: the two backends agree bit for bit.
 """
 
 from __future__ import annotations
@@ -35,14 +41,12 @@ import numpy as np
 
 from pbmsim.engine.forces.base import row_dot, scatter_add
 from pbmsim.engine.forces.incidence import ChunkScatter, shared_buffers
+from pbmsim.engine.forces.runs import OffsetRuns, find_runs
+from pbmsim.engine.forces.spring_law import FEW, columns, dot_columns, one_float_or_array, scale_into, sum_columns
 
 #: Springs per chunk: 8k springs keep what a chunk touches (about 1.3 MB) within one core's 2 MiB L2;
 #: 4k–16k measured alike on the 100×100 and 316×316 cloths, 2k slower (per-call overhead).
 CHUNK = 8192
-#: "Few" springs: a chunk of up to this many takes its forces as one (k, d)·(k, 1) product (per-call
-#: overhead dominates), a larger one as d 1-D products (the strided loop dominates); a scene with
-#: more damped springs than this gathers from [x v] rows (``_prepare_interleaved``).
-FEW = 2048
 
 
 class Springs:
@@ -73,7 +77,24 @@ class Springs:
         # ks·r once, so the law needs one multiply less per spring: f_a = −(ks − ks·r/l + kd (dv·dx)/l²) dx.
         self._ks_rest = self.spring_ks * self.spring_rest
         self._damped = bool(np.any(self.spring_kd > 0))
+        # The springs in offset runs (a generated mesh's families, ``runs.py``) go on slices of the
+        # state; the rest in gathered chunks. Runs first, then chunks: the compiled backend adds
+        # in that order too (``evaluation_order``).
+        runs, rest = find_runs(self.spring_a, self.spring_b)
+        parameters = (self.spring_ks, self.spring_kd, self._ks_rest)
+        self._runs = OffsetRuns(runs, *parameters, damped=self._damped) if runs else None
+        everything = len(rest) == len(self.spring_a)
+        #: The chunked springs' (a, b, ks, kd, ks·r): those in no offset run.
+        self._chunked = tuple(arr if everything else arr[rest] for arr in (self.spring_a, self.spring_b, *parameters))
         self._chunks: list[tuple] | None = None  # built on the first call, when d is known
+
+    def evaluation_order(self) -> tuple[np.ndarray, ...]:
+        """The law's springs as (a, b, ks, kd, ks·r) in the order ``add_forces`` adds their
+        forces, with the fillers of offset runs as springs of ks = kd = 0 (``runs.py``): a loop
+        that adds spring by spring in this order gives this path's bits (the compiled backend)."""
+        if self._runs is None:
+            return self._chunked
+        return tuple(np.concatenate(pair) for pair in zip(self._runs.evaluation_order(), self._chunked))
 
     #: ``add_forces`` takes ``state=``: the flat [x, v] array x and v are the halves of.
     takes_state = True
@@ -92,7 +113,8 @@ class Springs:
         """Per chunk: both ends' indices as one array (for one gather; in the split layout also
         shifted by n, their velocities' rows in the state), the chunk's scatter, its parameters
         and its views of the shared buffers — so the hot loop only unpacks a tuple."""
-        m = len(self.spring_a)
+        chunk_a, chunk_b, chunk_ks, chunk_kd, chunk_ks_rest = self._chunked
+        m = len(chunk_a)
         size = min(CHUNK, m)
         row = np.dtype((np.void, 8 * d))
         interleaved = self._damped and m > FEW
@@ -109,21 +131,21 @@ class Springs:
             k = s.stop - s.start
             # The split layout's one take from the state also needs the velocities' rows (shifted
             # by n); the interleaved layout gathers [x v] rows by the ends alone.
-            ends_of = [self.spring_a[s], self.spring_b[s]]
+            ends_of = [chunk_a[s], chunk_b[s]]
             both = np.concatenate(ends_of if interleaved else [*ends_of, ends_of[0] + n, ends_of[1] + n])
             ends = both[: 2 * k]  # a view: no second copy of the indices
             g = gathered[: 4 * d * k].reshape(4 * k, d)
             plus_at = 2 * k if interleaved else k
             # A law of one chunk adds −F as −1·(+F) (incidence.py: "signed"), sparing a pass.
             minus_at = None if m <= CHUNK else 3 * k
-            scatter = ChunkScatter(self.spring_a[s], self.spring_b[s], g, plus_at, minus_at, ones, scratch)
+            scatter = ChunkScatter(chunk_a[s], chunk_b[s], g, plus_at, minus_at, ones, scratch)
             ex, ev = g[: 2 * k], g[2 * k :]
-            parameters = (_uniform_or_array(arr[s]) for arr in (self.spring_ks, self.spring_kd, self._ks_rest))
+            parameters = (one_float_or_array(arr[s]) for arr in (chunk_ks, chunk_kd, chunk_ks_rest))
             chunks.append((
                 ends, both, scatter.add, *parameters,
                 g.view(row).reshape(-1), ex.view(row).reshape(-1), ev.view(row).reshape(-1),
-                ex[:k], ex[k:], ev[:k], ev[k:], _columns(ex[k:]), _columns(ev[k:]), _columns(ex[:k]),
-                scatter.plus_f, _columns(scatter.plus_f), scatter.minus_f, *scalars[:, :k], scalars[2, :k, None],
+                ex[:k], ex[k:], ev[:k], ev[k:], columns(ex[k:]), columns(ev[k:]), columns(ex[:k]),
+                scatter.plus_f, columns(scatter.plus_f), scatter.minus_f, *scalars[:, :k], scalars[2, :k, None],
             ))
         self._chunks, self._shape, self._row = chunks, (n, d), row
         self._interleaved = None
@@ -147,14 +169,21 @@ class Springs:
             g = gathered[: 4 * d * k].reshape(2 * k, 2 * d)
             first, second = g[:k], g[k:]
             chunk_views.append((ends, g.view(both_rows).reshape(-1), first, second,
-                                _columns(first[:, :d]), _columns(first[:, d:])))
+                                columns(first[:, :d]), columns(first[:, d:])))
         self._interleaved = (xv.view(both_rows).reshape(-1), halves[:, 0], halves[:, 1], chunk_views)
 
     def _add_law(self, x, v, f, state) -> None:
+        eps2 = self.length_epsilon**2
+        if self._runs is not None:
+            self._runs.add_forces(x, v, f, state, eps2)
+        if len(self._chunked[0]):
+            self._add_chunks(x, v, f, state, eps2)
+
+    def _add_chunks(self, x, v, f, state, eps2) -> None:
+        """The chunked springs' forces (those in no offset run), gathered chunk by chunk."""
         if self._chunks is None or self._shape != x.shape:
             self._prepare(*x.shape)
         f_flat = f.reshape(-1)
-        eps2 = self.length_epsilon**2
         damped = self._damped
         if self._interleaved is not None:
             self._add_law_interleaved(x, v, f_flat, eps2)
@@ -180,11 +209,11 @@ class Springs:
                     v_rows.take(ends, out=ev_rows, mode="clip")
             np.subtract(dx, xb, dx)
             np.multiply(dx, dx, xb)
-            _sum_columns(xb_columns, out=inv_length2)
+            sum_columns(xb_columns, out=inv_length2)
             if damped:
                 np.subtract(dv, vb, dv)
                 np.multiply(dv, dx, vb)
-                _sum_columns(vb_columns, out=dv_dx)
+                sum_columns(vb_columns, out=dv_dx)
             _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale_column,
                            plus_f, plus_columns, minus_f, add_pair_forces, f_flat)
 
@@ -199,8 +228,8 @@ class Springs:
              inv_length, scale_column) = chunk
             xv_rows.take(ends, out=g_rows, mode="clip")
             np.subtract(first, second, first)  # [dx dv] per spring
-            _dot_columns(dx_columns, dx_columns, out=inv_length2, scratch=inv_length)
-            _dot_columns(dv_columns, dx_columns, out=dv_dx, scratch=inv_length)
+            dot_columns(dx_columns, dx_columns, out=inv_length2, scratch=inv_length)
+            dot_columns(dv_columns, dx_columns, out=dv_dx, scratch=inv_length)
             _scale_and_add(ks, kd, ks_rest, True, eps2, None, dx_columns, inv_length2, dv_dx, inv_length, scale_column,
                            plus_f, plus_columns, minus_f, add_pair_forces, f_flat)
 
@@ -227,17 +256,6 @@ class Springs:
         return energy
 
 
-def _uniform_or_array(values: np.ndarray) -> float | np.ndarray:
-    """A chunk's parameter as one float when every spring of a chunk of more than ``FEW`` has the
-    same value (the springs of a generated mesh usually do): the law then reads 8 bytes per
-    spring less per parameter, which on a large cloth come from main memory at every
-    evaluation. The same products either way, so the same bits. (On a few springs a float
-    operand costs more than it saves: numpy converts it at every call.)"""
-    # Compared bit for bit: 0.0 == −0.0, but the sign of a zero parameter can reach a force.
-    same = len(values) > FEW and bool(np.all(values.view(np.uint64) == values[:1].view(np.uint64)))
-    return float(values[0]) if same else values
-
-
 def _rows(a: np.ndarray, row: np.dtype) -> np.ndarray:
     """(n, d) float64 as n opaque items of d·8 bytes (a view when ``a`` is C-contiguous)."""
     if not a.flags.c_contiguous:
@@ -247,24 +265,11 @@ def _rows(a: np.ndarray, row: np.dtype) -> np.ndarray:
 
 def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, dv_dx, inv_length, scale_column,
                    plus_f, plus_columns, minus_f, add_pair_forces, f_flat) -> None:
-    """The rest of the law for one chunk, from l² (in ``inv_length2``) and dv·dx: the scale, the
-    forces ±scale·dx and their scatter. ``dx`` (k, d) may be None (the interleaved layout, any
-    chunk size): then only its columns are read. ``ks``, ``kd``, ``ks_rest`` are per-spring
-    arrays or one float for the chunk."""
-    coincident = inv_length2 <= eps2 if np.minimum.reduce(inv_length2) <= eps2 else None
-    np.divide(1.0, inv_length2, inv_length2)
-    np.sqrt(inv_length2, inv_length)
-    # scale = ks − ks·r/l + kd (dv·dx)/l²: the force on the b end is scale·dx. Formed in l⁻¹'s
-    # buffer: an operation whose output is one of its inputs skips a cache-line fetch (measured
-    # 0.3 against 0.5 ns per element on an 8k chunk), and one buffer less stays in cache.
-    scale = np.multiply(ks_rest, inv_length, inv_length)
-    np.subtract(ks, scale, scale)
-    if damped:
-        np.multiply(dv_dx, inv_length2, dv_dx)
-        np.multiply(dv_dx, kd, dv_dx)
-        np.add(scale, dv_dx, scale)
-    if coincident is not None:
-        scale[coincident] = 0.0  # no direction, no force
+    """The rest of the law for one chunk, from l² (in ``inv_length2``) and dv·dx: the scale
+    (``spring_law.scale_into``), the forces ±scale·dx and their scatter. ``dx`` (k, d) may be
+    None (the interleaved layout, any chunk size): then only its columns are read. ``ks``, ``kd``,
+    ``ks_rest`` are per-spring arrays or one float for the chunk."""
+    scale = scale_into(ks, kd, ks_rest, damped, eps2, inv_length2, dv_dx, inv_length)
     if dx is None or len(scale) > FEW:
         # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of d and
         # runs 3× slower than on 1-D columns.
@@ -275,29 +280,3 @@ def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, d
     if minus_f is not None:  # else the scatter adds −1·(+F) to the first ends
         np.negative(plus_f, minus_f)
     add_pair_forces(f_flat)
-
-
-def _dot_columns(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...], *, out: np.ndarray,
-                 scratch: np.ndarray) -> np.ndarray:
-    """Σ_c a[c]·b[c] into ``out``, left to right — what a product into a (k, d) array and
-    ``_sum_columns`` of it give, bit for bit."""
-    np.multiply(a[0], b[0], out)
-    for a_c, b_c in zip(a[1:], b[1:]):
-        np.multiply(a_c, b_c, scratch)
-        np.add(out, scratch, out)
-    return out
-
-
-def _columns(a: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The columns of an (m, d) array as d views, made once (a view costs ~0.1 µs per call)."""
-    return tuple(a[:, c] for c in range(a.shape[1]))
-
-
-def _sum_columns(columns: tuple[np.ndarray, ...], *, out: np.ndarray) -> np.ndarray:
-    """Σ_c columns[c] into ``out``, left to right (column adds beat ``a.sum(axis=1)`` on (m, 3))."""
-    if len(columns) == 1:
-        return np.copyto(out, columns[0])
-    np.add(columns[0], columns[1], out)
-    for column in columns[2:]:
-        np.add(out, column, out)
-    return out

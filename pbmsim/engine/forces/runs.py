@@ -1,0 +1,205 @@
+"""Springs that join particle p to p + o over a long run of p ("offset runs"), evaluated on
+contiguous slices of the state: no gather and no scatter.
+
+A generator numbers a mesh's particles so that each family of springs has one index offset:
+on an nx-wide grid the horizontal springs join p to p + 1 for every p but the last of each row,
+the vertical ones p to p + nx, the shear ones p to p + nx ± 1; a chain's join p to p + 1. For
+such a run the first ends' positions are one slice of the state, x[p0 : p1], and the second
+ends' the same slice shifted by o, so dx and dv are one subtraction of two slices each, and the
+forces are added by one in-place addition into f[p0 + o : p1 + o] and one subtraction from
+f[p0 : p1]. The chunked layout (``spring.py``) instead gathers both ends' rows and adds the
+forces through a sparse matvec: on the 100×100 and 316×316 cloths, runs took the spring
+evaluation from 21–42 to 14–21 ns per spring (A/B in one process, docs/performance.md).
+
+A run may have holes (the missing spring at the end of each grid row): its slots cover every p
+from its first to its last end, and a slot without a spring is a *filler* whose scale is set to
+0 — its force is then ±0 (dx·0) and adds nothing. The compiled backend is handed the same
+slots, fillers included with ks = kd = 0 (``evaluation_order``), and computes the same ±0, so
+the two backends still agree bit for bit.
+
+Order (why the bits match the compiled loop): the slots are evaluated in blocks of about
+``BLOCK`` (each run cut into as many pieces as there are blocks, so a block touches one band of
+particles and its temporaries stay in cache). Per piece the second ends are added before the
+first ends are subtracted. A particle p is at most one piece's first end (slot p) and one
+piece's second end (slot p − o) per run; within one piece the slot p − o comes first in slot
+order, and its +F is added first — the order in which a loop over the slots adds them.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pbmsim.engine.forces.spring_law import FEW, columns, one_float_or_array, scale_into, sum_columns
+
+#: Slots per block: as a chunk of gathered springs, 8k keeps a block's temporaries (dx, dv, three
+#: scalars: 8·(3d + 3) bytes per slot) within one core's L2 together with the rows they read.
+BLOCK = 8192
+#: A run needs at least this many springs: each costs three numpy calls per evaluation of its
+#: own (about 1.5 µs), which a few springs are cheaper without.
+MIN_RUN = 128
+#: A run may have at most this many fillers per spring (work spent on nothing), and a hole of
+#: at most ``MAX_HOLE`` slots; a larger hole ends the run.
+MAX_FILLERS_PER_SPRING = 0.5
+MAX_HOLE = 4
+
+
+def find_runs(a: np.ndarray, b: np.ndarray) -> tuple[list[tuple[int, int, np.ndarray]], np.ndarray]:
+    """The offset runs among springs (a, b) and the springs left out of them.
+
+    Returns ``(runs, rest)``: each run as (first, offset, springs) — slot i joins particle
+    first + i to first + i + offset, and ``springs[i]`` is the index of its spring in (a, b),
+    or −1 for a filler — and ``rest``, the indices of the springs in no run, in their order.
+    A spring is in a run with its lower-numbered end first (the law is symmetric in its ends,
+    and x_b − x_a is −(x_a − x_b) exactly). A second spring between the same two particles and
+    a spring from a particle to itself stay in ``rest``."""
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    offset = hi - lo
+    order = np.lexsort((lo, offset))  # by offset, then first end; ties keep spring order
+    lo_s, off_s = lo[order], offset[order]
+    repeat = np.zeros(len(order), bool)
+    repeat[1:] = (lo_s[1:] == lo_s[:-1]) & (off_s[1:] == off_s[:-1])
+    candidate = order[~repeat & (off_s > 0)]
+    runs: list[tuple[int, int, np.ndarray]] = []
+    in_run = np.zeros(len(a), bool)
+    if len(candidate):
+        lo_c, off_c = lo[candidate], offset[candidate]
+        breaks = np.flatnonzero((np.diff(off_c) != 0) | (np.diff(lo_c) > MAX_HOLE + 1)) + 1
+        starts, stops = np.r_[0, breaks], np.r_[breaks, len(candidate)]
+        counts = stops - starts
+        slots = lo_c[stops - 1] - lo_c[starts] + 1
+        keep = (counts >= MIN_RUN) & (slots - counts <= MAX_FILLERS_PER_SPRING * counts)
+        for start, stop, size in zip(starts[keep], stops[keep], slots[keep]):
+            members = candidate[start:stop]
+            first = int(lo[members[0]])
+            springs = np.full(int(size), -1, np.int64)
+            springs[lo[members] - first] = members
+            runs.append((first, int(offset[members[0]]), springs))
+            in_run[members] = True
+    return runs, np.flatnonzero(~in_run)
+
+
+class OffsetRuns:
+    """The law's springs that lie in offset runs (``find_runs``), with their parameters (ks
+    [N/m], kd [N·s/m], ks·r [N]) per spring, evaluated block by block on slices of the state."""
+
+    def __init__(self, runs, ks, kd, ks_rest, *, damped: bool):
+        total = sum(len(springs) for _, _, springs in runs)
+        blocks = max(1, -(-total // BLOCK))
+        self._damped = damped
+        #: Per block: its pieces as (first end, offset, slot count, slots' springs).
+        self._layout = []
+        for j in range(blocks):
+            pieces = []
+            for first, offset, springs in runs:
+                lo, hi = len(springs) * j // blocks, len(springs) * (j + 1) // blocks
+                if hi > lo:
+                    pieces.append((first + lo, offset, hi - lo, springs[lo:hi]))
+            self._layout.append(pieces)
+        self._parameters = (ks, kd, ks_rest)
+        self._blocks: list[tuple] | None = None  # built on the first call, when d is known
+        self._f = None
+
+    def evaluation_order(self) -> tuple[np.ndarray, ...]:
+        """Every slot as a spring (a, b, ks, kd, ks·r) in the order its force is added, fillers
+        with ks = kd = ks·r = 0: what a loop over springs must add, in this order, to give the
+        bits of ``add`` (the compiled backend's loop)."""
+        pieces = [piece for block in self._layout for piece in block]
+        a = np.concatenate([np.arange(first, first + size) for first, _, size, _ in pieces])
+        b = np.concatenate([np.arange(first + offset, first + offset + size) for first, offset, size, _ in pieces])
+        springs = np.concatenate([s for *_, s in pieces])
+        real = springs >= 0
+        values = []
+        for parameter in self._parameters:
+            slot_values = np.zeros(len(springs))
+            slot_values[real] = parameter[springs[real]]
+            values.append(slot_values)
+        return (a, b, *values)
+
+    def _prepare(self, d: int) -> None:
+        """Per block: the slices of the state its pieces read, its buffers' views, and its
+        parameters per slot (one float when the block's springs share it)."""
+        slots = max(sum(size for _, _, size, _ in pieces) for pieces in self._layout)
+        buffers = np.empty((3, slots, d))  # dx (then the forces), dv, and products per slot
+        scalars = np.empty((3, slots))  # l² (then l⁻²), dv·dx, l⁻¹ (then the scale)
+        rows = 2 if self._damped else 1  # the state's rows read: x, and v when damped
+        self._blocks = []
+        for pieces in self._layout:
+            m = sum(size for _, _, size, _ in pieces)
+            views, position = [], 0
+            for first, offset, size, _ in pieces:
+                a_part = (slice(None), slice(d * first, d * (first + size)))
+                b_part = (slice(None), slice(d * (first + offset), d * (first + offset + size)))
+                differences = buffers[:rows, position : position + size].reshape(rows, size * d)
+                forces = buffers[0, position : position + size].reshape(-1)
+                views.append((a_part, b_part, differences, forces))
+                position += size
+            springs = np.concatenate([s for *_, s in pieces])
+            real = springs >= 0
+            fillers = np.flatnonzero(~real)
+            parameters = []
+            for parameter in self._parameters:
+                shared = one_float_or_array(parameter[springs[real]])
+                if isinstance(shared, float):
+                    parameters.append(shared)
+                else:
+                    slot_values = np.zeros(m)
+                    slot_values[real] = parameter[springs[real]]
+                    parameters.append(slot_values)
+            dx, dv, products = buffers[:, :m]
+            # On a few slots the forces are one (m, d)·(m, 1) product (per-call overhead rules);
+            # on more, d products of 1-D columns (a ufunc on (m, d) rows of 3 is the slow loop).
+            force_as = (dx, scalars[2, :m, None]) if m <= FEW else (columns(dx), scalars[2, :m])
+            self._blocks.append((
+                views, dx, dv, products, columns(products), force_as, *scalars[:, :m], *parameters,
+                fillers if len(fillers) else None,
+            ))
+        self._d = d
+        self._f = None
+
+    def _bind(self, f: np.ndarray) -> None:
+        """The accumulator's slices per piece, made once (the run loop passes the same ``f``)."""
+        f_flat, d = f.reshape(-1), self._d
+        self._f_views = [
+            [(f_flat[d * first : d * (first + size)], f_flat[d * (first + offset) : d * (first + offset + size)])
+             for first, offset, size, _ in pieces]
+            for pieces in self._layout
+        ]
+        self._f = f
+
+    def add_forces(self, x: np.ndarray, v: np.ndarray, f: np.ndarray, state: np.ndarray | None, eps2: float) -> None:
+        """Add the runs' spring forces [N] into ``f`` (n, d, C-contiguous), for positions ``x``
+        [m] and velocities ``v`` [m/s]; ``state``: the flat [x v] array they are the halves of,
+        or None."""
+        d = x.shape[1]
+        if self._blocks is None or self._d != d:
+            self._prepare(d)
+        if self._f is not f:
+            self._bind(f)
+        damped = self._damped
+        if damped and state is not None and state.flags.c_contiguous and state.size == 2 * x.size:
+            rows = state.reshape(2, -1)  # [x; v] flat: a piece's ends are two column slices
+        elif damped:
+            rows = np.stack((x.reshape(-1), v.reshape(-1)))
+        else:
+            rows = np.ascontiguousarray(x).reshape(1, -1)
+        for block, f_views in zip(self._blocks, self._f_views):
+            (views, dx, dv, products, product_columns, (force_of, scale_as), length2, dv_dx, inv_length,
+             ks, kd, ks_rest, fillers) = block
+            for a_part, b_part, differences, _ in views:
+                np.subtract(rows[a_part], rows[b_part], differences)  # [dx; dv] = end a − end b
+            # dx·dx and dv·dx as products summed left to right (the compiled kernels' order).
+            np.multiply(dx, dx, products)
+            sum_columns(product_columns, out=length2)
+            if damped:
+                np.multiply(dv, dx, products)
+                sum_columns(product_columns, out=dv_dx)
+            scale_into(ks, kd, ks_rest, damped, eps2, length2, dv_dx, inv_length, fillers)
+            # The force on the second end, F = scale·dx, in dx's place.
+            if isinstance(force_of, tuple):
+                for column in force_of:
+                    np.multiply(column, scale_as, column)
+            else:
+                np.multiply(force_of, scale_as, force_of)
+            for (*_, forces), (f_a, f_b) in zip(views, f_views):
+                np.add(f_b, forces, f_b)  # second ends first: see the module's docstring
+                np.subtract(f_a, forces, f_a)
