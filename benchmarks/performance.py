@@ -411,12 +411,20 @@ def implicit_table(quick: bool) -> None:
 
 def scaling_table(quick: bool) -> None:
     sizes = (16, 23, 32, 45, 64, 90, 128, 180, 256, 316)
-    print("### Cost against size (numpy run loop; a slope of 1.0 is linear)\n")
+    print("### Cost against size (numpy run loop; a slope of 1.0 is linear; best of interleaved rounds)\n")
     print("| N×N | springs | ms/step | ns/spring/step |\n|---|---|---|---|")
-    springs, costs = [], []
+    # Every size once per round, best of the rounds: a slow spell of this shared machine then
+    # slows all sizes of a round alike instead of tilting the slope (sizes run one after another
+    # gave 0.85 and 0.96 on the same code).
+    loops, steps = {}, {}
     for n in sizes:
         m = built_cloth(n).spring_count
-        cost, _ = run_loop_cost(cloth_text(n), "numpy", max(4, int((2e6 if quick else 8e6) / m)))
+        steps[n] = max(4, int((2e6 if quick else 8e6) / m))
+        loops[n] = run_loop(cloth_text(n), "numpy", steps[n])
+    best = interleaved_best(loops, 3 if quick else 7)
+    springs, costs = [], []
+    for n in sizes:
+        m, cost = loops[n].built.spring_count, best[n] / steps[n]
         springs.append(m)
         costs.append(cost)
         print(f"| {n} | {m:,} | {cost * 1e3:.3f} | {cost / m * 1e9:.1f} |")

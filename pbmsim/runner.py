@@ -167,10 +167,9 @@ class _Integration:
         #: What of a step's result the finiteness screen reads (walls change v after the step: all).
         self.screened = getattr(solver, "screened", None) or (lambda y_new: y_new)
         self.mouse = next((f for f in self.system.forces if f.kind == "mouse"), None)
-        #: The solver's many-steps-in-one-call method, when this run can use it (compiled backend,
-        #: fixed step, no mouse spring whose work is summed step by step).
-        compiled = self.system.compiled
-        usable = s.dt is not None and self.mouse is None and compiled is not None and compiled.complete
+        #: The solver's many-steps-in-one-call method, when this run can use it (fixed step, no
+        #: mouse spring whose work is summed step by step); it may still decline (None).
+        usable = s.dt is not None and self.mouse is None
         self.advance = getattr(solver, "advance", None) if usable else None
 
     @property
@@ -275,8 +274,13 @@ def run(
     try:
         for target in targets:
             while t < target:
-                # The compiled backend takes all the steps to the target in one call.
-                taken = run_.advance(t, run_.y, dt, target, _TIME_SLACK) if run_.advance is not None else None
+                # The solver may take all the steps to the target in one call (symplectic Euler;
+                # interrupted, the run then reports the state before the call).
+                try:
+                    taken = run_.advance(t, run_.y, dt, target, _TIME_SLACK) if run_.advance is not None else None
+                except SimulationFailure as failure:
+                    failure.result = result("failed", failure.reason)
+                    raise
                 if taken is not None:
                     y_new, t_new, count, bad = taken
                     run_.y, t, step = y_new, t_new, step + count

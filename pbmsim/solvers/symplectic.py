@@ -6,6 +6,8 @@ an undamped system bounded (HARD_CASES S3, S7).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from pbmsim.solvers.base import FixedStepSolver
@@ -47,19 +49,42 @@ class SymplecticEuler(FixedStepSolver):
 
     def advance(self, t, y, dt, target, slack):
         """The run loop's steps from ``t`` to ``target`` (dt, then one shortened step landing on
-        ``target``) in one compiled call, when the system's forces are all compiled and there
-        are no walls; None otherwise.
+        ``target``) in one call: compiled, when the system's forces all are; else a loop here
+        over ``step`` that takes the run loop's steps and applies its finiteness screen, with
+        the same bits, without returning to the run loop per step (2–3 µs a step less, which
+        shows on small scenes). None when the system has walls (their collisions are handled
+        between steps by the run loop's stepper).
 
         Returns (y, t, steps, bad): the last finite state and its time, the steps taken, and the
         non-finite state of the step after them (None when all were finite)."""
+        if self.system.walls is not None:
+            return None
         compiled = self.system.compiled
-        if compiled is None or not compiled.complete or self.system.walls is not None:
+        if compiled is None:
+            return self._advance_here(t, y, dt, target, slack)
+        if not compiled.complete:
             return None
         y, t, steps, bad = compiled.symplectic_euler(y, t, dt, target, slack, self.system.particle_f)
         # A failing step counts, as it does in ``step``.
         self.steps += steps + (bad is not None)
         self.nfev += steps + (bad is not None)
         return y, t, steps, bad
+
+    def _advance_here(self, t, y, dt, target, slack):
+        """``advance`` on numpy: the run loop's own step, screen and time arithmetic."""
+        longest = dt * (1.0 + slack)  # as the run loop: the last step is the rest when no longer than this
+        steps = 0
+        while t < target:
+            remaining = target - t
+            last = remaining <= longest
+            h = remaining if last else dt
+            y_new = self.step(t, y, h)
+            if not math.isfinite(np.add.reduce(self.screened(y_new), axis=None)) and not np.isfinite(y_new).all():
+                return y, t, steps, y_new
+            t = target if last else t + h
+            y = y_new
+            steps += 1
+        return y, t, steps, None
 
 
 def _kick_drift(x, v, x_new, v_new, h) -> None:

@@ -52,29 +52,33 @@ def find_runs(a: np.ndarray, b: np.ndarray) -> tuple[list[tuple[int, int, np.nda
     A spring is in a run with its lower-numbered end first (the law is symmetric in its ends,
     and x_b − x_a is −(x_a − x_b) exactly). A second spring between the same two particles and
     a spring from a particle to itself stay in ``rest``."""
-    lo, hi = np.minimum(a, b), np.maximum(a, b)
-    offset = hi - lo
-    order = np.lexsort((lo, offset))  # by offset, then first end; ties keep spring order
-    lo_s, off_s = lo[order], offset[order]
-    repeat = np.zeros(len(order), bool)
-    repeat[1:] = (lo_s[1:] == lo_s[:-1]) & (off_s[1:] == off_s[:-1])
-    candidate = order[~repeat & (off_s > 0)]
+    # Memory: this runs at build time beside the scene's other arrays, and on a large cloth its
+    # temporaries were the run's peak; so int32 where the indices fit, and few arrays alive.
+    index = np.int32 if max(len(a), int(np.max(a, initial=0)), int(np.max(b, initial=0))) < 2**31 - 1 else np.int64
+    lo = np.minimum(a, b, out=np.empty(len(a), index), casting="same_kind")
+    offset = np.maximum(a, b, out=np.empty(len(a), index), casting="same_kind")
+    offset -= lo
+    order = np.lexsort((lo, offset)).astype(index)  # by offset, then first end; ties keep spring order
+    lo, offset = lo[order], offset[order]
+    # Candidates: one spring per (first end, offset), none from a particle to itself.
+    keep = offset > 0
+    keep[1:] &= (lo[1:] != lo[:-1]) | (offset[1:] != offset[:-1])
+    order, lo, offset = order[keep], lo[keep], offset[keep]
+    del keep
     runs: list[tuple[int, int, np.ndarray]] = []
     in_run = np.zeros(len(a), bool)
-    if len(candidate):
-        lo_c, off_c = lo[candidate], offset[candidate]
-        breaks = np.flatnonzero((np.diff(off_c) != 0) | (np.diff(lo_c) > MAX_HOLE + 1)) + 1
-        starts, stops = np.r_[0, breaks], np.r_[breaks, len(candidate)]
+    if len(order):
+        breaks = np.flatnonzero((np.diff(offset) != 0) | (np.diff(lo) > MAX_HOLE + 1)) + 1
+        starts, stops = np.r_[0, breaks], np.r_[breaks, len(order)]
         counts = stops - starts
-        slots = lo_c[stops - 1] - lo_c[starts] + 1
-        keep = (counts >= MIN_RUN) & (slots - counts <= MAX_FILLERS_PER_SPRING * counts)
-        for start, stop, size in zip(starts[keep], stops[keep], slots[keep]):
-            members = candidate[start:stop]
-            first = int(lo[members[0]])
-            springs = np.full(int(size), -1, np.int64)
-            springs[lo[members] - first] = members
-            runs.append((first, int(offset[members[0]]), springs))
-            in_run[members] = True
+        slots = lo[stops - 1].astype(np.int64) - lo[starts] + 1
+        kept = (counts >= MIN_RUN) & (slots - counts <= MAX_FILLERS_PER_SPRING * counts)
+        for start, stop, size in zip(starts[kept], stops[kept], slots[kept]):
+            first = int(lo[start])
+            springs = np.full(int(size), -1, index)
+            springs[lo[start:stop] - first] = order[start:stop]
+            runs.append((first, int(offset[start]), springs))
+            in_run[order[start:stop]] = True
     return runs, np.flatnonzero(~in_run)
 
 
@@ -149,6 +153,10 @@ class OffsetRuns:
             # On a few slots the forces are one (m, d)·(m, 1) product (per-call overhead rules);
             # on more, d products of 1-D columns (a ufunc on (m, d) rows of 3 is the slow loop).
             force_as = (dx, scalars[2, :m, None]) if m <= FEW else (columns(dx), scalars[2, :m])
+            if not any(isinstance(parameter, float) for parameter in parameters):
+                # Fillers have ks = kd = ks·r = 0 here, so their scale comes out +0 by itself (as
+                # in the compiled loop, which computes it the same way).
+                fillers = ()
             self._blocks.append((
                 views, dx, dv, products, columns(products), force_as, *scalars[:, :m], *parameters,
                 fillers if len(fillers) else None,
