@@ -116,14 +116,15 @@ def test_springs_between_particles_far_apart_in_numbering_are_bit_identical_on_b
 
 @pytest.mark.parametrize("layout", ["runs", "chunks"])
 def test_a_damped_cloth_whose_last_chunk_is_small_is_bit_identical_on_both_backends(monkeypatch, layout):
-    # 8914 springs: one full chunk and a last one of 722, below FEW (the broadcast-product size);
-    # as runs, two blocks of about 4500 slots.
-    from pbmsim.engine.forces.spring import CHUNK, FEW
+    # 8251 springs: one full chunk and a last one of 59, at most BROADCAST_MAX (the forces as one
+    # broadcast product); as runs, two blocks of about 4200 slots.
+    from pbmsim.engine.forces.spring import CHUNK
+    from pbmsim.engine.forces.spring_law import BROADCAST_MAX
 
     _layouts(monkeypatch, layout)
-    cloth = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", "nx: 50, ny: 46").replace('"cloth[6,0]"', '"cloth[49,0]"')
+    cloth = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", "nx: 41, ny: 52").replace('"cloth[6,0]"', '"cloth[40,0]"')
     text = scene_text(cloth, dim=3, method="symplectic_euler", dt=0.002, duration=0.01, interval=0.01)
-    assert 0 < build(pbmsim.loads(text)).spring_count % CHUNK <= FEW
+    assert 0 < build(pbmsim.loads(text)).spring_count % CHUNK <= BROADCAST_MAX
     _assert_bit_identical(text)
 
 

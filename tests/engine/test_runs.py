@@ -12,6 +12,7 @@ from pbmsim.engine.build import build
 from pbmsim.engine.forces import runs
 from pbmsim.engine.forces.runs import BLOCK, MAX_HOLE, MIN_RUN, find_runs
 from pbmsim.engine.forces.spring import Springs
+from pbmsim.engine.forces.spring_law import BROADCAST_MAX
 from helpers import grid_spring_ends, scene_text
 
 
@@ -97,13 +98,18 @@ def test_a_hole_wider_than_max_hole_ends_a_run_and_a_family_mostly_of_holes_is_n
 
 
 @pytest.mark.parametrize("d", [1, 2, 3])
-def test_runs_give_the_forces_of_a_plain_loop_over_the_springs(d):
+@pytest.mark.parametrize("mesh", ["grid", "chain of MIN_RUN springs"])
+def test_runs_give_the_forces_of_a_plain_loop_over_the_springs(d, mesh):
     x, v = _grid_state(24, 24, d)
     a, b = grid_spring_ends(24, 24)
     if d == 1:  # along a line: a chain and its second neighbours
         a, b = np.r_[np.arange(575), np.arange(574)], np.r_[np.arange(1, 576), np.arange(2, 576)]
+    if mesh != "grid":  # one run of one block of at most BROADCAST_MAX slots: the broadcast product
+        a, b = np.arange(MIN_RUN), np.arange(1, MIN_RUN + 1)
     springs, parameters = _springs(a, b, x)
     assert springs._runs is not None and len(springs._chunked[0]) == 0  # all in runs
+    if mesh != "grid":
+        assert sum(size for _, _, size, _ in springs._runs._layout[0]) <= BROADCAST_MAX
     expected = _plain_loop(x, v, a, b, *parameters)
     np.testing.assert_allclose(_forces(springs, x, v), expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
 

@@ -9,13 +9,16 @@ ends' the same slice shifted by o, so dx and dv are one subtraction of two slice
 forces are added by one in-place addition into f[p0 + o : p1 + o] and one subtraction from
 f[p0 : p1]. The chunked layout (``spring.py``) instead gathers both ends' rows and adds the
 forces through a sparse matvec: on the 100×100 and 316×316 cloths, runs took the spring
-evaluation from 21–42 to 14–21 ns per spring (A/B in one process, docs/performance.md).
+evaluation from 22–33 to 15–21 ns per spring, and from 22 to 18 at 32×32 (A/B of one
+evaluation against the chunks, alternating processes; docs/performance.md).
 
 A run may have holes (the missing spring at the end of each grid row): its slots cover every p
-from its first to its last end, and a slot without a spring is a *filler* whose scale is set to
-0 — its force is then ±0 (dx·0) and adds nothing. The compiled backend is handed the same
-slots, fillers included with ks = kd = 0 (``evaluation_order``), and computes the same ±0, so
-the two backends still agree bit for bit.
+from its first to its last end, and a slot without a spring is a *filler* whose scale is 0 —
+its force is then ±0 (dx·0) and adds nothing. Fillers have ks = kd = ks·r = 0, so where a
+block's parameters are arrays their scale comes out +0 by itself; where a block shares one
+float per parameter it is set to 0. The compiled backend is handed the same slots, fillers
+included (``evaluation_order``), and computes the same ±0, so the two backends still agree bit
+for bit.
 
 Order (why the bits match the compiled loop): the slots are evaluated in blocks of about
 ``BLOCK`` (each run cut into as many pieces as there are blocks, so a block touches one band of
@@ -29,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.engine.forces.spring_law import FEW, columns, one_float_or_array, scale_into, sum_columns
+from pbmsim.engine.forces.spring_law import BROADCAST_MAX, columns, one_float_or_array, scale_into, sum_columns
 
 #: Slots per block: as a chunk of gathered springs, 8k keeps a block's temporaries (dx, dv, three
 #: scalars: 8·(3d + 3) bytes per slot) within one core's L2 together with the rows they read.
@@ -106,7 +109,7 @@ class OffsetRuns:
     def evaluation_order(self) -> tuple[np.ndarray, ...]:
         """Every slot as a spring (a, b, ks, kd, ks·r) in the order its force is added, fillers
         with ks = kd = ks·r = 0: what a loop over springs must add, in this order, to give the
-        bits of ``add`` (the compiled backend's loop)."""
+        bits of ``add_forces`` (the compiled backend's loop)."""
         pieces = [piece for block in self._layout for piece in block]
         a = np.concatenate([np.arange(first, first + size) for first, _, size, _ in pieces])
         b = np.concatenate([np.arange(first + offset, first + offset + size) for first, offset, size, _ in pieces])
@@ -123,7 +126,7 @@ class OffsetRuns:
         """Per block: the slices of the state its pieces read, its buffers' views, and its
         parameters per slot (one float when the block's springs share it)."""
         slots = max(sum(size for _, _, size, _ in pieces) for pieces in self._layout)
-        buffers = np.empty((3, slots, d))  # dx (then the forces), dv, and products per slot
+        buffers = np.empty((4, slots, d))  # dx (then the forces), dv, and their products with dx
         scalars = np.empty((3, slots))  # l² (then l⁻²), dv·dx, l⁻¹ (then the scale)
         rows = 2 if self._damped else 1  # the state's rows read: x, and v when damped
         self._blocks = []
@@ -149,16 +152,19 @@ class OffsetRuns:
                     slot_values = np.zeros(m)
                     slot_values[real] = parameter[springs[real]]
                     parameters.append(slot_values)
-            dx, dv, products = buffers[:, :m]
+            dx = buffers[0, :m]
+            # [dx; dv]·dx in one product, summed over components for l² and dv·dx at once.
+            factors, products, sums = buffers[:rows, :m], buffers[2 : 2 + rows, :m], scalars[:rows, :m]
             # On a few slots the forces are one (m, d)·(m, 1) product (per-call overhead rules);
             # on more, d products of 1-D columns (a ufunc on (m, d) rows of 3 is the slow loop).
-            force_as = (dx, scalars[2, :m, None]) if m <= FEW else (columns(dx), scalars[2, :m])
+            force_as = (dx, scalars[2, :m, None]) if m <= BROADCAST_MAX else (columns(dx), scalars[2, :m])
             if not any(isinstance(parameter, float) for parameter in parameters):
                 # Fillers have ks = kd = ks·r = 0 here, so their scale comes out +0 by itself (as
                 # in the compiled loop, which computes it the same way).
                 fillers = ()
             self._blocks.append((
-                views, dx, dv, products, columns(products), force_as, *scalars[:, :m], *parameters,
+                views, dx, factors, products, tuple(products[..., c] for c in range(d)), sums, force_as,
+                *scalars[:, :m], *parameters,
                 fillers if len(fillers) else None,
             ))
         self._d = d
@@ -191,16 +197,13 @@ class OffsetRuns:
         else:
             rows = np.ascontiguousarray(x).reshape(1, -1)
         for block, f_views in zip(self._blocks, self._f_views):
-            (views, dx, dv, products, product_columns, (force_of, scale_as), length2, dv_dx, inv_length,
+            (views, dx, factors, products, product_columns, sums, (force_of, scale_as), length2, dv_dx, inv_length,
              ks, kd, ks_rest, fillers) = block
             for a_part, b_part, differences, _ in views:
                 np.subtract(rows[a_part], rows[b_part], differences)  # [dx; dv] = end a − end b
-            # dx·dx and dv·dx as products summed left to right (the compiled kernels' order).
-            np.multiply(dx, dx, products)
-            sum_columns(product_columns, out=length2)
-            if damped:
-                np.multiply(dv, dx, products)
-                sum_columns(product_columns, out=dv_dx)
+            # dx·dx (and dv·dx): one product, summed left to right (the compiled kernels' order).
+            np.multiply(factors, dx, products)
+            sum_columns(product_columns, out=sums)
             scale_into(ks, kd, ks_rest, damped, eps2, length2, dv_dx, inv_length, fillers)
             # The force on the second end, F = scale·dx, in dx's place.
             if isinstance(force_of, tuple):

@@ -42,7 +42,7 @@ import numpy as np
 from pbmsim.engine.forces.base import row_dot, scatter_add
 from pbmsim.engine.forces.incidence import ChunkScatter, shared_buffers
 from pbmsim.engine.forces.runs import OffsetRuns, find_runs
-from pbmsim.engine.forces.spring_law import FEW, columns, dot_columns, one_float_or_array, scale_into, sum_columns
+from pbmsim.engine.forces.spring_law import BROADCAST_MAX, FEW, columns, dot_columns, one_float_or_array, scale_into, sum_columns
 
 #: Springs per chunk: 8k springs keep what a chunk touches (about 1.3 MB) within one core's 2 MiB L2;
 #: 4k–16k measured alike on the 100×100 and 316×316 cloths, 2k slower (per-call overhead).
@@ -270,7 +270,7 @@ def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, d
     None (the interleaved layout, any chunk size): then only its columns are read. ``ks``, ``kd``,
     ``ks_rest`` are per-spring arrays or one float for the chunk."""
     scale = scale_into(ks, kd, ks_rest, damped, eps2, inv_length2, dv_dx, inv_length)
-    if dx is None or len(scale) > FEW:
+    if dx is None or len(scale) > BROADCAST_MAX:
         # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of d and
         # runs 3× slower than on 1-D columns.
         for column, out in zip(dx_columns, plus_columns):

@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import numpy as np
 
-#: "Few" springs: a chunk of up to this many takes its forces as one (k, d)·(k, 1) product (per-call
-#: overhead dominates), a larger one as d 1-D products (the strided loop dominates); a scene with
-#: more damped springs than this gathers from [x v] rows (``spring.py``), and a parameter is one
-#: float only for a block of more springs than this (``one_float_or_array``).
+#: "Few" springs: a scene with more damped springs than this gathers from [x v] rows
+#: (``spring.py``), and a parameter is one float only for a block of more springs than this
+#: (``one_float_or_array``).
 FEW = 2048
+#: Up to this many springs, the forces scale·dx are one (k, d)·(k, 1) product (per-call overhead
+#: dominates); above, d products of 1-D columns (a ufunc's loop over rows of 3 dominates): the
+#: two cost the same at 100–300 springs, and at 1000 the product took 3.7 µs against 2.3.
+BROADCAST_MAX = 128
 
 
 def one_float_or_array(values: np.ndarray) -> float | np.ndarray:
