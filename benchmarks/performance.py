@@ -284,9 +284,10 @@ def logged_run(folder: Path, n: int, duration: float, writes: str | None = None,
     from pbmsim.log import run_log
     from pbmsim.log.writer import LogWriter
 
-    built = build(pbmsim.loads(cloth_text(n)))
-    settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
+    scene = pbmsim.loads(cloth_text(n))
     if writes is None:
+        built = build(scene)
+        settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
         started = time.perf_counter()
         result = run(built, settings)
         return time.perf_counter() - started, 0.0, result.frames, 0
@@ -303,18 +304,25 @@ def logged_run(folder: Path, n: int, duration: float, writes: str | None = None,
 
     path = folder / f"logging_{n}_{LOG_WRITES[writes]}_{compression}.mcap"
     writer = LogWriter(path, flush_seconds=2.0, compression=compression, writes=LOG_WRITES[writes])
+    # As pbmsim run does: the writing process (if any) is forked before the scene is built, and
+    # that fork counts as the run's.
+    started = time.perf_counter()
+    writer.prepare(run_log.frame_bytes_estimate(scene.spec))
+    forked_in = time.perf_counter() - started
+    built = build(scene)
+    settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
     writer.finish = timed(writer.finish)
     sink_frame, sink_event = run_log.LogSink.frame, run_log.LogSink.event
     run_log.LogSink.frame, run_log.LogSink.event = timed(sink_frame), timed(sink_event)
     try:
         started = time.perf_counter()
         result = run_log.record_run(built, settings, writer, command=["benchmark"])[0]
-        total = time.perf_counter() - started
+        total = time.perf_counter() - started + forked_in
     finally:
         run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
     size = path.stat().st_size
     path.unlink()  # outside the timing: the next run writes a new file, as pbmsim run does
-    return total, spent[0], result.frames, size
+    return total, spent[0] + forked_in, result.frames, size
 
 
 #: The logging tables' cloths: (N, simulated seconds, interleaved rounds).

@@ -47,7 +47,7 @@ def run(
     Example: pbmsim run scenes/hanging_cloth.yaml -o cloth.mcap --solver rk4 --dt 0.001 --viz
     """
     from pbmsim.engine.build import build, frames_problem
-    from pbmsim.log.run_log import default_command, record_run
+    from pbmsim.log.run_log import default_command, frame_bytes_estimate, record_run
     from pbmsim.log.writer import LogWriter
     from pbmsim.runner import RunSettings
     from pbmsim.scene.load import load_scene
@@ -69,7 +69,21 @@ def run(
         if viz_every < 1:
             raise CommandError.at(Position("--viz-every"), f"must be a whole number >= 1 (1 draws every frame); got {viz_every}")
         limits = _limits(limit)
-        built = build(load_scene(scene, limits=limits))
+        loaded = load_scene(scene, limits=limits)
+        path = output if output is not None else Path.cwd() / f"{loaded.spec.name}.mcap"
+        if path.exists() and path.resolve() == scene.resolve():
+            raise CommandError.at(Position(str(path)), "the output would overwrite the scene file itself; choose another -o")
+        # Flushing by wall time bounds what a kill loses but makes chunk boundaries timing-
+        # dependent; under SOURCE_DATE_EPOCH (reproducible output) chunks end by size only.
+        reproducible = "SOURCE_DATE_EPOCH" in os.environ
+        flush = math.inf if reproducible else _flush_seconds()
+        writer = LogWriter(path, force=force, flush_seconds=flush)
+    except UserError as error:
+        fail(error)
+    try:
+        # Before the scene is built: a writing process forked now shares none of its pages.
+        writer.prepare(frame_bytes_estimate(loaded.spec))
+        built = build(loaded)
         settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol,
                                           backend=backend)
         if settings.backend_note:
@@ -78,22 +92,17 @@ def run(
             raise CommandError.at(Position("--dt"), f"'{settings.method}' is adaptive: give --rtol/--atol instead of --dt")
         if duration is not None and frames_problem(settings.duration, settings.interval, limits):
             raise CommandError.at(Position("--duration"), frames_problem(settings.duration, settings.interval, limits))
-        path = output if output is not None else Path.cwd() / f"{built.scene.spec.name}.mcap"
-        if path.exists() and path.resolve() == scene.resolve():
-            raise CommandError.at(Position(str(path)), "the output would overwrite the scene file itself; choose another -o")
         if not settings.adaptive:
             from pbmsim.engine.stability import stability_advice
 
             advice = stability_advice(built.system, settings.method, settings.dt)
             if advice:
                 typer.echo(f"{scene}: warning: {advice}", err=True)
-        # Flushing by wall time bounds what a kill loses but makes chunk boundaries timing-
-        # dependent; under SOURCE_DATE_EPOCH (reproducible output) chunks end by size only.
-        reproducible = "SOURCE_DATE_EPOCH" in os.environ
-        flush = math.inf if reproducible else _flush_seconds()
-        writer = LogWriter(path, force=force, flush_seconds=flush)
-    except UserError as error:
-        fail(error)
+    except BaseException as error:
+        writer.abort()  # nothing was written: no partial log left, and no writing process
+        if isinstance(error, UserError):
+            fail(error)
+        raise
     try:
         with _progress(settings.duration, enabled=not quiet) as on_progress, using(limits):
             result, final = record_run(built, settings, writer, command=default_command(), on_progress=on_progress,

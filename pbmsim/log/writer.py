@@ -119,7 +119,8 @@ class LogWriter:
     From the first state frame on, the messages are chunked, compressed and written elsewhere
     (``writes``, see :data:`WRITES`): by a forked process for large frames
     (:mod:`pbmsim.log.forked`), else by one background thread (:mod:`pbmsim.log.background`),
-    in order, so the bytes are the same as on the calling thread. A write that fails there is
+    in order, so the bytes are the same as on the calling thread. :meth:`prepare` forks the
+    process earlier, before :meth:`start`, and it then writes the header too. A write that fails there is
     reported by the next ``write_*``, :meth:`finish` or ``add_json_channel`` call, with the same
     message and clean-up. A killed run then also loses the few messages still queued for the
     thread (at most three), or, with a process, the message being sent when it died (the process
@@ -178,29 +179,54 @@ class LogWriter:
 
     # -- public API -----------------------------------------------------------------------------
 
+    def prepare(self, frame_bytes: int) -> None:
+        """Start the writing process now, if frames of about ``frame_bytes`` [bytes] will go to
+        one (``writes`` "process", or "auto" and frames of ``PROCESS_FRAME_BYTES`` or more), so
+        that it is forked while this process is still small: call it before allocating a large
+        scene. Forked at the first frame instead, as without this call, the child shares every
+        page the simulation then writes, and each costs a copy-on-write fault (about 3 µs on
+        this project's test machine: 1,600 a 100×100 cloth run, 6,900 at 316×316), besides the
+        fork's copy of the page tables. Otherwise it does nothing, and the first frame decides.
+        The same bytes either way. Call before :meth:`start`; :meth:`abort` ends the process."""
+        self._require("open", "prepare")
+        if self._worker is None and self._writes != "calling" and self._process_for(frame_bytes):
+            self._fork_worker(max(forked.RING_MIN, 2 * frame_bytes))
+
     def start(self, *, run: dict[str, str], scene_name: str, scene_bytes: bytes) -> None:
         """Write the header, ``pbmsim.run`` metadata and the scene attachment, and flush them."""
         self._require("open", "start")
         run = _str_dict("run", run)
-        with self._io("starting the log"):
-            m = self._mcap
-            m.start(profile=PROFILE, library=f"pbmsim {_pbmsim_version()}")
-            m.add_metadata(RUN_METADATA, run)
-            # Times 0: the bytes must not depend on when the scene file was made or read.
-            m.add_attachment(0, 0, scene_name, SCENE_MEDIA_TYPE, bytes(scene_bytes))
-            state = m.register_schema(STATE_SCHEMA_NAME, "ros2msg", STATE_SCHEMA.encode())
-            diagnostics = m.register_schema(DIAGNOSTICS_SCHEMA_NAME, "jsonschema", _json(DIAGNOSTICS_SCHEMA))
-            event = m.register_schema(EVENT_SCHEMA_NAME, "jsonschema", _json(EVENT_SCHEMA))
+        args = (run, scene_name, bytes(scene_bytes))
+        if isinstance(self._worker, forked.ForkedWorker):  # prepared: the process owns the file
+            self._channels = self._on_owner("starting the log", "_start_file", *args)
+        else:
+            with self._io("starting the log"):
+                self._channels = self._start_file(*args)
+        self._sequence = dict.fromkeys(self._channels, 0)
+        self._state = "started"
+        self._hand_over = self._writes != "calling" and self._worker is None
+
+    def _start_file(self, run: dict[str, str], scene_name: str, scene_bytes: bytes) -> dict[str, int]:
+        """Where the mcap writer lives: the header, metadata, attachment, schemas and channels;
+        returns the channels' ids by topic."""
+        m = self._mcap
+        m.start(profile=PROFILE, library=f"pbmsim {_pbmsim_version()}")
+        m.add_metadata(RUN_METADATA, run)
+        # Times 0: the bytes must not depend on when the scene file was made or read.
+        m.add_attachment(0, 0, scene_name, SCENE_MEDIA_TYPE, scene_bytes)
+        state = m.register_schema(STATE_SCHEMA_NAME, "ros2msg", STATE_SCHEMA.encode())
+        diagnostics = m.register_schema(DIAGNOSTICS_SCHEMA_NAME, "jsonschema", _json(DIAGNOSTICS_SCHEMA))
+        event = m.register_schema(EVENT_SCHEMA_NAME, "jsonschema", _json(EVENT_SCHEMA))
+        channels = {
+            topic: m.register_channel(topic, encoding, schema)
             for topic, encoding, schema in (
                 (STATE_TOPIC, "cdr", state),
                 (DIAGNOSTICS_TOPIC, "json", diagnostics),
                 (EVENTS_TOPIC, "json", event),
-            ):
-                self._channels[topic] = m.register_channel(topic, encoding, schema)
-                self._sequence[topic] = 0
-            self._flush()
-        self._state = "started"
-        self._hand_over = self._writes != "calling"
+            )
+        }
+        self._flush()
+        return channels
 
     def add_json_channel(self, topic: str, schema_name: str, schema: bytes) -> None:
         """Register one more JSON channel (e.g. a Foxglove visualization) on a started log;
@@ -391,25 +417,30 @@ class LogWriter:
         """Hand the writes over to a process or a thread, as ``writes`` says, at the first frame
         (``frame_bytes`` [bytes]: its message's size)."""
         self._hand_over = False
+        # Two frames of shared memory: the child reads one while the next is placed. Each page of
+        # it costs a page fault on the first lap (2.7 µs each on this project's test machine:
+        # 4,700 of them at 316×316 with four frames, paid for by the run).
+        if not (self._process_for(frame_bytes) and self._fork_worker(max(forked.RING_MIN, 2 * frame_bytes))):
+            self._worker = OrderedWorker()  # also when no process was to be had: the same bytes
+
+    def _process_for(self, frame_bytes: int) -> bool:
+        """Whether frames of ``frame_bytes`` go to a writing process (else to the thread)."""
         writes = self._writes
         if writes == "auto":
             writes = "process" if frame_bytes >= PROCESS_FRAME_BYTES else "thread"
-        if writes == "process" and forked.AVAILABLE:
-            with self._io("handing the log to its writing process"):
-                self._file.flush()  # nothing buffered here may be written twice, here and there
-            # Two frames of shared memory: the child reads one while the next is placed. Each
-            # page of it costs a page fault on the first lap (2.7 µs each on this project's test
-            # machine: 4,700 of them at 316×316 with four frames, paid for by the run).
-            ring = max(forked.RING_MIN, 2 * frame_bytes)
-            try:
-                self._worker = forked.ForkedWorker(self, on_eof="_leave_file", on_idle="_sync_written",
-                                                   ring_bytes=ring)
-            except OSError:  # no process to be had: the thread writes the same bytes
-                self._worker = OrderedWorker()
-                return
-            self._mcap = None  # the process's copy is the live one from now on
-        else:
-            self._worker = OrderedWorker()
+        return writes == "process" and forked.AVAILABLE
+
+    def _fork_worker(self, ring: int) -> bool:
+        """Hand the mcap writer and the file to a forked process with a ring of ``ring`` bytes;
+        False if no process was to be had."""
+        with self._io("handing the log to its writing process"):
+            self._file.flush()  # nothing buffered here may be written twice, here and there
+        try:
+            self._worker = forked.ForkedWorker(self, on_eof="_leave_file", on_idle="_sync_written", ring_bytes=ring)
+        except OSError:
+            return False
+        self._mcap = None  # the process's copy is the live one from now on
+        return True
 
     def _on_owner(self, doing: str, name: str, *args: Any) -> Any:
         """``self.<name>(*args)`` where the mcap writer lives, after the writes sent before: in

@@ -251,3 +251,50 @@ def test_limit_options_and_variables_change_what_validate_and_run_accept(scene: 
     assert bad.exit_code == 2 and bad.stderr == (
         "PBMSIM_MAX_FRAMES: the limit frames must be a whole number >= 1 (e.g. 5000000 or 5e6); got '-3'\n")
     assert not list(scene.parent.glob("*.mcap*"))
+
+
+#: A cloth whose frames (80×80 particles, 614 kB) go to a writing process forked before the
+#: scene is built (``LogWriter.prepare``).
+LARGE_CLOTH = """version: 1
+name: large
+dim: 3
+duration: 0.002
+solver: {method: symplectic_euler, dt: 0.0005}
+output: {interval: 0.001}
+defaults: {mass: 0.01, spring: {ks: 200, kd: 0.02}}
+generators:
+  - {type: grid, name: cloth, nx: 80, ny: 80, origin: [0, 0, 0], along_i: [1, 0, 0], along_j: [0, 0, 1],
+     structural: true, shear: true, pin: ["cloth[0,0]", "cloth[-1,0]"]}
+forces:
+  - {type: gravity}
+"""
+
+
+def test_a_large_scene_logs_through_a_process_forked_before_the_build_with_the_frames_of_a_run(tmp_path: Path):
+    import pbmsim as api
+    from pbmsim.log.run_log import frame_bytes_estimate
+    from pbmsim.log.writer import PROCESS_FRAME_BYTES
+
+    scene = tmp_path / "large.yaml"
+    scene.write_text(LARGE_CLOTH)
+    assert frame_bytes_estimate(api.loads(LARGE_CLOTH).spec) >= PROCESS_FRAME_BYTES
+    env = {"SOURCE_DATE_EPOCH": "0"}
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+        result = pbmsim("run", str(scene), "-o", "log.mcap", "-q", cwd=tmp_path / folder, env=env)
+        assert result.returncode == 0, result.stderr
+    assert (tmp_path / "a" / "log.mcap").read_bytes() == (tmp_path / "b" / "log.mcap").read_bytes()
+    log = read_log(tmp_path / "a" / "log.mcap")
+    expected = api.simulate(api.loads(LARGE_CLOTH), backend=log.run["backend"])
+    assert log.status == "ok" and len(log.frames) == 3 and log.scene_bytes == scene.read_bytes()
+    for frame, x, v in zip(log.frames, expected.x, expected.v):  # the frames of an in-process run
+        assert frame.x.tobytes() == x.tobytes() and frame.v.tobytes() == v.tobytes()
+
+
+def test_a_mistake_found_after_the_writing_process_started_leaves_no_log_and_no_process(tmp_path: Path):
+    scene = tmp_path / "large.yaml"
+    scene.write_text(LARGE_CLOTH)
+    result = pbmsim("run", scene.name, "--solver", "rk45", "--dt", "0.001", cwd=tmp_path)
+    assert result.returncode == 2 and "is adaptive: give --rtol/--atol instead of --dt" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["large.yaml"]

@@ -52,6 +52,37 @@ def test_auto_hands_large_frames_to_a_process_and_small_ones_to_a_thread(tmp_pat
         assert len(read_log(w.finish({"status": "ok"})).frames) == 1
 
 
+def test_prepare_forks_the_writing_process_before_start_only_for_frames_that_go_to_one(tmp_path):
+    big, small = PROCESS_FRAME_BYTES, PROCESS_FRAME_BYTES - 1
+    cases = {"auto-big": ("auto", big), "auto-small": ("auto", small), "process-small": ("process", small),
+             "thread": ("thread", big), "calling": ("calling", big)}
+    writers = {name: LogWriter(tmp_path / f"{name}.mcap", flush_seconds=2.0, writes=writes)
+               for name, (writes, _) in cases.items()}
+    for name, w in writers.items():
+        w.prepare(cases[name][1])
+    forked_ones = {name for name, w in writers.items() if isinstance(w._worker, forked.ForkedWorker)}
+    assert forked_ones == {"auto-big", "process-small"}
+    for name, w in writers.items():  # and each still writes a whole log
+        w.start(run=RUN, scene_name="s.yaml", scene_bytes=SCENE)
+        w.write_state(0.0, 0, 0, *frame(0))
+        log = read_log(w.finish({"status": "ok"}))
+        assert len(log.frames) == 1 and log.scene_bytes == SCENE
+
+
+def test_a_prepared_writer_aborted_or_left_before_start_leaves_no_file_and_no_process(tmp_path):
+    aborted = LogWriter(tmp_path / "aborted.mcap", flush_seconds=2.0, writes="process")
+    aborted.prepare(PROCESS_FRAME_BYTES)
+    pids = [aborted._worker.pid]
+    aborted.abort()
+    with LogWriter(tmp_path / "left.mcap", flush_seconds=2.0, writes="process") as left:
+        left.prepare(PROCESS_FRAME_BYTES)
+        pids.append(left._worker.pid)
+    assert list(tmp_path.iterdir()) == []
+    for pid in pids:  # ended and reaped
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
 def test_an_unknown_way_of_writing_is_refused(tmp_path):
     with pytest.raises(ValueError, match="writes must be one of auto, process, thread, calling"):
         LogWriter(tmp_path / "run.mcap", writes="elsewhere")

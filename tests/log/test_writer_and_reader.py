@@ -46,11 +46,14 @@ def frame(i: int, n: int = 16) -> tuple[np.ndarray, np.ndarray]:
     return x, v
 
 
-def write_log(path: Path, frames: int = 40, *, batched: bool = False, **kwargs) -> Path:
+def write_log(path: Path, frames: int = 40, *, batched: bool = False, prepare: int | None = None, **kwargs) -> Path:
     """Write a typical log: one state and one diagnostics message per frame, a few events;
-    ``batched``: each frame's messages in one ``batch()``, as a run's log sink writes them."""
+    ``batched``: each frame's messages in one ``batch()``, as a run's log sink writes them;
+    ``prepare``: call ``prepare(prepare)`` (frame bytes) before ``start``, as ``pbmsim run`` does."""
     kwargs.setdefault("flush_seconds", math.inf)  # chunk boundaries by size only: deterministic
     w = LogWriter(path, **kwargs)
+    if prepare is not None:
+        w.prepare(prepare)
     w.start(run=RUN, scene_name="scene.yaml", scene_bytes=SCENE)
     for i in range(frames):
         t = i * 0.01
@@ -314,20 +317,23 @@ def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, mon
 
 
 @pytest.mark.parametrize("batched", [False, True], ids=["one-by-one", "batched"])
-@pytest.mark.parametrize("writes", ["thread", "process", "process-small-ring"])
+@pytest.mark.parametrize("writes", ["thread", "process", "process-small-ring", "process-prepared"])
 @pytest.mark.parametrize("flush_seconds", [math.inf, 1e-9])
 def test_writing_on_the_background_thread_or_process_gives_the_same_bytes_as_on_the_calling_thread(
         tmp_path, monkeypatch, flush_seconds, writes, batched):
     # Enough frames for several chunks of the default size, so chunks close in the background.
     frames = 300
+    prepare = None
     if writes == "process-small-ring":  # two frames of shared memory: it wraps every other frame
         monkeypatch.setattr(forked, "RING_MIN", 0)
         monkeypatch.setattr(forked, "_RING_FROM", 0)  # these small frames too
         writes = "process"
+    if writes == "process-prepared":  # forked before start: the process writes the header too
+        writes, prepare = "process", 1 << 20
     quiet = write_log(tmp_path / "a.mcap", frames=frames, flush_seconds=flush_seconds, writes="calling",
                       chunk_size=1 << 14)
     threaded = write_log(tmp_path / "b.mcap", frames=frames, flush_seconds=flush_seconds, chunk_size=1 << 14,
-                         writes=writes, batched=batched)
+                         writes=writes, batched=batched, prepare=prepare)
     if flush_seconds == math.inf:  # chunk boundaries by size only: byte for byte the same file
         assert quiet.read_bytes() == threaded.read_bytes()
     a, b = read_log(quiet), read_log(threaded)
