@@ -8,7 +8,6 @@ k is at k·interval (computed by multiplication, so no drift accumulates), and a
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Protocol
@@ -18,6 +17,7 @@ import numpy as np
 from pbmsim.engine.build import BuiltScene
 from pbmsim.errors import SimulationFailure, Terminated
 from pbmsim.solvers import make_solver
+from pbmsim.solvers.base import non_finite
 
 #: Frame times closer than this fraction of the interval to ``duration`` merge with it.
 _TIME_SLACK = 1e-9
@@ -297,11 +297,7 @@ def run(
                 except SimulationFailure as failure:  # e.g. CG or scipy failed inside the step
                     failure.result = result("failed", failure.reason)
                     raise
-                # A sum is a cheap finiteness screen; confirm element-wise only when it trips. (Not
-                # y·y: BLAS runs a long dot on threads that stall when the other core is busy; and
-                # np.add.reduce, not y.sum(), which goes through a Python wrapper.)
-                if (not math.isfinite(np.add.reduce(run_.screened(y_new), axis=None))
-                        and not np.isfinite(y_new).all()):
+                if non_finite(y_new, run_.screened(y_new)):
                     raise _non_finite(run_.system, settings, t, h, run_.y, y_new, result)
                 t = target if last else t + h
                 run_.y = y_new

@@ -185,8 +185,9 @@ class LogWriter:
         that it is forked while this process is still small: call it before allocating a large
         scene. Forked at the first frame instead, as without this call, the child shares every
         page the simulation then writes, and each costs a copy-on-write fault (about 3 µs on
-        this project's test machine: 1,600 a 100×100 cloth run, 6,900 at 316×316), besides the
-        fork's copy of the page tables. Otherwise it does nothing, and the first frame decides.
+        this project's test machine; forked here instead, a 100×100 cloth run took about 1,250
+        fewer faults, and one at 316×316 about 8,000), besides the fork's copy of the page
+        tables. Otherwise it does nothing, and the first frame decides.
         The same bytes either way. Call before :meth:`start`; :meth:`abort` ends the process."""
         self._require("open", "prepare")
         if self._worker is None and self._writes != "calling" and self._process_for(frame_bytes):

@@ -17,9 +17,19 @@ A fixed-step solver
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar
 
 import numpy as np
+
+
+def non_finite(y_new: np.ndarray, screened: np.ndarray) -> bool:
+    """Whether a step's result ``y_new`` has a non-finite entry, given ``screened``, the part of
+    it that is finite only if all of it is (``FixedStepSolver.screened``). A sum is a cheap
+    screen; it is confirmed element-wise only when it trips. (Not y·y: BLAS runs a long dot on
+    threads that stall when the other core is busy; and np.add.reduce, not y.sum(), which goes
+    through a Python wrapper.)"""
+    return not math.isfinite(np.add.reduce(screened, axis=None)) and not np.isfinite(y_new).all()
 
 
 class FixedStepSolver:

@@ -6,11 +6,9 @@ an undamped system bounded (HARD_CASES S3, S7).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from pbmsim.solvers.base import FixedStepSolver
+from pbmsim.solvers.base import FixedStepSolver, non_finite
 
 
 #: Entries of x and v updated together (256 kB per array): the kick and the drift of one block
@@ -51,8 +49,8 @@ class SymplecticEuler(FixedStepSolver):
         """The run loop's steps from ``t`` to ``target`` (dt, then one shortened step landing on
         ``target``) in one call: compiled, when the system's forces all are; else a loop here
         over ``step`` that takes the run loop's steps and applies its finiteness screen, with
-        the same bits, without returning to the run loop per step (2–3 µs a step less, which
-        shows on small scenes). None when the system has walls (their collisions are handled
+        the same bits, without returning to the run loop per step (0.5–0.6 µs a step less on
+        the 10-particle chain). None when the system has walls (their collisions are handled
         between steps by the run loop's stepper).
 
         Returns (y, t, steps, bad): the last finite state and its time, the steps taken, and the
@@ -79,7 +77,7 @@ class SymplecticEuler(FixedStepSolver):
             last = remaining <= longest
             h = remaining if last else dt
             y_new = self.step(t, y, h)
-            if not math.isfinite(np.add.reduce(self.screened(y_new), axis=None)) and not np.isfinite(y_new).all():
+            if non_finite(y_new, self.screened(y_new)):
                 return y, t, steps, y_new
             t = target if last else t + h
             y = y_new
