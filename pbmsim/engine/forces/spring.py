@@ -18,9 +18,9 @@ slices of the state with no gather and no scatter (``runs.py``); the rest, and e
 a scene without long runs, go in gathered chunks. The law's per-spring arithmetic is one
 function for both (``spring_law.scale_into``).
 
-The chunked springs are evaluated in chunks of ``CHUNK`` springs into buffers allocated once, so every temporary stays in the L2 cache and no
-array is allocated per evaluation (re-mapping large temporaries each step cost 20–40 % in page
-faults). Each chunk gathers both ends with one ``np.take`` of rows and adds both ends' forces
+The chunked springs are evaluated in chunks of ``CHUNK`` springs into buffers allocated once,
+so every temporary stays in the L2 cache and no array is allocated per evaluation (re-mapping
+large temporaries each step cost 20–40 % in page faults). Each chunk gathers both ends with one ``np.take`` of rows and adds both ends' forces
 with one compiled CSR matvec (``incidence.py``) — the fewest calls per spring, which is also
 what keeps a 10-particle chain cheap. With more than ``FEW`` damped springs, positions and
 velocities are first copied side by side so that one gathered item brings both (see
@@ -42,7 +42,9 @@ import numpy as np
 from pbmsim.engine.forces.base import row_dot, scatter_add
 from pbmsim.engine.forces.incidence import ChunkScatter, shared_buffers
 from pbmsim.engine.forces.runs import OffsetRuns, find_runs
-from pbmsim.engine.forces.spring_law import BROADCAST_MAX, FEW, columns, dot_columns, one_float_or_array, scale_into, sum_columns
+from pbmsim.engine.forces.spring_law import (
+    BROADCAST_MAX, FEW, columns, dot_columns, one_float_or_array, scale_into, sum_columns,
+)
 
 #: Springs per chunk: 8k springs keep what a chunk touches (about 1.3 MB) within one core's 2 MiB L2;
 #: 4k–16k measured alike on the 100×100 and 316×316 cloths, 2k slower (per-call overhead).
