@@ -114,13 +114,7 @@ class OffsetRuns:
         a = np.concatenate([np.arange(first, first + size) for first, _, size, _ in pieces])
         b = np.concatenate([np.arange(first + offset, first + offset + size) for first, offset, size, _ in pieces])
         springs = np.concatenate([s for *_, s in pieces])
-        real = springs >= 0
-        values = []
-        for parameter in self._parameters:
-            slot_values = np.zeros(len(springs))
-            slot_values[real] = parameter[springs[real]]
-            values.append(slot_values)
-        return (a, b, *values)
+        return (a, b, *(_per_slot(parameter, springs) for parameter in self._parameters))
 
     def _prepare(self, d: int) -> None:
         """Per block: the slices of the state its pieces read, its buffers' views, and its
@@ -142,30 +136,23 @@ class OffsetRuns:
                 position += size
             springs = np.concatenate([s for *_, s in pieces])
             real = springs >= 0
-            fillers = np.flatnonzero(~real)
-            parameters = []
-            for parameter in self._parameters:
-                shared = one_float_or_array(parameter[springs[real]])
-                if isinstance(shared, float):
-                    parameters.append(shared)
-                else:
-                    slot_values = np.zeros(m)
-                    slot_values[real] = parameter[springs[real]]
-                    parameters.append(slot_values)
+            shared = [one_float_or_array(parameter[springs[real]]) for parameter in self._parameters]
+            parameters = [one if isinstance(one, float) else _per_slot(parameter, springs)
+                          for one, parameter in zip(shared, self._parameters)]
+            # Fillers have ks = kd = ks·r = 0 in per-slot arrays, so their scale comes out +0 by
+            # itself (as in the compiled loop, which computes it the same way); a float shared by
+            # the block is set to 0 at them instead.
+            floats = any(isinstance(p, float) for p in parameters)
+            fillers = np.flatnonzero(~real) if floats and not real.all() else None
             dx = buffers[0, :m]
             # [dx; dv]·dx in one product, summed over components for l² and dv·dx at once.
             factors, products, sums = buffers[:rows, :m], buffers[2 : 2 + rows, :m], scalars[:rows, :m]
             # On a few slots the forces are one (m, d)·(m, 1) product (per-call overhead rules);
             # on more, d products of 1-D columns (a ufunc on (m, d) rows of 3 is the slow loop).
             force_as = (dx, scalars[2, :m, None]) if m <= BROADCAST_MAX else (columns(dx), scalars[2, :m])
-            if not any(isinstance(parameter, float) for parameter in parameters):
-                # Fillers have ks = kd = ks·r = 0 here, so their scale comes out +0 by itself (as
-                # in the compiled loop, which computes it the same way).
-                fillers = ()
             self._blocks.append((
                 views, dx, factors, products, tuple(products[..., c] for c in range(d)), sums, force_as,
-                *scalars[:, :m], *parameters,
-                fillers if len(fillers) else None,
+                *scalars[:, :m], *parameters, fillers,
             ))
         self._d = d
         self._f = None
@@ -214,3 +201,12 @@ class OffsetRuns:
             for (*_, forces), (f_a, f_b) in zip(views, f_views):
                 np.add(f_b, forces, f_b)  # second ends first: see the module's docstring
                 np.subtract(f_a, forces, f_a)
+
+
+def _per_slot(parameter: np.ndarray, springs: np.ndarray) -> np.ndarray:
+    """A spring parameter per slot (``springs``: a spring's index per slot, −1 for a filler),
+    0 at the fillers."""
+    values = np.zeros(len(springs))
+    real = springs >= 0
+    values[real] = parameter[springs[real]]
+    return values
