@@ -3,8 +3,9 @@
 The golden log of ``<dir>/<stem>.yaml`` is ``<dir>/golden/<stem>.mcap`` (``scenes/golden/`` for
 the example scenes), or ``<golden dir>/<stem>.mcap`` when a directory is given. The fresh run is
 written to a temporary directory, never next to the golden, and compared with the same code as
-``pbmsim diff`` (fresh run = a, golden = b), with the tolerances of the scene's
-``check: {atol, rtol}`` (default 0: bit-identical).
+``pbmsim diff`` (fresh run = a, golden = b): bit for bit first; when bits differ, the report says
+how the platforms of the two runs differ (their fingerprints), and a scene that declares
+``check: {atol, rtol}`` still matches within those tolerances.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from pbmsim import fingerprint
 from pbmsim.errors import LogError, Position, SimulationFailure
 from pbmsim.log.diff import Comparison, compare, format_lines, tolerance_text
 from pbmsim.log.frames import time_range
@@ -35,6 +37,11 @@ class SceneCheck:
     comparison: Comparison | None = None
     atol: float = 0.0
     rtol: float = 0.0
+    #: Whether every frame matched bit for bit (a match within tolerance has False).
+    bitwise: bool = True
+    #: When bits differ: how the golden's platform and this one differ, and what of the runs is
+    #: not bit-portable (one line each).
+    notes: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -89,9 +96,32 @@ def check_scene(scene: Path, *, golden_dir: Path | None = None, update: bool = F
             return SceneCheck(scene, golden, outcome)
         if existing is None:
             return SceneCheck(scene, golden, MISSING, atol=tolerances.atol, rtol=tolerances.rtol)
-        comparison = compare(fresh, existing, atol=tolerances.atol, rtol=tolerances.rtol)
-        outcome = MATCH if comparison.equal and comparison.same_frame_times else DIFFER
-        return SceneCheck(scene, golden, outcome, comparison, tolerances.atol, tolerances.rtol)
+        return _compare(scene, golden, fresh, existing, tolerances.atol, tolerances.rtol)
+
+
+def _compare(scene: Path, golden: Path, fresh: Log, existing: Log, atol: float, rtol: float) -> SceneCheck:
+    """Bits first; when they differ, the platforms' differences and the scene's tolerances."""
+    comparison = compare(fresh, existing)
+    if comparison.equal and comparison.same_frame_times:
+        return SceneCheck(scene, golden, MATCH, comparison)
+    notes = provenance_notes(existing, fresh, labels=("golden", "run"))
+    if atol or rtol:
+        comparison = compare(fresh, existing, atol=atol, rtol=rtol)
+    outcome = MATCH if comparison.equal and comparison.same_frame_times else DIFFER
+    return SceneCheck(scene, golden, outcome, comparison, atol, rtol, bitwise=False, notes=tuple(notes))
+
+
+def provenance_notes(theirs: Log, ours: Log, *, labels=("log", "run")) -> list[str]:
+    """Why two runs' bits may differ: their platforms, and what of either is not bit-portable."""
+    from pbmsim.scene.loader import shown
+
+    ours_print = fingerprint.parse(ours.run.get("fingerprint")) or fingerprint.fingerprint()
+    notes = [fingerprint.summary(fingerprint.parse(theirs.run.get("fingerprint")), ours_print, labels=labels)]
+    for label, log in zip(labels, (theirs, ours)):
+        portable = log.run.get("portable", "")
+        if portable.startswith("no"):
+            notes.append(f"the {label} is not bit-portable: {shown(portable.partition(':')[2].strip(), 200)}")
+    return notes
 
 
 def _read_golden(golden: Path, update: bool) -> Log | None:
@@ -145,9 +175,13 @@ def format_check(c: SceneCheck) -> str:
         return f"{head} {c.golden}\n"
     cmp = c.comparison
     assert cmp is not None
+    notes = [f"  {note}" for note in c.notes]
     if c.outcome == MATCH:
-        return f"{head} ({cmp.common} frames, {tolerance_text(c.atol, c.rtol)})\n"
-    lines = [f"{head} from {c.golden} (tolerance: {tolerance_text(c.atol, c.rtol)})"]
+        if c.bitwise:
+            return f"{head} ({cmp.common} frames, bit-identical)\n"
+        return "\n".join([f"{head} ({cmp.common} frames, within {tolerance_text(c.atol, c.rtol)}; the bits differ)",
+                          *notes]) + "\n"
+    lines = [f"{head} from {c.golden} (tolerance: {tolerance_text(c.atol, c.rtol)})", *notes]
     if not cmp.same_frame_times and not cmp.particles_differ:
         lines.append(
             f"  the frame times differ: run {time_range(cmp.a.times)} ({cmp.a.frames} frames), "

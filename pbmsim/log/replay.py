@@ -295,7 +295,10 @@ class Verification:
     log: Log
     compared: int
     mismatch: str | None = None
-    notes: list[str] = field(default_factory=list)  # e.g. the log was made with another numpy
+    #: Why bits may differ (the platforms, versions, a solver that is not bit-portable).
+    notes: list[str] = field(default_factory=list)
+    #: (atol, rtol) when the frames matched only within the scene's ``check:`` tolerances.
+    tolerance: tuple[float, float] | None = None
 
     @property
     def ok(self) -> bool:
@@ -315,13 +318,17 @@ class _FrameChecker:
     #: Ask the run loop for the layout id of each frame (cross-checked with the count).
     layouts = True
 
-    def __init__(self, log: Log, layouts: Layouts, stop_after_last: bool):
+    def __init__(self, log: Log, layouts: Layouts, stop_after_last: bool, atol: float = 0.0, rtol: float = 0.0):
         self.log = log
         self.logged = layouts
         self.stop_after_last = stop_after_last
         self.compared = 0
         self.layout = 0  # layout events seen in the re-run so far
         self.mismatch: str | None = None
+        #: The scene's ``check:`` tolerances: frames whose bits differ may still match within them.
+        self.atol, self.rtol = atol, rtol
+        #: The first difference in bits when the frames matched within the tolerances only.
+        self.bits_differ: str | None = None
 
     def event(self, t, record):
         if record.get("kind") != LAYOUT_EVENT:
@@ -378,14 +385,26 @@ class _FrameChecker:
         if hit is not None:
             row, q, c = hit
             rerun, mine = (x, lx) if q == "x" else (v, lv)
-            self.mismatch = (
+            what = (
                 f"frame {k} at t = {format_time(t)} s differs: particle '{self.logged.of(logged).names[row]}', "
                 f"{component(q, c)}: logged {format_value(mine[row, c])}, re-run {format_value(rerun[row, c])}"
             )
-            raise _Stop
+            if not (self.atol or self.rtol) or not (self._within(x, lx) and self._within(v, lv)):
+                self.mismatch = what
+                raise _Stop
+            self.bits_differ = self.bits_differ or what
         self.compared += 1
         if self.stop_after_last and self.compared == len(frames):
             raise _Stop
+
+    def _within(self, rerun, logged) -> bool:
+        """|re-run − logged| ≤ atol + rtol·|logged| everywhere (NaN only where both are NaN)."""
+        import numpy as np
+
+        both_nan = np.isnan(rerun) & np.isnan(logged)
+        close = np.abs(rerun - logged) <= self.atol + self.rtol * np.abs(logged)
+        return bool(np.all(close | both_nan))
+
 
 
 def verify(log: Log) -> Verification:
@@ -422,7 +441,7 @@ def verify(log: Log) -> Verification:
 
     scene = parse_scene(log.scene_bytes, f"{log.scene_name} (attached to {log.path})")
     built = build(scene)
-    result = Verification(log, 0, notes=_version_notes(meta))
+    result = Verification(log, 0)
     if built.system.particle_names != layouts.initial.names:
         result.mismatch = "the attached scene builds other particles than the log records"
         return result
@@ -435,7 +454,8 @@ def verify(log: Log) -> Verification:
     incomplete = log.status != "ok"
     if incomplete and not log.frames:
         return result  # nothing was logged, so nothing can differ
-    checker = _FrameChecker(log, layouts, stop_after_last=incomplete)
+    check = scene.spec.check
+    checker = _FrameChecker(log, layouts, stop_after_last=incomplete, atol=check.atol, rtol=check.rtol)
     ended = ""
     try:
         run(built, settings, sinks=[checker])
@@ -445,6 +465,9 @@ def verify(log: Log) -> Verification:
         ended = f"the re-run failed: {failure.reason}"
     result.compared = checker.compared
     result.mismatch = checker.mismatch
+    result.tolerance = (check.atol, check.rtol) if checker.bits_differ else None
+    differs = checker.mismatch is not None or checker.bits_differ is not None
+    result.notes = _provenance_notes(log, checker.bits_differ, differs)
     if result.mismatch is None and checker.compared < len(log.frames):
         result.mismatch = (
             f"the re-run ended after {checker.compared} frames, the log has {len(log.frames)}"
@@ -453,11 +476,16 @@ def verify(log: Log) -> Verification:
     return result
 
 
-def _version_notes(meta: dict[str, str]) -> list[str]:
-    """Say so when the log was written by other versions: bits may then legitimately differ."""
+def _provenance_notes(log: Log, bits_differ: str | None, differs: bool) -> list[str]:
+    """Other versions of pbmsim or numpy that wrote the log (bits may then legitimately differ),
+    and when bits do differ: how the platforms differ and what of the log's run is not portable."""
     from importlib.metadata import PackageNotFoundError, version
 
-    notes = []
+    from pbmsim import fingerprint
+    from pbmsim.scene.loader import shown
+
+    meta = log.run
+    notes = [f"the bits differ ({bits_differ}) within the scene's check tolerance"] if bits_differ else []
     for package in ("pbmsim", "numpy"):
         try:
             here = version(package)
@@ -465,7 +493,11 @@ def _version_notes(meta: dict[str, str]) -> list[str]:
             continue
         there = meta.get(package)
         if there and there != here:
-            notes.append(f"the log was written with {package} {there}; this is {package} {here}")
+            notes.append(f"the log was written with {package} {shown(there)}; this is {package} {here}")
+    if differs:
+        notes.append(fingerprint.summary(fingerprint.parse(meta.get("fingerprint")), fingerprint.fingerprint()))
+        if meta.get("portable", "").startswith("no"):
+            notes.append(f"the log's run is not bit-portable: {shown(meta['portable'].partition(':')[2].strip(), 200)}")
     return notes
 
 
@@ -474,7 +506,8 @@ def format_verification(v: Verification) -> str:
     difference."""
     lines = []
     if v.ok:
-        line = f"verified {v.compared} frame{'s' if v.compared != 1 else ''} bit-identical"
+        how = "bit-identical" if v.tolerance is None else f"within atol = {v.tolerance[0]:g}, rtol = {v.tolerance[1]:g}"
+        line = f"verified {v.compared} frame{'s' if v.compared != 1 else ''} {how}"
         incomplete = {"failed": "the run failed", "interrupted": "the run was interrupted"}
         if v.log.truncated:
             line += f" (the log is {_truncated(v.log)}; checked the frames it has)"

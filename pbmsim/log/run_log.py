@@ -10,6 +10,7 @@ import sys
 from importlib import metadata
 
 from pbmsim.errors import SimulationFailure, Terminated
+from pbmsim import fingerprint
 from pbmsim.log.writer import LogWriter
 
 #: Version of the log layout, so readers can refuse logs they do not understand.
@@ -53,7 +54,17 @@ def run_metadata(built, settings, *, command: list[str]) -> dict[str, str]:
         "atol": repr(settings.atol),
         "output_interval": repr(settings.interval),
         "duration": repr(settings.duration),
+        "fingerprint": json.dumps(fingerprint.fingerprint(), separators=(",", ":")),
+        "portable": portability(settings.method),
     }
+
+
+def portability(method: str) -> str:
+    """``yes`` when the run's bits are the same on every x86-64 CPU, else ``no: why``."""
+    from pbmsim.solvers import NOT_BIT_PORTABLE
+
+    reason = NOT_BIT_PORTABLE.get(method)
+    return f"no: {reason}" if reason else "yes"
 
 
 def run_end_metadata(result) -> dict[str, str]:

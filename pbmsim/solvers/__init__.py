@@ -15,6 +15,12 @@ from pbmsim.solvers.symplectic import SymplecticEuler, VelocityVerlet
 FIXED_STEP = ("euler", "midpoint", "rk4", "symplectic_euler", "verlet", "implicit_euler")
 ADAPTIVE = ("rk45", "dop853", "radau", "bdf")
 NEEDS_JACOBIAN = ("radau", "bdf")
+#: Methods whose bits may differ between CPUs, and why (every other method gives the same bits on
+#: every x86-64 CPU: docs/scene-format.md, "Portable results").
+NOT_BIT_PORTABLE = {
+    "radau": "radau solves its Newton systems with scipy's LU factorizations (LAPACK and SuperLU over BLAS)",
+    "bdf": "bdf solves its Newton systems with scipy's LU factorizations (LAPACK and SuperLU over BLAS)",
+}
 
 
 class _Registry(dict):
@@ -70,4 +76,4 @@ def make_solver(name: str, system, *, rtol: float = 1e-6, atol: float = 1e-9, ma
     return solver
 
 
-__all__ = ["SOLVERS", "FIXED_STEP", "ADAPTIVE", "FixedStepSolver", "make_solver", "is_adaptive"]
+__all__ = ["SOLVERS", "FIXED_STEP", "ADAPTIVE", "NOT_BIT_PORTABLE", "FixedStepSolver", "make_solver", "is_adaptive"]

@@ -12,6 +12,7 @@ import pytest
 
 from helpers import nudge_gravity
 
+from pbmsim import fingerprint
 from pbmsim.errors import LogError
 from pbmsim.log import read_log
 from pbmsim.log.golden import check_scene, default_scenes, format_check, golden_path, summary_line
@@ -106,7 +107,45 @@ def test_the_scene_tolerances_let_a_small_change_pass(projectile, monkeypatch):
     one_ulp_heavier_gravity(monkeypatch)
     result = check_scene(projectile)
     assert result.outcome == "match"
-    assert "match (41 frames, atol = 1e-12, rtol = 1e-12)" in format_check(result)
+    report = format_check(result)
+    assert "match (41 frames, within atol = 1e-12, rtol = 1e-12; the bits differ)" in report
+    assert "  the platforms are the same" in report
+
+
+def test_a_bitwise_match_says_bit_identical_even_when_the_scene_declares_tolerances(projectile):
+    projectile.write_text(projectile.read_text() + "check: {atol: 1.0e-12, rtol: 1.0e-12}\n")
+    check_scene(projectile, update=True)
+    result = check_scene(projectile)
+    assert format_check(result) == f"{projectile}: match (41 frames, bit-identical)\n"
+
+
+def test_when_bits_differ_the_report_names_how_the_golden_platform_differs(projectile, monkeypatch):
+    here = fingerprint.fingerprint()
+    other = {**here, "cpu": "Intel(R) Xeon(R) Platinum 8375C CPU @ 2.90GHz", "simd": here["simd"] + " X86_V4"}
+    with monkeypatch.context() as patch:
+        patch.setattr(fingerprint, "fingerprint", lambda: other)
+        check_scene(projectile, update=True)
+    one_ulp_heavier_gravity(monkeypatch)
+    report = format_check(check_scene(projectile))
+    assert "differ from" in report
+    assert f"  the platforms differ: CPU: {other['cpu']!r} (golden) vs {here['cpu']!r} (run); " in report
+    assert f"numpy SIMD targets: {other['simd']!r} (golden) vs {here['simd']!r} (run)" in report
+
+
+def test_every_log_records_its_platform_fingerprint_and_portability(projectile):
+    check_scene(projectile, update=True)
+    run = read_log(golden_path(projectile)).run
+    assert fingerprint.parse(run["fingerprint"]) == fingerprint.fingerprint()
+    assert set(fingerprint.parse(run["fingerprint"])) == set(fingerprint.FIELDS)
+    assert run["portable"] == "yes"
+
+
+def test_a_radau_run_is_recorded_as_not_bit_portable_and_check_says_so(projectile, monkeypatch):
+    projectile.write_text(projectile.read_text().replace("{method: rk4, dt: 0.01}", "{method: radau, rtol: 1.0e-8}"))
+    check_scene(projectile, update=True)
+    assert read_log(golden_path(projectile)).run["portable"].startswith("no: radau solves its Newton systems")
+    one_ulp_heavier_gravity(monkeypatch)
+    assert "  the golden is not bit-portable: radau solves its Newton systems" in format_check(check_scene(projectile))
 
 
 def test_a_missing_golden_says_how_to_create_it(projectile):

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import pbmsim
+from pbmsim import fingerprint
 from helpers import nudge_gravity, scene_text
 from pbmsim.engine.build import build
 from pbmsim.errors import CommandError
@@ -200,3 +201,31 @@ def test_verify_says_when_the_log_was_written_with_other_versions(log_path):
     log = read_log(log_path)
     log.run["numpy"] = "1.0.0"
     assert f"note: the log was written with numpy 1.0.0; this is numpy {np.__version__}" in format_verification(verify(log))
+
+
+def test_when_verify_finds_other_bits_it_says_how_the_platforms_differ(log_path, monkeypatch):
+    log = read_log(log_path)
+    log.run["fingerprint"] = json.dumps({**fingerprint.fingerprint(), "cpu": "Another CPU"})
+    nudge_gravity(monkeypatch)
+    text = format_verification(verify(log))
+    assert "verification failed after 0 identical frames" not in text and "verification failed after" in text
+    assert f"note: the platforms differ: CPU: 'Another CPU' (log) vs {fingerprint.fingerprint()['cpu']!r} (here)" in text
+
+
+def test_verify_applies_the_scene_check_tolerance_when_bits_differ(tmp_path, monkeypatch):
+    b = build(pbmsim.loads(scene_text(CHAIN, name="chain") + "check: {atol: 1.0e-9, rtol: 1.0e-9}\n"))
+    log = read_log(run_to_log(b, tmp_path / "chain.mcap", command=["t"]))
+    nudge_gravity(monkeypatch)
+    result = verify(log)
+    assert result.ok and result.compared == len(log.frames)
+    text = format_verification(result)
+    assert text.startswith(f"verified {len(log.frames)} frames within atol = 1e-09, rtol = 1e-09\n")
+    assert "note: the bits differ (frame 1 at t = 0.125 s differs: particle 'rope[" in text
+    assert "note: the platforms are the same" in text
+
+
+def test_verify_with_a_tolerance_still_fails_beyond_it(tmp_path, monkeypatch):
+    b = build(pbmsim.loads(scene_text(CHAIN, name="chain") + "check: {atol: 1.0e-30, rtol: 0}\n"))
+    log = read_log(run_to_log(b, tmp_path / "chain.mcap", command=["t"]))
+    nudge_gravity(monkeypatch)
+    assert not verify(log).ok
