@@ -1,8 +1,10 @@
 """The run loop: step a built scene with a solver and hand every output frame to sinks.
 
-Frames are written at exact output times whatever the solver's step: inside each output interval
-the solver takes steps of ``dt`` and the last step is shortened to land on the frame time. Frame
-k is at k·interval (computed by multiplication, so no drift accumulates), and a final frame is at
+Frames are written at exact output times whatever the solver's step. A fixed-step solver steps
+on the grid t0 + k·dt (t0 the start or the last event): a frame within round-off of a grid time
+is written there, so frames every multiple of dt never change the steps; a frame between grid
+times gets a shortened step that lands on it, and the grid starts again there. Frame k is at
+k·interval (computed by multiplication, so no drift accumulates), and a final frame is at
 ``duration``.
 """
 
@@ -17,7 +19,7 @@ import numpy as np
 from pbmsim.engine.build import BuiltScene
 from pbmsim.errors import SimulationFailure, Terminated
 from pbmsim.solvers import make_solver
-from pbmsim.solvers.base import non_finite
+from pbmsim.solvers.base import grid_step, non_finite
 
 #: Frame times closer than this fraction of the interval to ``duration`` merge with it.
 _TIME_SLACK = 1e-9
@@ -161,8 +163,8 @@ class _Integration:
         if self.system.walls is not None:
             from pbmsim.engine.collisions import CollidingStepper
 
-            solver = CollidingStepper(solver, self.system.walls, on_event=self.event)
-            self.y = solver.start(self.system.time, self.y, s.dt or s.interval)
+            solver = CollidingStepper(solver, self.system.walls, on_event=self.event, dt=s.dt)
+            self.y = solver.start(self.system.time, self.y)
         self.solver = solver
         #: What of a step's result the finiteness screen reads (walls change v after the step: all).
         self.screened = getattr(solver, "screened", None) or (lambda y_new: y_new)
@@ -271,27 +273,25 @@ def run(
     # numpy's warnings would only repeat it less clearly.
     errstate = np.errstate(all="ignore")
     errstate.__enter__()
+    t0, k = 0.0, 0  # fixed-step runs step on the grid t0 + k·dt (solvers.base.grid_step)
     try:
         for target in targets:
-            while t < target:
+            if run_.advance is not None and t < target:
                 # The solver may take all the steps to the target in one call (symplectic Euler;
                 # interrupted, the run then reports the state before the call).
                 try:
-                    taken = run_.advance(t, run_.y, dt, target, _TIME_SLACK) if run_.advance is not None else None
+                    taken = run_.advance(t0, k, run_.y, dt, target, _TIME_SLACK)
                 except SimulationFailure as failure:
                     failure.result = result("failed", failure.reason)
                     raise
                 if taken is not None:
-                    y_new, t_new, count, bad = taken
-                    run_.y, t, step = y_new, t_new, step + count
+                    run_.y, t0, k, count, bad = taken
+                    t, step = t0 + k * dt, step + count
                     if bad is not None:
-                        h = dt if target - t > dt * (1 + _TIME_SLACK) else target - t
-                        raise _non_finite(run_.system, settings, t, h, run_.y, bad, result)
-                    continue
-                remaining = target - t
-                # Adaptive methods choose their own steps and land on the target themselves.
-                last = dt is None or remaining <= dt * (1 + _TIME_SLACK)
-                h = remaining if last else dt
+                        raise _non_finite(run_.system, settings, *grid_step(t0, k, dt, target, _TIME_SLACK)[:2],
+                                          run_.y, bad, result)
+            while (nxt := _next_step(t, t0, k, dt, target)) is not None:
+                t, h, t0, k = nxt
                 try:
                     y_new = run_.step(t, h)
                 except SimulationFailure as failure:  # e.g. CG or scipy failed inside the step
@@ -299,12 +299,14 @@ def run(
                     raise
                 if non_finite(y_new, run_.screened(y_new)):
                     raise _non_finite(run_.system, settings, t, h, run_.y, y_new, result)
-                t = target if last else t + h
+                t = target if dt is None else t0 + k * dt
                 run_.y = y_new
                 step += 1
+            t = target
             run_.system.set_state(run_.y, t)
             if target in is_event:
                 run_.apply_events(target)
+                t0, k = target, 0  # the grid starts again at an event
             if target in is_frame:
                 emit(target)
     except (KeyboardInterrupt, Terminated) as exc:
@@ -315,6 +317,15 @@ def run(
         errstate.__exit__(None, None, None)
     run_.system.set_state(run_.y, t)
     return result("ok")
+
+
+def _next_step(t: float, t0: float, k: int, dt: float | None, target: float):
+    """(t, h, t0, k) of the next step to ``target`` [s], or None when it is reached: adaptive
+    methods choose their own steps and land on the target in one call; fixed steps follow the
+    grid (``grid_step``)."""
+    if dt is None:
+        return (t, target - t, t0, k) if t < target else None
+    return grid_step(t0, k, dt, target, _TIME_SLACK)
 
 
 def _fresh(built: BuiltScene) -> BuiltScene:

@@ -13,6 +13,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from pbmsim.engine.forces.base import vector_dot
+
 from pbmsim.errors import Position, Problem, SceneError
 from pbmsim.limits import how_to_raise
 from pbmsim.scene.load import Scene
@@ -337,14 +339,15 @@ def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs
         # Scale by the largest component first, so 1e-200 or 1e200 normalize without under/overflow.
         largest = float(np.max(np.abs(normal))) if normal is not None and np.all(np.isfinite(normal)) else 0.0
         scaled = normal / largest if largest > 0 else np.full(b.d, np.nan)
-        normals.append(scaled / np.linalg.norm(scaled))
+        normals.append(scaled / np.sqrt(vector_dot(scaled, scaled)))
         applies.append(mask)
         wall_labels.append(wall.name or f"walls[{i}]")
     if b.problems:
         return None
     point, normal = np.array(points), np.array(normals)
     corners = np.concatenate([x, point]) if len(x) else point
-    size = float(np.linalg.norm(corners.max(axis=0) - corners.min(axis=0)))
+    extent = corners.max(axis=0) - corners.min(axis=0)
+    size = float(np.sqrt(vector_dot(extent, extent)))
     size = size if 0.0 < size < np.inf else 1.0  # an extent that overflows keeps a finite tolerance
     epsilon = np.array([w.epsilon if w.epsilon is not None else 1e-9 * size for w in specs])
     walls = WallSet(

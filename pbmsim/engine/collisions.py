@@ -13,10 +13,18 @@
    a cloth landing flat costs at most 64 sub-steps, not one per particle), re-take the step from
    the start with length τ, put the colliding particles on the plane and apply
    V' = V_T − k_r V_N there, restart the solver, and integrate the rest of the step the same way.
-5. Zeno: when the normal speed after a bounce is below the rest speed (the wall's ``rest_speed``,
-   or 2·a·h with a the normal acceleration pressing the particle in — gravity then adds more
-   normal speed in two steps than the bounce has), the particle switches to resting contact: its
-   normal velocity is set to zero and the contact force holds it from then on.
+5. Zeno: when the normal speed after a bounce is below the rest speed, the particle switches to
+   resting contact: its normal velocity is set to zero and the contact force holds it from then
+   on. The rest speed is the wall's ``rest_speed``; by default 2·a·dt for a fixed-step solver (a
+   the normal acceleration pressing the particle in, dt the scene's step: the bounce is slower than
+   what that acceleration adds in two steps) and √(2·a·ε) for an adaptive one (the bounce cannot
+   lift the particle out of the wall's contact band ε). Neither depends on the output interval.
+6. A fixed-step solver cannot resolve a flight shorter than its step: a particle that lands again
+   on the same wall within the step in which it bounced rests there (when pressed into it).
+
+An adaptive solver's step (a call spanning a frame interval) holds many internal steps: crossings
+are looked for at each internal step's end and located on that internal step's interpolant, so
+where frames are written never changes when or whether a particle collides.
 
 Forces from intermediate stages that peek behind a wall never reach the result: only steps that
 end at or before a crossing are kept.
@@ -28,13 +36,14 @@ from typing import Callable
 
 import numpy as np
 
-from pbmsim.engine.forces.base import row_dot
+from pbmsim.engine.forces.base import planes_dot, row_dot, rows_dot, vector_dot
 from pbmsim.engine.walls import WallSet
 
 #: Collision times within this fraction of a step after the earliest are handled together.
 MERGE_WINDOW = 1.0 / 64.0
-#: Bound on sub-steps in one step (a guard against an endless loop, never expected to bind).
-MAX_SUBSTEPS = 10_000
+#: Bound on sub-steps in one step: merged crossings take at most 64 per step and a re-landing
+#: rests, so only a particle bouncing between walls that face each other comes near it.
+MAX_SUBSTEPS = 1_000
 
 
 def first_crossing(d0, d1, r0, r1, h) -> np.ndarray:
@@ -46,12 +55,17 @@ def first_crossing(d0, d1, r0, r1, h) -> np.ndarray:
     u = np.linspace(0.0, 1.0, samples + 1)[:, None]
 
     def cubic(u):
-        h00, h10 = 2 * u**3 - 3 * u**2 + 1, u**3 - 2 * u**2 + u
-        h01, h11 = -2 * u**3 + 3 * u**2, u**3 - u**2
+        u2 = u * u
+        u3 = u2 * u
+        h00, h10 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u
+        h01, h11 = -2 * u3 + 3 * u2, u3 - u2
         return h00 * d0 + h10 * h * r0 + h01 * d1 + h11 * h * r1
 
     values = cubic(u)
     below = values <= 0.0
+    # On the plane at the start and leaving it (just bounced) is no crossing: the first one is
+    # the landing after it.
+    below[0] &= (d0 < 0.0) | (r0 < 0.0)
     first = np.argmax(below, axis=0)  # first sample at or behind the plane
     found = below.any(axis=0)
     first = np.where(found, first, samples)
@@ -66,13 +80,18 @@ def first_crossing(d0, d1, r0, r1, h) -> np.ndarray:
 
 
 class CollidingStepper:
-    """A solver's step with the walls' collisions and contacts applied (see the module doc)."""
+    """A solver's step with the walls' collisions and contacts applied (see the module doc).
 
-    def __init__(self, solver, walls: WallSet, *, on_event: Callable[[float, dict], None]):
+    ``dt`` [s] is the scene's step for a fixed-step solver (it sets the default rest speed); an
+    adaptive solver (``solver.adaptive``) takes none."""
+
+    def __init__(self, solver, walls: WallSet, *, on_event: Callable[[float, dict], None], dt: float | None = None):
         self.solver = solver
         self.system = solver.system
         self.walls = walls
         self.on_event = on_event
+        self.adaptive = bool(getattr(solver, "adaptive", False))
+        self.dt = dt
         self.collisions = 0
 
     # -- the solver interface the run loop uses ------------------------------------------------
@@ -91,56 +110,63 @@ class CollidingStepper:
     def reset(self) -> None:
         self.solver.reset()
 
-    def start(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
+    def start(self, t: float, y: np.ndarray) -> np.ndarray:
         """Put particles that begin on a wall, at rest across it and pushed in, in contact."""
         # Called when a solver is made, before the run loop silences numpy: an absurd but valid
         # scene (a mass of 1e-300 under a force of 1e300) overflows here, and the run loop then
         # reports it by name on the first step, so numpy's warnings would only repeat it.
         with np.errstate(all="ignore"):
-            return self._start(t, y.copy(), h)
+            return self._start(t, y.copy())
 
-    def _start(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
+    def _start(self, t: float, y: np.ndarray) -> np.ndarray:
         x, v = self.system.split(y)
         a = self.system.acceleration(t, y).reshape(x.shape)
         d = self.walls.distances(x)
         for w in range(self.walls.count):
             n = self.walls.normal[w]
-            vn, an = v @ n, a @ n
-            threshold = self._rest_speed(w, an, h)
+            vn, an = rows_dot(v, n), rows_dot(a, n)
+            threshold = self._rest_speed(w, an)
             touching = self.walls.applies[w] & (np.abs(d[w]) <= self.walls.epsilon[w])
             resting = touching & (np.abs(vn) < threshold) & (an < 0.0)
             self._enter_contact(w, np.flatnonzero(resting), x, v, t)
         return y
 
     def step(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
-        t_now, y_now, remaining = t, y, h
+        end = t + h
+        t_now, y_now = t, y
+        landed: set = set()  # (wall, particle) pairs that bounced within this step
         for _ in range(MAX_SUBSTEPS):
-            y_end, pending = self._contact_step(t_now, y_now, remaining)
-            hits = self._crossings(t_now, y_now, y_end, remaining)
+            span = h if t_now == t else _span(t_now, end)
+            y_end, pending = self._contact_step(t_now, y_now, span)
+            hits = self._crossings(t_now, y_now, y_end, span)
             if hits is None:
                 self._commit(pending)
                 return y_end
-            walls, particles, times = hits
-            earliest = times.min()
-            group = times <= earliest + MERGE_WINDOW * h
-            tau = float(times[group].max())
-            if tau < remaining:
+            walls, particles, times, window = hits
+            group = times <= times.min() + window
+            t_hit = float(times[group].max())
+            if t_hit < end:
                 # The trial step is discarded, and with it what it would have released or stuck.
-                y_end, pending = self._contact_step(t_now, y_now, tau)
+                y_end, pending = self._contact_step(t_now, y_now, _span(t_now, t_hit))
             else:
-                tau = remaining
+                t_hit = end
             self._commit(pending)
-            t_hit = t_now + tau
-            self._respond(t_hit, y_end, walls[group], particles[group], h)
+            self._respond(t_hit, y_end, walls[group], particles[group], landed)
             self.solver.reset()  # the state jumped: nothing from before it is valid
-            t_now, y_now, remaining = t_hit, y_end, remaining - tau
-            if remaining <= 1e-12 * h:
+            t_now, y_now = t_hit, y_end
+            if end - t_now <= 1e-12 * h:
                 return y_now
+        raise self._too_many(t, landed)
+
+    def _too_many(self, t: float, landed: set):
         from pbmsim.errors import SimulationFailure
 
-        raise SimulationFailure(
-            reason=f"more than {MAX_SUBSTEPS} collisions within one step from t = {t:.9g} s; the walls may "
-            "trap a particle in a corner it cannot rest in, or a speed is too large for dt: try a smaller dt",
+        names = sorted({f"'{self._name(i)}' on '{self.walls.names[w]}'" for w, i in landed})
+        who = f" (bouncing: {', '.join(names[:5])}{' …' if len(names) > 5 else ''})" if names else ""
+        return SimulationFailure(
+            reason=f"more than {MAX_SUBSTEPS} collision sub-steps within one step from t = {t:.9g} s{who}; "
+            "a particle keeps hitting walls it cannot rest on (a corner of walls facing each other, or a "
+            "speed too large for dt): try a smaller dt or a larger rest_speed",
             time=t,
         )
 
@@ -164,14 +190,12 @@ class CollidingStepper:
         x1, v1 = self.system.split(y_end)
         walls = self.walls
         d = walls.distances(x1)
-        # The state is corrected in place below: nothing a solver carried over (Verlet's reused
-        # acceleration) may survive it.
-        self.solver.reset()
+        corrected = False
         for w in np.flatnonzero(walls.contact.any(axis=1)):
             index = np.flatnonzero(walls.contact[w])
             n = walls.normal[w]
-            vt0 = v0[index] - (v0[index] @ n)[:, None] * n
-            vt1 = v1[index] - (v1[index] @ n)[:, None] * n
+            vt0 = v0[index] - rows_dot(v0[index], n)[:, None] * n
+            vt1 = v1[index] - rows_dot(v1[index], n)[:, None] * n
             # Friction may stop a sliding particle but never turn it round (velocity-level clamp):
             # it sticks when its tangential velocity reversed, or when it is smaller than what
             # friction's net braking removes in one step, provided static friction then holds it.
@@ -184,65 +208,92 @@ class CollidingStepper:
             v1[stuck] = 0.0
             # Leave when pulled off (the force at the step's last evaluation pointed away and the
             # particle moves away) or when clearly off the plane; round-off alone never releases.
-            leaving = (d[w, index] > walls.epsilon[w]) | (((v1[index] @ n) > 0.0) & walls.pulled[w, index])
+            leaving = (d[w, index] > walls.epsilon[w]) | ((rows_dot(v1[index], n) > 0.0) & walls.pulled[w, index])
             pending += [(t + h, "release", w, i) for i in index[leaving]]
             staying = index[~leaving]
             # Resting particles stay exactly on the plane, with no normal velocity.
-            x1[staying] -= d[w, staying][:, None] * n
-            v1[staying] -= (v1[staying] @ n)[:, None] * n
+            off = d[w, staying]
+            vn = rows_dot(v1[staying], n)
+            corrected |= bool(len(stuck) or leaving.any() or np.any(off != 0.0) or np.any(vn != 0.0))
+            x1[staying] -= off[:, None] * n
+            v1[staying] -= vn[:, None] * n
             pending += [(t + h, "stick", w, i) for i in np.intersect1d(stuck, staying)]
+        if corrected or not self.adaptive:
+            # The state (or a contact) changed: nothing a solver carried over (Verlet's reused
+            # acceleration, an adaptive solver's internal step) may survive it. An adaptive solver
+            # whose resting particles stayed exactly put goes on, so frames do not restart it.
+            self.solver.reset()
         return y_end, pending
 
-    def _crossings(self, t, y0, y1, h):
+    def _hits(self, x1, v1):
+        """(wall, particle) pairs of free particles behind a wall, or within ε of it heading in,
+        with ``deep`` marking those clearly behind it and the signed distances."""
         walls = self.walls
-        x0, v0 = self.system.split(y0)
-        x1, v1 = self.system.split(y1)
-        d0, d1 = walls.distances(x0), walls.distances(x1)
-        r0, r1 = walls.normal @ v0.T, walls.normal @ v1.T
+        d1, r1 = walls.distances(x1), planes_dot(walls.normal, v1)
         free = walls.applies & ~walls.contact
         eps = walls.epsilon[:, None]
-        # A collision: clearly behind the plane, or within ε of it and heading in. A particle a
-        # hair behind (round-off) but not heading in is only put back on the plane.
+        # A particle a hair behind (round-off) but not heading in is only put back on the plane.
         hit = free & ((d1 < -eps) | ((d1 < eps) & (r1 < 0.0)))
-        graze = free & ~hit & (d1 < 0.0)
-        if graze.any():
-            for w, i in zip(*np.nonzero(graze)):
-                x1[i] -= d1[w, i] * walls.normal[w]
-        if not hit.any():
-            return None
         w, i = np.nonzero(hit)
+        return w, i, d1[w, i] < -eps[w, 0], d1, hit, free
+
+    def _crossings(self, t, y0, y1, h):
+        """The crossings of the (sub)step of h [s] from ``t``: (walls, particles, absolute times
+        [s], merge window [s]), or None."""
+        if self.adaptive:
+            return self._internal_crossings(t, t + h)
+        x0, v0 = self.system.split(y0)
+        x1, v1 = self.system.split(y1)
+        w, i, deep, d1, hit, free = self._hits(x1, v1)
+        graze = free & ~hit & (d1 < 0.0)
+        for wk, ik in zip(*np.nonzero(graze)):
+            x1[ik] -= d1[wk, ik] * self.walls.normal[wk]
+        if not len(w):
+            return None
+        d0, r0 = self.walls.distances(x0), planes_dot(self.walls.normal, v0)
+        r1 = planes_dot(self.walls.normal, v1)
         # Only a clear crossing is located inside the step; within the ε band the response comes
         # at the step's end (locating a root of round-off would loop on zero-length sub-steps).
-        deep = d1[w, i] < -eps[w, 0]
-        times = np.where(
-            deep, first_crossing(np.maximum(d0[w, i], 0.0), d1[w, i], r0[w, i], r1[w, i], h), h
-        )
-        if hasattr(self.solver, "dense"):
-            # An adaptive solver's step is long: locate the crossing on its own interpolant.
-            times = np.array([self._dense_crossing(t, h, wk, ik) if dk else tk
-                              for wk, ik, tk, dk in zip(w, i, times, deep)])
-        return w, i, times
+        s = np.where(deep, first_crossing(np.maximum(d0[w, i], 0.0), d1[w, i], r0[w, i], r1[w, i], h), h)
+        return w, i, t + s, MERGE_WINDOW * h
 
-    def _dense_crossing(self, t: float, h: float, w: int, i: int) -> float:
-        """First s in [0, h] where particle i reaches wall w on the solver's dense output."""
+    def _internal_crossings(self, t: float, end: float):
+        """An adaptive solver's crossings: at the end of each internal step after ``t``, located
+        on that internal step's interpolant; only those at or before ``end`` [s] count."""
+        bounds = self.solver.last_internal_times
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if b <= t:
+                continue
+            x1, v1 = self.system.split(self.solver.dense(b))
+            w, i, deep, *_ = self._hits(x1, v1)
+            if len(w):
+                times = np.array([self._dense_crossing(a, b, wk, ik) if dk else b for wk, ik, dk in zip(w, i, deep)])
+                times = np.maximum(times, t)
+                keep = times <= end
+                return (w[keep], i[keep], times[keep], MERGE_WINDOW * (b - a)) if keep.any() else None
+            if b >= end:
+                break
+        return None
+
+    def _dense_crossing(self, a: float, b: float, w: int, i: int) -> float:
+        """First time in (a, b] [s] where particle i reaches wall w on the solver's interpolant."""
         n, p = self.walls.normal[w], self.walls.point[w]
-        half = self.system.dim // 2
         d = self.system.space_dim
 
         def distance(s: float) -> float:
-            y = self.solver.dense(t + s)
-            return float((y[i * d : (i + 1) * d] - p) @ n) if half else 0.0
+            y = self.solver.dense(s)
+            return vector_dot(y[i * d : (i + 1) * d], n) - vector_dot(p, n)
 
-        samples = np.linspace(0.0, h, 33)
-        values = [distance(s) for s in samples]
-        k = next((k for k, value in enumerate(values) if value <= 0.0), len(values) - 1)
-        lo, hi = (samples[k - 1], samples[k]) if k > 0 else (0.0, 0.0)
+        samples = np.linspace(a, b, 33)
+        # From the first sample on: a particle on the plane at a has just bounced off it.
+        k = next((k for k in range(1, len(samples)) if distance(samples[k]) <= 0.0), len(samples) - 1)
+        lo, hi = float(samples[k - 1]), float(samples[k])
         for _ in range(60):
             mid = 0.5 * (lo + hi)
             lo, hi = (lo, mid) if distance(mid) <= 0.0 else (mid, hi)
         return hi
 
-    def _respond(self, t: float, y: np.ndarray, walls_hit, particles, h: float) -> None:
+    def _respond(self, t: float, y: np.ndarray, walls_hit, particles, landed: set) -> None:
         walls = self.walls
         x, v = self.system.split(y)
         # Include anything else found behind a plane at this moment (handled together, too).
@@ -252,39 +303,60 @@ class CollidingStepper:
         a = None
         for w, i in zip(*np.nonzero(behind)):
             n = walls.normal[w]
-            vn = float(v[i] @ n)
+            vn = vector_dot(v[i], n)
             if vn >= 0.0 and d[w, i] >= 0.0:
                 continue  # reached the ε band moving away after all: nothing to do
             x[i] -= d[w, i] * n  # onto the plane, the collision point
-            if -vn <= 1e-12 * max(float(np.sqrt(v[i] @ v[i])), 1.0):
+            if not self.adaptive and (w, i) in landed:
+                a = self.solver.acceleration(t, y).reshape(x.shape)
+                if vector_dot(a[i], n) < 0.0:  # a flight shorter than the step: it rests
+                    self._enter_contact(w, np.array([i]), x, v, t)
+                    continue
+            if -vn <= 1e-12 * max(float(np.sqrt(vector_dot(v[i], v[i]))), 1.0):
                 v[i] -= vn * n  # grazing along the plane (round-off): no bounce, no event
             elif vn < 0.0:
                 v[i] -= (1.0 + walls.restitution[w]) * vn * n
                 self.collisions += 1
+                landed.add((int(w), int(i)))
                 self.on_event(t, {"kind": "collision", "particle": self._name(i), "wall": walls.names[w],
                                   "normal_speed": -vn})
             if a is None:
                 a = self.solver.acceleration(t, y).reshape(x.shape)
-            after = float(v[i] @ n)
-            if after < self._rest_speed(w, float(a[i] @ n), h) and float(a[i] @ n) < 0.0:
+            an = vector_dot(a[i], n)
+            if vector_dot(v[i], n) < self._rest_speed(w, an) and an < 0.0:
                 self._enter_contact(w, np.array([i]), x, v, t)
 
-    def _rest_speed(self, w: int, normal_acceleration, h: float):
+    def _rest_speed(self, w: int, normal_acceleration):
+        """The Zeno switch speed [m/s] of wall w for a normal acceleration [m/s²] (see module doc)."""
         given = self.walls.rest_speed[w]
         if not np.isnan(given):
             return given
-        return 2.0 * np.maximum(-normal_acceleration, 0.0) * h
+        pressing = np.maximum(-normal_acceleration, 0.0)
+        if self.adaptive:
+            return np.sqrt(2.0 * pressing * self.walls.epsilon[w])
+        return 2.0 * pressing * self.dt
 
     def _enter_contact(self, w: int, index: np.ndarray, x, v, t: float) -> None:
         n = self.walls.normal[w]
         for i in index:
             if self.walls.contact[w, i]:
                 continue
-            d = float(x[i] @ n - self.walls.point[w] @ n)
+            d = vector_dot(x[i], n) - vector_dot(self.walls.point[w], n)
             x[i] -= d * n
-            v[i] -= float(v[i] @ n) * n
+            v[i] -= vector_dot(v[i], n) * n
             self.walls.contact[w, i] = True
             self.on_event(t, {"kind": "contact", "particle": self._name(i), "wall": self.walls.names[w]})
 
     def _name(self, i) -> str:
         return self.system.particle_names[int(i)]
+
+
+def _span(t: float, end: float) -> float:
+    """The step h [s] with t + h == end exactly (end − t may round so that t + (end − t) ≠ end)."""
+    h = end - t
+    for _ in range(4):
+        reached = t + h
+        if reached == end:
+            break
+        h = np.nextafter(h, np.inf if reached < end else -np.inf)
+    return float(h)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pbmsim.engine.forces import fields as F
+from pbmsim.engine.forces.base import vector_dot
 from pbmsim.errors import Position, Problem
 from pbmsim.limits import how_to_raise
 from pbmsim.scene import spec as S
@@ -103,13 +104,13 @@ def _springs(spring_sets, x):
     kd = np.concatenate([s[3] for s in spring_sets])
     # A spring without a rest length rests at its initial length.
     rest = np.concatenate([_distances(x, s[0], s[1]) if s[4] is None else s[4] for s in spring_sets])
-    extent = float(np.linalg.norm(x.max(axis=0) - x.min(axis=0))) if len(x) else 0.0
+    span = x.max(axis=0) - x.min(axis=0) if len(x) else np.zeros(1)
+    extent = float(np.sqrt(vector_dot(span, span)))
     return Springs(a, c, ks, kd, rest, length_epsilon=1e-12 * (extent or 1.0))
 
 
 def _distances(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """|x[a] − x[b]| [m] with one (m, d) temporary (np.linalg.norm of the difference makes
-    four; on a 316×316 cloth that was the build's peak memory). Same sums, same values."""
+    """|x[a] − x[b]| [m] with one (m, d) temporary (the build's peak memory on a large cloth)."""
     dx = np.take(x, a, axis=0)
     dx -= np.take(x, b, axis=0)
     np.multiply(dx, dx, out=dx)
@@ -136,7 +137,7 @@ def _field(b, force, path, index, n, mass):
                 if not np.any(axis):
                     b.problem(path + ("axis",), "the vortex axis is zero; give a direction such as [0, 0, 1]")
                     return None
-                axis = axis / np.linalg.norm(axis)
+                axis = axis / np.sqrt(vector_dot(axis, axis))
         law = F.vortex(vec("center"), axis, force.strength, force.falloff, force.core)
     elif isinstance(force, S.WindFieldSpec):
         law = F.wind(vec("amplitude"), force.omega, force.phase)

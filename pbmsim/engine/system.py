@@ -142,15 +142,15 @@ class ParticleSystem:
         """Kinetic, gravitational and spring potential and total energy [J]; momentum [kg·m/s]."""
         x, v = self.split(y)
         m = self._free_mass
-        # einsum, not np.dot: BLAS threads long dot products, and its threads stall on a busy
-        # machine (measured: a busy second core made a 100×100 cloth run 2.5× slower).
-        kinetic = 0.5 * float(np.einsum("i,i->", m, row_dot(v, v)))
+        # Sums in numpy's fixed pairwise order, not BLAS: the diagnostics are logged, and their bits
+        # must not depend on the CPU either.
+        kinetic = 0.5 * float(np.add.reduce(m * row_dot(v, v)))
         potential = {"gravity": 0.0, "spring": 0.0, "mouse": 0.0}
         for force in self.forces:
             if force.kind in potential:
                 potential[force.kind] += force.potential_energy(t, x)
         mouse = {"potential_mouse": potential["mouse"]} if any(f.kind == "mouse" for f in self.forces) else {}
-        momentum = np.einsum("i,ij->j", m, v)
+        momentum = np.add.reduce(m[:, None] * v, axis=0)
         contact = {}
         if self.walls is not None:
             count, force = self.walls.contact_summary(v, self.accumulate(t, x, v))

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pbmsim.engine.forces.base import row_dot
+from pbmsim.engine.forces.base import planes_dot, row_dot, rows_dot
 
 
 @dataclass
@@ -56,7 +56,7 @@ class WallSet:
 
     def distances(self, x: np.ndarray) -> np.ndarray:
         """Signed distances d[w, i] = (x_i − P_w)·N_w [m]."""
-        return self.normal @ x.T - row_dot(self.point, self.normal)[:, None]
+        return planes_dot(self.normal, x) - row_dot(self.point, self.normal)[:, None]
 
     def apply_contacts(self, x: np.ndarray, v: np.ndarray, f: np.ndarray) -> None:
         """Replace the force on resting particles by F_T plus friction (in place)."""
@@ -75,12 +75,12 @@ class WallSet:
         index = np.flatnonzero(self.contact[w])
         n = self.normal[w]
         fw = f[index]
-        fn = fw @ n
+        fn = rows_dot(fw, n)
         pushed = fn < 0.0  # a force pulling away gets no contact force: the particle leaves
         pressure = np.where(pushed, -fn, 0.0)
         ft = fw - fn[:, None] * n
         vw = v[index]
-        vt = vw - (vw @ n)[:, None] * n
+        vt = vw - rows_dot(vw, n)[:, None] * n
         speed = np.sqrt(row_dot(vt, vt))
         sliding = speed > 0.0
         with np.errstate(invalid="ignore", divide="ignore"):

@@ -23,6 +23,22 @@ from typing import ClassVar
 import numpy as np
 
 
+def grid_step(t0: float, k: int, dt: float, target: float, slack: float):
+    """The next fixed step towards ``target`` [s] on the grid t0 + k·dt [s], as
+    (t, h, t0', k'): its start t, its length h, and the grid after it; None once ``target`` is
+    reached (within slack·dt).
+
+    Every step is a whole dt and starts at t0 + k·dt (by multiplication, so no error accumulates
+    and the steps do not depend on the frames), except a last step to a target that is not on the
+    grid: it is shortened to land there, and the grid starts again from the target."""
+    t = t0 + k * dt
+    if t >= target - slack * dt:
+        return None
+    if t0 + (k + 1) * dt <= target + slack * dt:
+        return t, dt, t0, k + 1
+    return t, target - t, target, 0
+
+
 def non_finite(y_new: np.ndarray, screened: np.ndarray) -> bool:
     """Whether a step's result ``y_new`` has a non-finite entry, given ``screened``, the part of
     it that is finite only if all of it is (``FixedStepSolver.screened``). A sum is a cheap

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.solvers.base import FixedStepSolver, non_finite
+from pbmsim.solvers.base import FixedStepSolver, grid_step, non_finite
 
 
 #: Entries of x and v updated together (256 kB per array): the kick and the drift of one block
@@ -45,44 +45,38 @@ class SymplecticEuler(FixedStepSolver):
         Half the run loop's screen: on the 316×316 cloth the screen reads 4.8 MB a step."""
         return y_new[: y_new.size // 2]
 
-    def advance(self, t, y, dt, target, slack):
-        """The run loop's steps from ``t`` to ``target`` (dt, then one shortened step landing on
-        ``target``) in one call: compiled, when the system's forces all are; else a loop here
-        over ``step`` that takes the run loop's steps and applies its finiteness screen, with
-        the same bits, without returning to the run loop per step (0.5–0.6 µs a step less on
-        the 10-particle chain). None when the system has walls (their collisions are handled
-        between steps by the run loop's stepper).
+    def advance(self, t0, k, y, dt, target, slack):
+        """The run loop's steps to ``target`` (``grid_step``'s, from the grid t0 + k·dt) in one
+        call: compiled, when the system's forces all are; else a loop here over ``step`` with the
+        run loop's finiteness screen, without returning to the run loop per step. None when the
+        system has walls (their collisions are handled between steps by the run loop's stepper).
 
-        Returns (y, t, steps, bad): the last finite state and its time, the steps taken, and the
-        non-finite state of the step after them (None when all were finite)."""
+        Returns (y, t0, k, steps, bad): the last finite state and the grid it was reached on, the
+        steps taken, and the non-finite state of the step after them (None when all were finite)."""
         if self.system.walls is not None:
             return None
         compiled = self.system.compiled
         if compiled is None:
-            return self._advance_here(t, y, dt, target, slack)
+            return self._advance_here(t0, k, y, dt, target, slack)
         if not compiled.complete:
             return None
-        y, t, steps, bad = compiled.symplectic_euler(y, t, dt, target, slack, self.system.particle_f)
+        y, t0, k, steps, bad = compiled.symplectic_euler(y, t0, k, dt, target, slack, self.system.particle_f)
         # A failing step counts, as it does in ``step``.
         self.steps += steps + (bad is not None)
         self.nfev += steps + (bad is not None)
-        return y, t, steps, bad
+        return y, t0, k, steps, bad
 
-    def _advance_here(self, t, y, dt, target, slack):
-        """``advance`` on numpy: the run loop's own step, screen and time arithmetic."""
-        longest = dt * (1.0 + slack)  # as the run loop: the last step is the rest when no longer than this
+    def _advance_here(self, t0, k, y, dt, target, slack):
+        """``advance`` on numpy: the run loop's own steps and screen."""
         steps = 0
-        while t < target:
-            remaining = target - t
-            last = remaining <= longest
-            h = remaining if last else dt
+        while (nxt := grid_step(t0, k, dt, target, slack)) is not None:
+            t, h, t_next, k_next = nxt
             y_new = self.step(t, y, h)
             if non_finite(y_new, self.screened(y_new)):
-                return y, t, steps, y_new
-            t = target if last else t + h
-            y = y_new
+                return y, t0, k, steps, y_new
+            y, t0, k = y_new, t_next, k_next
             steps += 1
-        return y, t, steps, None
+        return y, t0, k, steps, None
 
 
 def _kick_drift(x, v, x_new, v_new, h) -> None:

@@ -113,19 +113,19 @@ class CompiledForces:
         """Clear ``f`` and add the compiled forces [N] into it."""
         self.kernels.accumulate(x, v, f, *self._args)
 
-    def symplectic_euler(self, y, t, dt, target, slack, f):
-        """Steps from ``t`` to ``target`` (see ``kernels.symplectic_euler_steps``)."""
-        start = (y, t)  # not modified: the kernel works on a copy
+    def symplectic_euler(self, y, t0, k, dt, target, slack, f):
+        """Steps on the grid t0 + k·dt to ``target`` (see ``kernels.symplectic_euler_steps``)."""
+        start = y  # not modified: the kernel works on a copy
         y = y.copy()
-        steps, t, ok = self.kernels.symplectic_euler_steps(y, t, dt, target, slack, -1, self.fixed, self.inv_mass,
-                                                           f, *self._args)
+        steps, t0_end, k_end, ok = self.kernels.symplectic_euler_steps(y, t0, k, dt, target, slack, -1, self.fixed,
+                                                                       self.inv_mass, f, *self._args)
         if ok:
-            return y, t, steps, None
+            return y, t0_end, k_end, steps, None
         # The steps run in place; redo the finite ones (the same arithmetic) for the last good state.
-        good = start[0].copy()
-        self.kernels.symplectic_euler_steps(good, start[1], dt, target, slack, steps, self.fixed, self.inv_mass, f,
-                                            *self._args)
-        return good, t, steps, y
+        good = start.copy()
+        _, t0_end, k_end, _ = self.kernels.symplectic_euler_steps(good, t0, k, dt, target, slack, steps, self.fixed,
+                                                                  self.inv_mass, f, *self._args)
+        return good, t0_end, k_end, steps, y
 
 
 def attach(system, backend: str) -> None:

@@ -108,23 +108,23 @@ def accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
 
 
 @njit(cache=True, nogil=True)
-def symplectic_euler_steps(y, t, dt, target, slack, max_steps, fixed, inv_mass, f, weight, drag, a, b, ks, kd,
+def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_mass, f, weight, drag, a, b, ks, kd,
                            ks_rest, damped, eps2):
-    """Symplectic Euler on ``y`` in place from ``t`` to ``target`` [s], exactly as the run loop
-    steps: dt [s] while more than dt·(1 + slack) remains, then one shortened step that lands on
-    ``target``; at most ``max_steps`` steps (−1: no limit).
+    """Symplectic Euler on ``y`` in place to ``target`` [s], exactly as the run loop steps
+    (``pbmsim.solvers.base.grid_step``: whole steps dt [s] on the grid t0 + k·dt, a shortened
+    last one to a target off the grid); at most ``max_steps`` steps (−1: no limit).
 
-    Returns (steps taken, t reached, ok); when a step gives a non-finite state it stops with
-    ``ok`` False, that state in ``y`` and the step not counted."""
+    Returns (steps taken, t0, k of the grid reached, ok); when a step gives a non-finite state it
+    stops with ``ok`` False, that state in ``y`` and the step not counted."""
     n, d = f.shape
     half = n * d
     x = y[:half].reshape((n, d))
     v = y[half:].reshape((n, d))
     steps = 0
-    while t < target and steps != max_steps:
-        remaining = target - t
-        last = remaining <= dt * (1.0 + slack)
-        h = remaining if last else dt
+    while t0 + k * dt < target - slack * dt and steps != max_steps:
+        t = t0 + k * dt
+        whole = t0 + (k + 1) * dt <= target + slack * dt
+        h = dt if whole else target - t
         accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
         finite = True
         for i in range(n):
@@ -136,7 +136,10 @@ def symplectic_euler_steps(y, t, dt, target, slack, max_steps, fixed, inv_mass, 
                 x[i, c] = pos
                 finite = finite and np.isfinite(pos) and np.isfinite(vel)
         if not finite:
-            return steps, t, False
-        t = target if last else t + h
+            return steps, t0, k, False
+        if whole:
+            k += 1
+        else:
+            t0, k = target, 0
         steps += 1
-    return steps, t, True
+    return steps, t0, k, True

@@ -36,9 +36,38 @@ def scatter_add(f: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
         f[:, k] += np.bincount(index, weights=values[:, k], minlength=n)
 
 
+# Dot products in the state path are written as sums of products in a fixed order (k = 0, 1, …):
+# BLAS (``@``, ``np.dot``, ``einsum``) picks its kernel, summation order and FMA use per CPU, so
+# its last bits differ between machines; ``+`` and ``×`` are correctly rounded everywhere.
+
+
 def row_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Σ_k a[:, k]·b[:, k] for (m, d) arrays; per-column products beat ``einsum`` on (m, 3) here."""
+    """Σ_k a[:, k]·b[:, k] for (m, d) arrays."""
     out = a[:, 0] * b[:, 0]
     for k in range(1, a.shape[1]):
         out += a[:, k] * b[:, k]
     return out
+
+
+def rows_dot(a: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Σ_k a[:, k]·n[k] for an (m, d) array and one (d,) vector."""
+    out = a[:, 0] * n[0]
+    for k in range(1, a.shape[1]):
+        out += a[:, k] * n[k]
+    return out
+
+
+def planes_dot(normals: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Σ_k normals[w, k]·x[i, k] as a (w, m) array, for (w, d) normals and (m, d) points."""
+    out = normals[:, 0, None] * x[None, :, 0]
+    for k in range(1, x.shape[1]):
+        out += normals[:, k, None] * x[None, :, k]
+    return out
+
+
+def vector_dot(a: np.ndarray, b: np.ndarray) -> float:
+    """Σ_k a[k]·b[k] for two (d,) vectors, as a float."""
+    total = float(a[0]) * float(b[0])
+    for k in range(1, len(a)):
+        total += float(a[k]) * float(b[k])
+    return total

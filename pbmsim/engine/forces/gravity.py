@@ -29,4 +29,4 @@ class Gravity:
 
     def potential_energy(self, t, x) -> float:
         """−Σ m g·x over free particles [J]."""
-        return -float(np.einsum("i,i->", self._free_weight, x.reshape(-1)))  # not BLAS: see energies()
+        return -float(np.add.reduce(self._free_weight * x.reshape(-1)))
