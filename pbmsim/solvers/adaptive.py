@@ -1,134 +1,90 @@
-"""Adaptive solvers: scipy's RK45, DOP853, Radau and BDF behind the fixed-step interface.
+"""Adaptive solvers: RK45, DOP853, Radau and BDF behind the fixed-step interface.
 
-``AdaptiveSolver(system, method, rtol, atol, *, max_step, jacobian)`` offers what a
-``FixedStepSolver`` offers (``system``, ``nfev``, ``steps``, ``step(t, y, h) → y_new``, ``reset()``,
-``stats()``, ``acceleration``), plus ``name``, the class attribute ``adaptive = True``, ``dense(t)``
-and ``last_internal_times``. The registry form is one subclass per method — ``RK45Solver``,
-``DOP853Solver``, ``RadauSolver``, ``BDFSolver``, collected by name in ``ADAPTIVE_SOLVERS`` — so
-that ``ADAPTIVE_SOLVERS["radau"](system, rtol=1e-6, atol=1e-9)`` makes one, like ``SOLVERS[name]``.
+rk45 and dop853 are ``pbmsim.solvers.portable_rk``'s ports of scipy's algorithms, with sums that
+round the same on every CPU, so their runs are bit-identical everywhere; radau and bdf are scipy's
+own, whose LAPACK/SuperLU linear algebra is not bit-portable across CPUs.
 
-What ``step(t, y, h)`` does
----------------------------
-It advances from ``t`` to ``t + h`` with the scipy ``OdeSolver``'s own adaptive internal steps, and
-lands exactly on ``t + h`` by evaluating the dense output (the interpolant) of the internal step
-that reaches or passes ``t + h``. If an internal step ends exactly at ``t + h`` (always so at
-``t_bound``, where scipy clips its last step), the solver's own state is returned instead.
+``AdaptiveSolver(system, method, rtol, atol, *, max_step, jacobian)`` offers what a ``FixedStepSolver``
+offers, plus ``name``, ``adaptive = True``, ``dense(t)`` and ``last_internal_times``; ``ADAPTIVE_SOLVERS``
+holds one subclass per method (``ADAPTIVE_SOLVERS["radau"](system, rtol=1e-6, atol=1e-9)``).
 
-* **Continuing.** One scipy solver object stays alive across consecutive calls when a call starts
-  where the previous one ended: the same ``t`` (equal within 4 ulps, because a run loop that
-  computes ``h = target − t`` and then sets ``t = target`` can differ from ``t + h`` by an ulp) and
-  ``y`` the very array object the previous call returned, with unchanged contents (compared with a
-  private copy). The internal steps then continue, and an internal step that already passes the
-  new end costs no new force evaluations. A continued run takes exactly the internal steps of one
-  ``solve_ivp`` call over the same span (same ``t_bound``).
-* **Restarting.** Anything else — a new array, an array changed in place, a different ``t``, or a
-  ``reset()`` — starts a new scipy solver at ``(t, y)``: step-size and (for BDF) history from before
-  a discontinuity are not valid after it (HARD_CASES §3). Each start is counted in ``restarts``
-  (the first start counts, so an uninterrupted run has ``restarts == 1``). A restart costs a new
-  initial-step selection (2 evaluations for every method), and for Radau/BDF a new Jacobian and LU.
-* **The bound.** ``t_bound`` [s] (attribute, default +inf) is the ``t_bound`` given to scipy. The
-  runner should set it to the run's duration before the first step: scipy's internal steps then
-  never go past the end of the run (no force is evaluated beyond it) and the last internal step
-  ends exactly on it. With +inf an internal step may pass the last frame, which is interpolated
-  back. Setting ``t_bound`` drops the live scipy solver (the next call restarts); a call whose
-  end is beyond ``t_bound`` raises ``ValueError`` (an ulp past it is clipped to it).
+``step(t, y, h)`` takes the ``OdeSolver``'s internal steps and lands exactly on ``t + h`` with the
+interpolant of the internal step that reaches or passes it (or that step's own state if it ends on
+``t + h``, as it always does at ``t_bound``).
 
-Dense output for root finding
------------------------------
-During each call the interpolant of every internal step overlapping ``[t, t + h]`` is kept (the
-step carried over from the previous call included); ``dense(τ)`` evaluates it for ``τ`` in that
-range, and ``last_internal_times`` gives the internal step boundaries (first ≤ t, last ≥ t + h).
-For RK45, Radau and BDF an interpolant is free; DOP853's costs 3 extra evaluations per internal
-step (counted in ``nfev``). ``keep_dense=False`` keeps only the interpolant that landing needed
-(none when the call ended exactly on an internal step end, e.g. at ``t_bound``); ``dense`` then
-covers only that last internal step, and always the call's end.
+* **Continuing.** The ``OdeSolver`` lives on while each call starts where the last ended: the same
+  ``t`` within 4 ulps (``h = target − t`` then ``t = target`` can differ from ``t + h`` by an ulp) and
+  ``y`` the very array the last call returned, unchanged (compared with a private copy). An internal
+  step that already passes the new end costs no evaluations; a continued run takes exactly the
+  internal steps of one ``solve_ivp`` call over the same span (same ``t_bound``).
+* **Restarting.** Anything else (a new array, one changed in place, another ``t``, ``reset()``) starts
+  a new ``OdeSolver`` at ``(t, y)``: step size and BDF history from before a discontinuity are not valid
+  after it (HARD_CASES §3). Each start (the first too) is counted in ``restarts`` and costs an
+  initial-step selection (2 evaluations), for Radau/BDF also a Jacobian and an LU.
+* **The bound.** ``t_bound`` [s] (default +inf) goes to the ``OdeSolver``; the runner sets it to the
+  run's duration so that no force is evaluated past the end (with +inf the last frame may be
+  interpolated back). Setting it drops the live solver; a call ending beyond it raises
+  ``ValueError`` (an ulp past it is clipped to it).
 
-Jacobians (Radau, BDF)
-----------------------
-* ``jacobian(t, y) → scipy.sparse matrix`` (∂(dy/dt)/∂y, e.g.
-  ``JacobianAssembler(system).system_jacobian``) is passed to scipy as ``jac``: scipy then never
-  differentiates numerically.
-* ``jacobian=None``: scipy's default dense finite differences (N evaluations per Jacobian) are never
-  used. Instead a sparsity pattern goes to scipy as ``jac_sparsity``, so its finite differences
-  perturb groups of independent columns together (a 2-D chain: 15 evaluations per Jacobian,
-  whatever its length, against 8 per mass for dense differences). The pattern comes from a
-  probe, made once per solver object and kept across restarts: at a randomly perturbed copy of
-  the first state (so that no coupling vanishes by accident — a spring at its rest length has
-  no transverse stiffness, a damper at dv = 0 has no ∂f/∂x), each particle's position and
-  velocity are perturbed in turn (n evaluations, counted in ``nfev`` and in ``probe_nfev``) and
-  every particle whose acceleration changes (bitwise, or became non-finite) is marked coupled
-  to it. The pattern is then [[0, I], [C⊗1, C⊗1]] with C the
-  particle coupling (the ∂a/∂v block is empty when no force depends on velocity), d×d blocks per
-  particle pair. It relies on the state layout [x, v] with dx/dt = v (``pbmsim.engine.system``).
-  A coupling that the probe cannot see (one that is exactly zero at the probed state) only slows
-  Newton's convergence; it never changes the accepted solution beyond the tolerance.
-* For RK45 and DOP853 ``jacobian`` is ignored.
+``dense(τ)`` evaluates, for τ in the last call's span, the interpolants of the internal steps
+overlapping it (the one carried over included); ``last_internal_times`` gives their boundaries
+(first ≤ t, last ≥ t + h). DOP853's interpolant costs 3 evaluations per step (in ``nfev``).
+``keep_dense=False`` keeps only the interpolant landing needed (none when the call ended on a step end).
 
-Counters (``stats()``; all summed over restarts)
-------------------------------------------------
-* ``steps`` — accepted internal scipy steps. ``calls`` — calls of ``step``.
-* ``nfev`` — every derivative evaluation, counted in our wrapper of ``fun``: stages, initial-step
-  selection, DOP853 dense output, scipy's finite-difference Jacobian columns (which scipy's own
-  ``nfev`` leaves out) and the sparsity probe.
-* ``njev``, ``nlu`` — scipy's counts of Jacobian evaluations and LU factorizations (0 for RK).
-* ``rejected`` — rejected internal step attempts. scipy does not report them; they are derived from
-  the evaluations made inside each ``OdeSolver.step()``. Within one scipy step every retry uses a
-  strictly smaller step size, so each attempt evaluates at its own stage times:
-  RK45/DOP853: attempts = evaluations inside the step / ``n_stages`` (exact: an attempt is exactly
-  n_stages evaluations). BDF: attempts = distinct evaluation times after the step's start (Newton
-  and Jacobian both at the trial end time; a Newton retry after refreshing the Jacobian reuses the
-  step size and is not a rejection). Radau: attempts = ⌊distinct times after the start / 3⌋ (three
-  collocation times per attempt; the final f(t_new) may add one). Exact unless two trial step
-  sizes happen to share an evaluation time bit for bit.
-* ``restarts`` — scipy solvers started (see above).
+Jacobians. Radau and BDF get ``jacobian(t, y) → scipy.sparse matrix`` as ``jac``, or without one a
+sparsity pattern as ``jac_sparsity``, so that scipy's finite differences perturb independent columns
+together (a 2-D chain: 15 evaluations per Jacobian, whatever its length). The pattern is
+[[0, I], [C⊗1, C⊗1]] (no ∂a/∂v block when no force depends on velocity; state layout [x, v] with
+dx/dt = v), C from a probe made once per solver: at a randomly perturbed copy of the first state (so
+that no coupling vanishes by accident, as a spring's transverse stiffness does at rest length), each
+particle is perturbed in turn (n + 1 evaluations, in ``nfev`` and ``probe_nfev``) and every particle
+whose acceleration changes (or becomes non-finite) is coupled to it. A coupling the probe cannot
+see only slows Newton's convergence. RK45 and DOP853 ignore ``jacobian``.
 
-Errors: a scipy failure (status 'failed', e.g. "Required step size is less than spacing between
-numbers", or an exactly singular Newton matrix) raises ``pbmsim.errors.SimulationFailure`` with
-scipy's message and the time reached.
+``stats()`` (summed over restarts): ``steps`` accepted, ``calls``, ``restarts``, ``nfev`` (every
+evaluation, counted in ``fun``: stages, initial steps, dense output, scipy's finite-difference columns,
+which its own ``nfev`` leaves out, and the probe), scipy's ``njev`` and ``nlu`` (0 for RK), and
+``rejected``, derived from the evaluations inside each ``OdeSolver.step()`` (every retry has a smaller
+step size, so its own stage times): RK evaluations / ``n_stages`` (exact); BDF distinct evaluation
+times after the step's start (a Newton retry after a new Jacobian keeps the step size); Radau ⌊those
+/ 3⌋ (three collocation times per attempt).
 
-The step guard
---------------
-A scene far too stiff for the method (a spring with kd = 1e12 under rk45) makes scipy take
-steps of picoseconds: it never fails, it just never finishes. ``max_steps`` (the limit
-``adaptive_steps`` of ``pbmsim.limits``, read when the solver is made) bounds the internal step
-attempts, accepted and rejected, of one call of ``step`` (the run loop makes one call per output
-frame or event). Past it the call raises ``SimulationFailure`` (exit 3 from ``pbmsim run``) naming
-the step size, the time and what to try instead. A call that is hopeless is stopped at once:
-after ``GUARD_AFTER`` accepted steps (since the call began or the solver restarted) the attempts
-so far plus the time left over the average step predict the call's total, and a prediction past
-``PREDICTED_MARGIN`` times the bound stops it (the margin because step sizes often grow after a
-start: radau on ks = 1e12 is 150 times faster later than its first 100 steps say). Counting
-steps, not wall time, keeps runs deterministic.
-
-scipy.integrate and scipy.sparse are imported on first use, never at pbmsim import time.
+The step guard. A failed ``OdeSolver`` raises ``SimulationFailure`` with its message and time. A scene
+far too stiff for the method makes steps of picoseconds and never finishes: ``max_steps`` (the
+``adaptive_steps`` limit, read when the solver is made) bounds the step attempts of one call, and
+after ``GUARD_AFTER`` accepted steps since the call began or the solver restarted, a call predicted to
+need ``PREDICTED_MARGIN`` times that is stopped at once (the margin because steps often grow after a
+start). Either raises ``SimulationFailure`` naming the step size, the time and what to try. Counting
+steps, not wall time, keeps runs deterministic. scipy is imported on first use, not with pbmsim.
 """
 
 from __future__ import annotations
 
+import importlib
 from typing import Callable, ClassVar
 
 import numpy as np
 
 from pbmsim.errors import SimulationFailure
 
-#: pbmsim name → scipy class name.
-SCIPY_CLASS = {"rk45": "RK45", "dop853": "DOP853", "radau": "Radau", "bdf": "BDF"}
+#: pbmsim name → (module, class) of its ``OdeSolver``.
+ODE_CLASS = {"rk45": ("pbmsim.solvers.portable_rk", "PortableRK45"), "radau": ("scipy.integrate", "Radau"),
+             "dop853": ("pbmsim.solvers.portable_rk", "PortableDOP853"), "bdf": ("scipy.integrate", "BDF")}
 IMPLICIT = frozenset({"radau", "bdf"})
 #: Nominal order (BDF: the highest it uses).
 NOMINAL_ORDER = {"rk45": 5, "dop853": 8, "radau": 5, "bdf": 5}
 #: Two times within this many ulps are the same time (see the module doc, "Continuing").
 _ULPS = 4.0
 #: Accepted steps after a (re)start before the step guard predicts (the first steps of a start
-#: are small while scipy finds its step size).
+#: are small while the solver finds its step size).
 GUARD_AFTER = 100
 #: A call predicted to need this many times ``max_steps`` is stopped before it gets there.
 PREDICTED_MARGIN = 10
 
 
-def _scipy_integrate():
-    import scipy.integrate
-
-    return scipy.integrate
+def _ode_class(method: str) -> type:
+    module, name = ODE_CLASS[method]
+    return getattr(importlib.import_module(module), name)
 
 
 def _same_time(a: float, b: float) -> bool:
@@ -136,24 +92,15 @@ def _same_time(a: float, b: float) -> bool:
 
 
 class AdaptiveSolver:
-    """A scipy ``OdeSolver`` stepped to exact times; see the module doc for every rule."""
+    """An ``OdeSolver`` stepped to exact times; see the module doc for every rule."""
 
     adaptive: ClassVar[bool] = True
 
-    def __init__(
-        self,
-        system,
-        method: str = "rk45",
-        rtol: float = 1e-6,
-        atol: float = 1e-9,
-        *,
-        max_step: float = np.inf,
-        jacobian: Callable | None = None,
-        keep_dense: bool = True,
-        max_steps: int | None = None,
-    ):
-        if method not in SCIPY_CLASS:
-            raise ValueError(f"unknown adaptive method {method!r}; one of {sorted(SCIPY_CLASS)}")
+    def __init__(self, system, method: str = "rk45", rtol: float = 1e-6, atol: float = 1e-9, *,
+                 max_step: float = np.inf, jacobian: Callable | None = None, keep_dense: bool = True,
+                 max_steps: int | None = None):
+        if method not in ODE_CLASS:
+            raise ValueError(f"unknown adaptive method {method!r}; one of {sorted(ODE_CLASS)}")
         self.system = system
         self.name = method
         self.order = NOMINAL_ORDER[method]
@@ -170,15 +117,11 @@ class AdaptiveSolver:
         self._call_attempts = 0  # step attempts (steps + rejected) when the call began
         self._call_end = np.nan
         self._t_bound = np.inf
-        self.nfev = 0
-        self.steps = 0
-        self.rejected = 0
-        self.restarts = 0
-        self.calls = 0
+        self.nfev = self.steps = self.rejected = self.restarts = self.calls = 0
         #: Evaluations spent on the sparsity probe (already included in ``nfev``).
         self.probe_nfev = 0
         self._banked = {"njev": 0, "nlu": 0}
-        self._ode = None  # the live scipy OdeSolver
+        self._ode = None  # the live OdeSolver
         self._interp = None  # dense output of the live solver's last internal step, if made
         self._segments: list = []  # interpolants of the last call
         self._call_span = (np.nan, np.nan)
@@ -186,7 +129,7 @@ class AdaptiveSolver:
         self._y_check = None  # … and a private copy of its contents
         self._t_last = np.nan
         self._pattern = None  # jac_sparsity from the probe, kept across restarts
-        self._trial_times: list | None = None  # evaluation times inside one scipy step
+        self._trial_times: list | None = None  # evaluation times inside one OdeSolver.step()
         self._calls_in_step = 0
 
     # -- the solver interface ------------------------------------------------------------------
@@ -206,7 +149,7 @@ class AdaptiveSolver:
         return self._t_last
 
     def fun(self, t: float, y: np.ndarray) -> np.ndarray:
-        """dy/dt = [v, f/m], counted (every evaluation scipy makes goes through here)."""
+        """dy/dt = [v, f/m], counted (every evaluation the OdeSolver makes goes through here)."""
         self.nfev += 1
         if self._trial_times is not None:
             self._calls_in_step += 1
@@ -219,7 +162,7 @@ class AdaptiveSolver:
         return self.system.acceleration(t, y)
 
     def reset(self) -> None:
-        """The state was changed from outside: the next ``step`` starts a new scipy solver."""
+        """The state was changed from outside: the next ``step`` starts a new OdeSolver."""
         self._ode = None
         self._interp = None
 
@@ -264,33 +207,28 @@ class AdaptiveSolver:
         if self._ode is not None:
             njev += self._ode.njev
             nlu += self._ode.nlu
-        return {
-            "steps": self.steps,
-            "nfev": self.nfev,
-            "njev": njev,
-            "nlu": nlu,
-            "rejected": self.rejected,
-            "restarts": self.restarts,
-            "calls": self.calls,
-        }
+        return {"steps": self.steps, "nfev": self.nfev, "njev": njev, "nlu": nlu, "rejected": self.rejected,
+                "restarts": self.restarts, "calls": self.calls}
 
     # -- dense output of the last call ---------------------------------------------------------
 
     def dense(self, t: float) -> np.ndarray:
-        """The state at ``t`` [s] inside the last call's span, from scipy's interpolants."""
+        """The state at ``t`` [s] from the interpolants of the internal steps the last call
+        overlapped (``last_internal_times``: the last may reach past the call's end)."""
         start, end = self._call_span
         if self._y_last is not None and (t == end or _same_time(t, end)):
             return self._y_last.copy()
         segments = self._segments
-        covered = max(start, segments[0].t_min) if segments else end
+        covered = segments[0].t_min if segments else end
+        reach = max(end, segments[-1].t_max) if segments else end
         if _same_time(t, covered):
             t = covered
-        if not covered <= t <= end:
-            raise ValueError(f"t = {t!r} s is outside the last step's interpolated span [{covered!r}, {end!r}]")
+        if not covered <= t <= reach:
+            raise ValueError(f"t = {t!r} s is outside the last step's interpolated span [{covered!r}, {reach!r}]")
         for segment in segments:
             if segment.t_min <= t <= segment.t_max:
                 return np.array(segment(t), dtype=np.float64)
-        raise AssertionError("the kept interpolants are not contiguous")  # scipy's steps are
+        raise AssertionError("the kept interpolants are not contiguous")  # the internal steps are
 
     @property
     def last_internal_times(self) -> np.ndarray:
@@ -310,7 +248,6 @@ class AdaptiveSolver:
         )
 
     def _start(self, t: float, y: np.ndarray) -> None:
-        integrate = _scipy_integrate()
         y0 = np.array(y, dtype=np.float64)  # a copy: the caller may change y later
         if not np.isfinite(y0).all():
             raise SimulationFailure(
@@ -324,20 +261,20 @@ class AdaptiveSolver:
                 options["jac_sparsity"] = self._sparsity(t, y0)
         self._bank()
         self._trial_times = None
-        self._ode = getattr(integrate, SCIPY_CLASS[self.name])(self.fun, t, y0, self._t_bound, **options)
+        self._ode = _ode_class(self.name)(self.fun, t, y0, self._t_bound, **options)
         self._interp = None
         self.restarts += 1
         self._since = (t, self.steps)
 
     def _bank(self) -> None:
-        """Add the counters of the scipy solver about to be replaced to the totals."""
+        """Add the counters of the OdeSolver about to be replaced to the totals."""
         if self._ode is not None:
             self._banked["njev"] += self._ode.njev
             self._banked["nlu"] += self._ode.nlu
             self._ode = None
 
     def _advance(self, t_end: float) -> None:
-        """One internal scipy step, with its rejected attempts counted."""
+        """One internal step, with its rejected attempts counted."""
         ode = self._ode
         t0 = ode.t
         self._trial_times, self._calls_in_step = [], 0

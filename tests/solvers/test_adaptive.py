@@ -20,9 +20,11 @@ from helpers import build_text, oscillator_body
 from pbmsim.errors import SimulationFailure
 from pbmsim.runner import frame_times
 from pbmsim.solvers.adaptive import ADAPTIVE_SOLVERS, AdaptiveSolver
+from pbmsim.solvers.portable_rk import PortableDOP853, PortableRK45
 
 METHODS = ["rk45", "dop853", "radau", "bdf"]
-SCIPY_NAME = {"rk45": "RK45", "dop853": "DOP853", "radau": "Radau", "bdf": "BDF"}
+#: The OdeSolver each method runs, for solve_ivp (rk45 and dop853: the portable ports of scipy's).
+ODE_METHOD = {"rk45": PortableRK45, "dop853": PortableDOP853, "radau": "Radau", "bdf": "BDF"}
 
 
 def drive(solver, y0, times):
@@ -131,12 +133,13 @@ def test_a_continued_100_frame_run_restarts_once_and_equals_solve_ivp_with_t_eva
     if method in ("radau", "bdf"):
         options["jac_sparsity"] = solver._pattern  # the same finite differences as ours
     reference = scipy.integrate.solve_ivp(
-        system.derivative, (0.0, 1.0), system.get_state(), method=SCIPY_NAME[method],
+        system.derivative, (0.0, 1.0), system.get_state(), method=ODE_METHOD[method],
         t_eval=times, rtol=rtol, atol=atol, **options,
     )
-    # The same internal steps and interpolants. Not bitwise: solve_ivp evaluates each
-    # interpolant on a vector of times (a matrix product), we at one time (a matrix-vector
-    # product), so sums round differently — measured at most 4.4e-16, i.e. a couple of ulps.
+    # The same internal steps and interpolants. Not bitwise: scipy's Radau and BDF interpolants
+    # are matrix products, which round differently on a vector of times (solve_ivp) than at one
+    # time (we), and at a frame that ends an internal step solve_ivp interpolates where we return
+    # the step's own state — measured at most 4.4e-16, i.e. a couple of ulps.
     np.testing.assert_allclose(states, reference.y.T, rtol=0, atol=4e-15)
 
 
