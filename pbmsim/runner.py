@@ -161,9 +161,11 @@ class _Integration:
             attach(self.system, s.backend)
         solver = make_solver(s.method, self.system, rtol=s.rtol, atol=s.atol, max_step=s.max_step, t_bound=s.duration)
         if self.system.walls is not None:
+            from pbmsim.engine.adaptive_collisions import AdaptiveCollidingStepper
             from pbmsim.engine.collisions import CollidingStepper
 
-            solver = CollidingStepper(solver, self.system.walls, on_event=self.event, dt=s.dt)
+            stepper = AdaptiveCollidingStepper if s.adaptive else CollidingStepper
+            solver = stepper(solver, self.system.walls, on_event=self.event, dt=s.dt)
             self.y = solver.start(self.system.time, self.y)
         self.solver = solver
         #: What of a step's result the finiteness screen reads (walls change v after the step: all).

@@ -22,9 +22,7 @@
 6. A fixed-step solver cannot resolve a flight shorter than its step: a particle that lands again
    on the same wall within the step in which it bounced rests there (when pressed into it).
 
-An adaptive solver's step (a call spanning a frame interval) holds many internal steps: crossings
-are looked for at each internal step's end and located on that internal step's interpolant, so
-where frames are written never changes when or whether a particle collides.
+Adaptive solvers take the same rules at their internal steps: pbmsim.engine.adaptive_collisions.
 
 Forces from intermediate stages that peek behind a wall never reach the result: only steps that
 end at or before a crossing are kept.
@@ -80,17 +78,17 @@ def first_crossing(d0, d1, r0, r1, h) -> np.ndarray:
 
 
 class CollidingStepper:
-    """A solver's step with the walls' collisions and contacts applied (see the module doc).
+    """A fixed-step solver's step with the walls' collisions and contacts applied (see the module
+    doc); ``dt`` [s] is the scene's step (it sets the default rest speed)."""
 
-    ``dt`` [s] is the scene's step for a fixed-step solver (it sets the default rest speed); an
-    adaptive solver (``solver.adaptive``) takes none."""
+    #: Adaptive solvers get ``pbmsim.engine.adaptive_collisions.AdaptiveCollidingStepper``.
+    adaptive = False
 
     def __init__(self, solver, walls: WallSet, *, on_event: Callable[[float, dict], None], dt: float | None = None):
         self.solver = solver
         self.system = solver.system
         self.walls = walls
         self.on_event = on_event
-        self.adaptive = bool(getattr(solver, "adaptive", False))
         self.dt = dt
         self.collisions = 0
 
@@ -183,14 +181,24 @@ class CollidingStepper:
         """One solver step with the resting contacts' corrections; returns the new state and
         the contact changes (release, stick) to commit if the step is kept."""
         y_end = self.solver.step(t, y, h)
-        pending: list = []
         if not self.walls.contact.any():
-            return y_end, pending
-        x0, v0 = self.system.split(y)
-        x1, v1 = self.system.split(y_end)
+            return y_end, []
+        # The state is corrected in place: nothing a solver carried over (Verlet's reused
+        # acceleration) may survive it.
+        self.solver.reset()
+        pending, _ = self._settle(t + h, h, self.system.split(y)[1], y_end)
+        return y_end, pending
+
+    def _settle(self, t: float, h: float, v0: np.ndarray, y1: np.ndarray, *, drift: float = 0.0):
+        """The resting contacts at the end ``t`` [s] of a step of h [s] that started with velocities
+        ``v0``: friction's clamp, releases, and resting particles put back on their plane (those
+        more than ``drift`` times ε off it), in ``y1`` in place. Returns the changes to commit
+        (release, stick) and whether ``y1`` or a contact changed."""
+        x1, v1 = self.system.split(y1)
         walls = self.walls
         d = walls.distances(x1)
-        corrected = False
+        pending: list = []
+        changed = False
         for w in np.flatnonzero(walls.contact.any(axis=1)):
             index = np.flatnonzero(walls.contact[w])
             n = walls.normal[w]
@@ -209,21 +217,15 @@ class CollidingStepper:
             # Leave when pulled off (the force at the step's last evaluation pointed away and the
             # particle moves away) or when clearly off the plane; round-off alone never releases.
             leaving = (d[w, index] > walls.epsilon[w]) | ((rows_dot(v1[index], n) > 0.0) & walls.pulled[w, index])
-            pending += [(t + h, "release", w, i) for i in index[leaving]]
+            pending += [(t, "release", w, i) for i in index[leaving]]
             staying = index[~leaving]
+            staying = staying[np.abs(d[w, staying]) > drift * walls.epsilon[w]] if drift else staying
             # Resting particles stay exactly on the plane, with no normal velocity.
-            off = d[w, staying]
-            vn = rows_dot(v1[staying], n)
-            corrected |= bool(len(stuck) or leaving.any() or np.any(off != 0.0) or np.any(vn != 0.0))
-            x1[staying] -= off[:, None] * n
-            v1[staying] -= vn[:, None] * n
-            pending += [(t + h, "stick", w, i) for i in np.intersect1d(stuck, staying)]
-        if corrected or not self.adaptive:
-            # The state (or a contact) changed: nothing a solver carried over (Verlet's reused
-            # acceleration, an adaptive solver's internal step) may survive it. An adaptive solver
-            # whose resting particles stayed exactly put goes on, so frames do not restart it.
-            self.solver.reset()
-        return y_end, pending
+            x1[staying] -= d[w, staying][:, None] * n
+            v1[staying] -= rows_dot(v1[staying], n)[:, None] * n
+            pending += [(t, "stick", w, i) for i in np.intersect1d(stuck, index[~leaving])]
+            changed |= bool(len(stuck) or leaving.any() or len(staying))
+        return pending, changed
 
     def _hits(self, x1, v1):
         """(wall, particle) pairs of free particles behind a wall, or within ε of it heading in,
@@ -240,8 +242,6 @@ class CollidingStepper:
     def _crossings(self, t, y0, y1, h):
         """The crossings of the (sub)step of h [s] from ``t``: (walls, particles, absolute times
         [s], merge window [s]), or None."""
-        if self.adaptive:
-            return self._internal_crossings(t, t + h)
         x0, v0 = self.system.split(y0)
         x1, v1 = self.system.split(y1)
         w, i, deep, d1, hit, free = self._hits(x1, v1)
@@ -256,42 +256,6 @@ class CollidingStepper:
         # at the step's end (locating a root of round-off would loop on zero-length sub-steps).
         s = np.where(deep, first_crossing(np.maximum(d0[w, i], 0.0), d1[w, i], r0[w, i], r1[w, i], h), h)
         return w, i, t + s, MERGE_WINDOW * h
-
-    def _internal_crossings(self, t: float, end: float):
-        """An adaptive solver's crossings: at the end of each internal step after ``t``, located
-        on that internal step's interpolant; only those at or before ``end`` [s] count."""
-        bounds = self.solver.last_internal_times
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            if b <= t:
-                continue
-            x1, v1 = self.system.split(self.solver.dense(b))
-            w, i, deep, *_ = self._hits(x1, v1)
-            if len(w):
-                times = np.array([self._dense_crossing(a, b, wk, ik) if dk else b for wk, ik, dk in zip(w, i, deep)])
-                times = np.maximum(times, t)
-                keep = times <= end
-                return (w[keep], i[keep], times[keep], MERGE_WINDOW * (b - a)) if keep.any() else None
-            if b >= end:
-                break
-        return None
-
-    def _dense_crossing(self, a: float, b: float, w: int, i: int) -> float:
-        """First time in (a, b] [s] where particle i reaches wall w on the solver's interpolant."""
-        n, p = self.walls.normal[w], self.walls.point[w]
-        d = self.system.space_dim
-
-        def distance(s: float) -> float:
-            y = self.solver.dense(s)
-            return vector_dot(y[i * d : (i + 1) * d], n) - vector_dot(p, n)
-
-        samples = np.linspace(a, b, 33)
-        # From the first sample on: a particle on the plane at a has just bounced off it.
-        k = next((k for k in range(1, len(samples)) if distance(samples[k]) <= 0.0), len(samples) - 1)
-        lo, hi = float(samples[k - 1]), float(samples[k])
-        for _ in range(60):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (lo, mid) if distance(mid) <= 0.0 else (mid, hi)
-        return hi
 
     def _respond(self, t: float, y: np.ndarray, walls_hit, particles, landed: set) -> None:
         walls = self.walls
@@ -325,6 +289,16 @@ class CollidingStepper:
             an = vector_dot(a[i], n)
             if vector_dot(v[i], n) < self._rest_speed(w, an) and an < 0.0:
                 self._enter_contact(w, np.array([i]), x, v, t)
+        self._release_bounced_off(t, v, np.unique(np.nonzero(behind)[1]))
+
+    def _release_bounced_off(self, t: float, v: np.ndarray, particles) -> None:
+        """A bounce that sends a particle resting on another wall away from it releases it there
+        at once (not only at the end of the step)."""
+        for w in np.flatnonzero(self.walls.contact.any(axis=1)):
+            for i in particles:
+                if self.walls.contact[w, i] and vector_dot(v[i], self.walls.normal[w]) > 0.0:
+                    self.walls.contact[w, i] = False
+                    self.on_event(t, {"kind": "release", "particle": self._name(i), "wall": self.walls.names[w]})
 
     def _rest_speed(self, w: int, normal_acceleration):
         """The Zeno switch speed [m/s] of wall w for a normal acceleration [m/s²] (see module doc)."""

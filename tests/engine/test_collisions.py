@@ -18,15 +18,18 @@ G, KR = 9.81, 0.8
 T_INFINITY = math.sqrt(2 / G) * (1 + KR) / (1 - KR)
 ADAPTIVE = ["rk45", "dop853", "radau", "bdf"]
 
-#: A block sliding down a 30° incline with friction onto a floor, and a ball bouncing beside it.
+#: A 30° incline with friction: a block bouncing down it, a slider resting on it that slides onto
+#: the floor (and bounces off it, away from the incline), and a ball bouncing on the floor.
 INCLINE = """
 particles:
   - {name: block, x: [0, 1], v: [0.5, 0]}
+  - {name: slider, x: [-1, 1.5773502691896257], v: [0.8660254037844386, -0.5]}
   - {name: ball, x: [2, 0.6], v: [0.3, 0]}
 forces:
   - {type: gravity}
 walls:
-  - {name: slope, point: [0, 1], normal: [0.5, 0.8660254037844386], friction: 0.2, applies_to: [block]}
+  - {name: slope, point: [0, 1], normal: [0.5, 0.8660254037844386], friction: 0.2, applies_to: [block, slider],
+     restitution: 0}
   - {name: floor, point: [0, 0], normal: [0, 1], restitution: 0.7, friction: 0.3}
 """
 
@@ -56,21 +59,23 @@ def test_an_adaptive_ball_bounces_down_to_t_infinity_whatever_the_output_interva
         bounces = [e for e in recorder.events if e["kind"] == "collision"]
         assert bounces[1]["normal_speed"] == pytest.approx(KR * math.sqrt(2 * G), rel=1e-6)
         (rest,) = contacts(recorder)
-        # Switching at the last bounce cuts off at most the time its remaining bounces take.
-        assert T_INFINITY - 2 * KR * bounces[-1]["normal_speed"] / (G * (1 - KR)) <= rest <= T_INFINITY + 1e-9
-    assert contacts(runs[0]) == contacts(runs[1])
+        # Switching at the last bounce cuts off the time its remaining bounces would take.
+        cut = 2 * KR * bounces[-1]["normal_speed"] / (G * (1 - KR))
+        assert rest == pytest.approx(T_INFINITY - cut, abs=1e-9)
+        assert cut < 1e-3
+    assert runs[0].events == runs[1].events  # every bounce at the same time, bit for bit
 
 
 @pytest.mark.parametrize("method", ADAPTIVE)
 @pytest.mark.parametrize("body", [BOUNCING_BALL, INCLINE], ids=["ball", "incline"])
-def test_adaptive_runs_with_walls_agree_at_common_frame_times_whatever_the_interval(method, body):
-    rtol, atol = 1e-8, 1e-10
-    runs = [recorded(adaptive_text(body, method, rtol=rtol, atol=atol, duration=2.0, interval=interval))
+def test_adaptive_runs_with_walls_are_bit_identical_at_common_frame_times_whatever_the_interval(method, body):
+    runs = [recorded(adaptive_text(body, method, rtol=1e-8, atol=1e-10, duration=2.0, interval=interval))
             for interval in (0.02, 0.1, 0.5)]
     first, *others = at_common_times(runs)
     assert len(first) == 5
     for states in others:
-        np.testing.assert_allclose(states, first, rtol=100 * rtol, atol=100 * atol)
+        assert np.array_equal(states, first)
+    assert runs[0].events == runs[1].events == runs[2].events
 
 
 @pytest.mark.parametrize("method", FIXED_STEP_SOLVERS)
