@@ -93,9 +93,11 @@ def run(
         if duration is not None and frames_problem(settings.duration, settings.interval, limits):
             raise CommandError.at(Position("--duration"), frames_problem(settings.duration, settings.interval, limits))
         if not settings.adaptive:
-            from pbmsim.engine.stability import stability_advice
+            from pbmsim.engine.stability import stability_advice, step_taken
 
-            advice = stability_advice(built.system, settings.method, settings.dt)
+            # The step the run takes: frames or events closer than solver.dt shorten it.
+            step = step_taken(settings, built.timeline)
+            advice = stability_advice(built.system, settings.method, step, requested=settings.dt)
             if advice:
                 typer.echo(f"{scene}: warning: {advice}", err=True)
     except BaseException as error:

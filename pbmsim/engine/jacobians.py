@@ -28,8 +28,9 @@ semidefinite matrices, so that M − hD − h²K is symmetric positive definite 
 gradients apply: the compressive transverse factor (1 − r/l) is clamped to ≥ 0 (Choi & Ko 2002),
 the spring-damping part of ∂f/∂x is dropped (its n dvᵀ part is asymmetric, and the symmetric rest
 (n·dv)(I − 2P) is indefinite — eigenvalues ±kd|n·dv|/l — so keeping it would break definiteness
-too), and each field block is replaced by the negative part of its symmetric part. The dropped
-parts still act through the force itself; an approximate Jacobian keeps backward Euler first order.
+too), and each field block is replaced by the negative part of its symmetric part (by Jacobi
+rotations in plain arithmetic, not LAPACK: the same bits on every CPU). The dropped parts still
+act through the force itself; an approximate Jacobian keeps backward Euler first order.
 ``definite=False`` gives the exact Jacobian (for tests and for Radau/BDF via ``system_jacobian``).
 
 Rows and columns of nailed particles are zero: a nail's x and v never change, so nothing it
@@ -47,7 +48,8 @@ from pbmsim.engine.forces.base import row_dot
 #: Field kinds whose law reads neither positions nor velocities: their Jacobian is zero.
 _CONSTANT_FIELDS = {"field:uniform", "field:wind"}
 #: Central-difference step relative to max(1, |x|): ε^(1/3) balances truncation and round-off.
-_FD_STEP = float(np.finfo(np.float64).eps) ** (1.0 / 3.0)
+#: The value of ``eps ** (1.0 / 3.0)`` written out: a pow call may round differently per CPU.
+_FD_STEP = 6.055454452393343e-06
 
 
 class JacobianAssembler:
@@ -285,10 +287,56 @@ def _central_blocks(law, z: np.ndarray) -> np.ndarray:
 
 
 def _negative_part(blocks: np.ndarray) -> np.ndarray:
-    """The negative semidefinite part of each block's symmetric part (positive eigenvalues → 0)."""
+    """The negative semidefinite part of each block's symmetric part (positive eigenvalues → 0),
+    blocks (m, d, d). Cyclic Jacobi rotations in + − × ÷ and sqrt only, so the same bits on every
+    CPU (LAPACK's eigh and BLAS products pick kernels per CPU); one rotation is exact for d = 2."""
+    m, d, _ = blocks.shape
     sym = 0.5 * (blocks + np.swapaxes(blocks, 1, 2))
-    w, V = np.linalg.eigh(sym)
-    w = np.minimum(w, 0.0)
-    part = (V * w[:, None, :]) @ np.swapaxes(V, 1, 2)
-    return 0.5 * (part + np.swapaxes(part, 1, 2))  # exactly symmetric, not only to round-off
+    # a[i][j] (i ≤ j): the upper triangle being diagonalized; v[i][j]: the eigenvectors so far.
+    a = [[sym[:, i, j].copy() for j in range(d)] for i in range(d)]
+    v = [[np.full(m, float(i == j)) for j in range(d)] for i in range(d)]
+    pairs = [(p, q) for p in range(d) for q in range(p + 1, d)]
+    for _ in range(1 if d == 2 else _JACOBI_SWEEPS):
+        for p, q in pairs:
+            _rotate(a, v, p, q)
+    w = [np.minimum(a[k][k], 0.0) for k in range(d)]
+    part = np.empty_like(sym)
+    for i in range(d):
+        for j in range(i, d):
+            # w_k (v_ik v_jk) is the same product for (i, j) and (j, i): exactly symmetric.
+            total = w[0] * (v[i][0] * v[j][0])
+            for k in range(1, d):
+                total = total + w[k] * (v[i][k] * v[j][k])
+            part[:, i, j] = part[:, j, i] = total
+    return part
 
+
+#: Cyclic Jacobi sweeps for 3×3 blocks. Convergence is quadratic: four take random and nearly
+#: degenerate blocks to an off-diagonal below 1e-19 of their largest entry; six leave a margin.
+_JACOBI_SWEEPS = 6
+
+
+def _rotate(a: list, v: list, p: int, q: int) -> None:
+    """One Jacobi rotation (Numerical Recipes §11.1) that zeroes a[p][q] of every block, in place."""
+    apq = a[p][q]
+    diff = a[q][q] - a[p][p]
+    # t = tan of the angle, the smaller root of t² + t·diff/apq − 1 = 0 written without dividing
+    # by apq (0 when apq = 0: no rotation).
+    size = np.abs(diff) + np.sqrt(diff * diff + 4.0 * apq * apq)
+    t = np.divide(2.0 * apq, size, out=np.zeros_like(apq), where=size > 0.0)
+    t = np.where(diff < 0.0, -t, t)
+    c = 1.0 / np.sqrt(t * t + 1.0)
+    s = t * c
+    a[p][p] = a[p][p] - t * apq
+    a[q][q] = a[q][q] + t * apq
+    a[p][q] = np.zeros_like(apq)
+    for r in range(len(a)):
+        if r != p and r != q:
+            (i, j), (k, l) = sorted((r, p)), sorted((r, q))
+            arp, arq = a[i][j], a[k][l]
+            a[i][j] = c * arp - s * arq
+            a[k][l] = s * arp + c * arq
+    for row in v:
+        vp, vq = row[p], row[q]
+        row[p] = c * vp - s * vq
+        row[q] = s * vp + c * vq

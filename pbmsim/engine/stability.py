@@ -20,8 +20,10 @@ limits are HARD_CASES S8's exact linear-stability limits of the test equation):
 * h·λ_max above the real-axis limit: 2 for euler, midpoint, symplectic_euler and verlet,
   2.785 for rk4.
 
-Mixed damped oscillations have somewhat different limits (S8's table); this is advice, not a
-guarantee. implicit_euler is unconditionally stable, and adaptive methods choose their own step.
+The step checked is the one the run loop takes (``step_taken``): solver.dt, or less where frames
+or events come closer together. Mixed damped oscillations have somewhat different limits (S8's
+table); this is advice, not a guarantee. implicit_euler is unconditionally stable, and adaptive
+methods choose their own step.
 """
 
 from __future__ import annotations
@@ -69,8 +71,30 @@ def stiffest_modes(system) -> tuple[np.ndarray, np.ndarray]:
     return stiffness, damping
 
 
-def stability_advice(system, method: str, dt: float) -> str | None:
-    """One line of advice when ``dt`` [s] exceeds ``method``'s stability limit, else None."""
+def step_taken(settings, timeline=None) -> float:
+    """The largest step [s] the run loop takes under ``settings`` (a ``RunSettings`` of a fixed-
+    step method): solver.dt, unless frames and ``timeline``'s times all come closer together (the
+    loop lands on each, so a gap shorter than dt is one step of that gap)."""
+    from pbmsim.runner import frame_times
+
+    times = {float(t) for t in frame_times(settings.duration, settings.interval)}
+    times.update(t for t in (timeline.times if timeline is not None else ()) if t <= settings.duration)
+    return float(min(settings.dt, np.diff(sorted(times)).max(initial=0.0)))
+
+
+def _exceeds(value: float, limit: float) -> str:
+    """The text `value > limit`, with the digits (3 at least) that make it visibly true."""
+    for digits in range(3, 18):
+        a, b = f"{value:.{digits}g}", f"{limit:.{digits}g}"
+        if float(a) > float(b):
+            break
+    return f"{a} > {b}"
+
+
+def stability_advice(system, method: str, dt: float, *, requested: float | None = None) -> str | None:
+    """One line of advice when the step ``dt`` [s] exceeds ``method``'s stability limit, else
+    None. ``requested``: solver.dt [s], when the run loop takes a shorter step (see
+    ``step_taken``); the message then names both."""
     if method not in UNDAMPED_LIMIT or system.n_particles == 0:
         return None
     with np.errstate(all="ignore"):  # an absurd stiffness overflows to inf: the advice says so
@@ -78,22 +102,25 @@ def stability_advice(system, method: str, dt: float) -> str | None:
     spring_i, damp_i = int(np.argmax(stiffness)), int(np.argmax(damping))
     omega, rate = math.sqrt(stiffness[spring_i]), float(damping[damp_i])
     problems = []  # (suggested dt, message)
+    step = f"a step of {dt:.6g} s"
+    if requested is not None and requested != dt:
+        step += f" (solver.dt = {requested:.6g} s, shortened to land on every frame and event)"
     limit = UNDAMPED_LIMIT[method]
     if dt * omega > limit:
         name = system.particle_names[spring_i]
         if method in ("euler", "midpoint"):
-            what = (f"{method} gains energy on every undamped oscillation, and at dt = {dt:g} s the "
+            what = (f"{method} gains energy on every undamped oscillation, and at {step} the "
                     f"stiffest spring mode (ω ≈ {omega:.4g} rad/s at '{name}') more than doubles its "
-                    f"energy each period (hω = {dt * omega:.3g} > {limit:.3g})")
+                    f"energy each period (hω = {_exceeds(dt * omega, limit)})")
         else:
-            what = (f"dt = {dt:g} s is past {method}'s stability limit for the stiffest spring mode "
-                    f"(ω ≈ {omega:.4g} rad/s at '{name}': hω = {dt * omega:.3g} > {limit:.3g})")
+            what = (f"{step} is past {method}'s stability limit for the stiffest spring mode "
+                    f"(ω ≈ {omega:.4g} rad/s at '{name}': hω = {_exceeds(dt * omega, limit)})")
         problems.append((MARGIN * limit / omega, what))
     limit = DAMPING_LIMIT[method]
     if dt * rate > limit:
         name = system.particle_names[damp_i]
-        what = (f"dt = {dt:g} s is past {method}'s stability limit for the fastest damping "
-                f"(rate ≈ {rate:.4g} 1/s at '{name}': h·rate = {dt * rate:.3g} > {limit:.3g})")
+        what = (f"{step} is past {method}'s stability limit for the fastest damping "
+                f"(rate ≈ {rate:.4g} 1/s at '{name}': h·rate = {_exceeds(dt * rate, limit)})")
         problems.append((MARGIN * limit / rate, what))
     if not problems:
         return None

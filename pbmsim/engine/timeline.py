@@ -21,6 +21,7 @@ removed, and the event's log record lists it under ``projected``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -84,7 +85,8 @@ class World:
         return np.concatenate([x, new_x]), np.concatenate([v, new_v]), rows
 
     def system(self, x: np.ndarray, v: np.ndarray, previous=None):
-        """A ParticleSystem of this world with state (x, v); resting contacts carry over."""
+        """A ParticleSystem of this world with state (x, v) at ``previous.time`` (the system it
+        replaces; time 0 without one); resting contacts carry over."""
         from pbmsim.engine.build import _walls
         from pbmsim.engine.forces.mouse import MouseSprings
         from pbmsim.engine.forces_build import build_forces
@@ -98,6 +100,7 @@ class World:
                 [d.ks for d in self.drags],
                 [d.kd for d in self.drags],
                 [(np.array([k.t for k in d.path]), np.array([k.x for k in d.path], float)) for d in self.drags],
+                since=previous.time if previous is not None else 0.0,
             ))
         entries = [(i, f) for i, f in self.forces if not (f.name and f.name in self.disabled)]
         # Every problem the world can have was reported by the dry run at build time; one left on
@@ -131,10 +134,15 @@ class Timeline:
         self._due: dict[float, list[Change]] = {}
         for change in self.changes:
             self._due.setdefault(change.t, []).append(change)
+        # ṗ jumps at a drag's path keys: the run lands on them too (nothing is due, the system is
+        # rebuilt), so that no step straddles one.
+        self._keys = {k.t for c in self.changes if c.what == "drag start" for k in c.event.path
+                      if c.event.start < k.t < c.event.until}
 
     @property
     def times(self) -> list[float]:
-        return sorted(self._due)
+        """Every time the run lands on and rebuilds the system at [s]."""
+        return sorted(self._keys.union(self._due))
 
     def due(self, t: float) -> list[Change]:
         return list(self._due.get(t, ()))
@@ -256,16 +264,10 @@ class Timeline:
                           f"'{b.names[i]}' {what} behind wall '{walls.names[w]}' ({d:.6g} m) at {change.t:g} s; {todo}")
 
     def _check_creations(self, b) -> dict[str, float]:
-        """Each create gives exactly one of particle or generator; returns name -> creation time."""
-        created = {}
-        for change in self.changes:
-            if change.what != "create":
-                continue
-            event = change.event
-            if (event.particle is None) == (event.generator is None):
-                continue  # reported when the replay applies it
-            created[(event.particle or event.generator).name] = change.t
-        return created
+        """name -> creation time of every create with exactly one of particle or generator (the
+        replay reports the others)."""
+        return {(c.event.particle or c.event.generator).name: c.t for c in self.changes
+                if c.what == "create" and (c.event.particle is None) != (c.event.generator is None)}
 
     def _created_later(self, message: str, t: float) -> str:
         for name, when in getattr(self, "created_at", {}).items():
@@ -290,7 +292,7 @@ class Timeline:
             a, c = resolve_one(event.a, names), resolve_one(event.b, names)
             if a == c:
                 raise _TimelineError(f"a spring joins '{shown(event.a, 60)}' to itself; give two different particles", "b")
-            rest = event.rest if event.rest is not None else float(np.linalg.norm(x[a] - x[c]))
+            rest = event.rest if event.rest is not None else math.sqrt(np.add.reduce((x[a] - x[c]) ** 2))
             spring = S.SpringSpec(type="spring", name=event.spring, a=event.a, b=event.b, ks=event.ks, kd=event.kd, rest=rest)
             world.forces.append((-1, spring))
             labels = world.builder.names
@@ -381,7 +383,7 @@ def _project_onto_walls(world: World, x: np.ndarray, v: np.ndarray) -> list[int]
         for w, i, d in behind:
             n = walls.normal[w]
             x[i] -= d * n
-            inward = float(v[i] @ n)
+            inward = float(np.add.reduce(v[i] * n))  # not BLAS: the same bits on every CPU
             if inward < 0.0:
                 v[i] -= inward * n
             moved.append(i)
@@ -396,10 +398,7 @@ def _select(selection, names: Names) -> np.ndarray:
 
 
 def _selector_key(event) -> tuple:
-    for key in ("particle", "a", "b"):
-        if hasattr(event, key):
-            return (key,)
-    return ()
+    return next(((key,) for key in ("particle", "a", "b") if hasattr(event, key)), ())
 
 
 def names_of(labels: list[str], rows) -> list[str]:

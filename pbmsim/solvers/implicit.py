@@ -4,11 +4,17 @@ One step from (x₀, v₀) at time t with step h [s] (HARD_CASES §2.1):
 
     (M − h D − h² K) Δv = h (f₀ + h K v₀),   v⁺ = v₀ + Δv,   x⁺ = x₀ + h v⁺
 
-with f₀ = M a(t, x₀, v₀) the force [N] the system's ``acceleration`` gives (walls' contact forces
-included, counted as one evaluation) and K = ∂f/∂x, D = ∂f/∂v from ``JacobianAssembler`` in its
-definite form, so the matrix is symmetric positive definite. This is one Newton step of backward
-Euler per time step: A- and L-stable, first order, and it damps an undamped mode's energy by
-1/(1 + (hω)²) per step. Contact forces enter f₀ only (their Jacobian is taken as zero).
+with f₀ = M a(t + h, x₀, v₀) the force [N] the system's ``acceleration`` gives (walls' contact
+forces included, counted as one evaluation) and K = ∂f/∂x, D = ∂f/∂v from ``JacobianAssembler``
+in its definite form at t + h, so the matrix is symmetric positive definite. This is one Newton
+step of backward Euler, v⁺ = v₀ + h M⁻¹ f(t + h, x⁺, v⁺), per time step: time-dependent forces
+(a mouse spring's moving target, wind) are taken at the step's end, so a spring dragged at
+constant velocity u settles at the exact lag (−c u/ks with drag c), not one step behind. A- and
+L-stable, first order, and it damps an undamped mode's energy by 1/(1 + (hω)²) per step. Contact
+forces enter f₀ only (their Jacobian is taken as zero).
+
+Inner products are sums of products in numpy's fixed pairwise order and the matrix products
+scipy.sparse's plain loops, so a step gives the same bits on every x86-64 CPU (BLAS would not).
 
 Nails are filtered as in BW98: Δv = 0 on them. Their rows and columns of K and D are zero and
 the right-hand side is zero there, so CG's iterates stay exactly zero on nailed DOFs on their own.
@@ -55,11 +61,12 @@ class ImplicitEuler(FixedStepSolver):
     def _step_impl(self, t, y, h):
         half = y.size // 2
         x0, v0 = self.system.split(y)
-        a0 = self.acceleration(t, y)
+        # Backward Euler evaluates the forces at the step's end: the time-dependent ones at t + h.
+        a0 = self.acceleration(t + h, y)
         if not np.isfinite(a0).all():
             # The run loop names the force to blame; a solve could only hide it.
             return np.full_like(y, np.nan)
-        K, D = self.jacobians.fill(t, x0, v0, definite=True)
+        K, D = self.jacobians.fill(t + h, x0, v0, definite=True)
         self.njev += 1
         A = self._A
         np.multiply(K.data, -(h * h), out=A.data)
@@ -130,6 +137,7 @@ class ImplicitEuler(FixedStepSolver):
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> float:
-    """aᵀb without BLAS: OpenBLAS threads its ddot, and on a busy 2-core machine one 30 000-long
-    dot was measured at 8 ms median (spinning threads) against 10 µs for einsum's own loop."""
-    return float(np.einsum("i,i->", a, b))
+    """aᵀb of contiguous 1-D arrays as numpy's pairwise sum of the products: a fixed order of
+    correctly rounded operations, the same bits on every CPU. BLAS's ddot (and einsum, which may
+    reach it) picks kernel, order and FMA per CPU, and OpenBLAS threads it (slow on a busy core)."""
+    return float(np.add.reduce(a * b))

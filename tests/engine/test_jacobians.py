@@ -117,6 +117,47 @@ forces:
         assert np.linalg.eigvalsh(matrix).max() <= 1e-12 * np.abs(matrix).max()
 
 
+def eigh_negative_part(blocks: np.ndarray) -> np.ndarray:
+    """The negative semidefinite part of each block's symmetric part, by LAPACK's eigh."""
+    sym = 0.5 * (blocks + np.swapaxes(blocks, 1, 2))
+    w, V = np.linalg.eigh(sym)
+    return (V * np.minimum(w, 0.0)[:, None, :]) @ np.swapaxes(V, 1, 2)
+
+
+#: One field entry per scene, so that each diagonal block of K (and D) is that entry's alone.
+FIELDS = {
+    (2, "radial"): "{type: field, kind: radial, center: [0.1, -0.2], strength: -2.0, falloff: 2, core: 0.1}",
+    (3, "radial"): "{type: field, kind: radial, center: [0.1, -0.2, 0.3], strength: -2.0, falloff: 2, core: 0.1}",
+    (2, "expression"): '{type: field, kind: expression, fx: "-x*vy + y", fy: "x*y - vx"}',
+    (3, "expression"): '{type: field, kind: expression, fx: "-x*vy + y", fy: "x*y - vz", fz: "z*vx - 3*x"}',
+}
+
+
+def diagonal_blocks(matrix: np.ndarray, n: int, d: int) -> np.ndarray:
+    return np.stack([matrix[i * d:(i + 1) * d, i * d:(i + 1) * d] for i in range(n)])
+
+
+@pytest.mark.parametrize("dim, field", FIELDS)
+def test_a_field_s_definite_blocks_are_the_eigh_negative_part_of_its_exact_blocks_to_1e_14(dim, field):
+    rng = np.random.default_rng(11)
+    n = 40
+    points = "\n".join(f"  - {{name: p{k}, x: {rng.normal(size=dim).tolist()}, v: {rng.normal(size=dim).tolist()}}}"
+                       for k in range(n))
+    system = build_text(f"particles:\n{points}\nforces:\n  - {FIELDS[dim, field]}\n", dim=dim).system
+    x, v = system.split(system.get_state())
+    assembler = JacobianAssembler(system)
+    exact = [diagonal_blocks(m.toarray(), n, dim) for m in assembler.fill(0.2, x, v, definite=False)]
+    definite = [diagonal_blocks(m.toarray(), n, dim) for m in assembler.fill(0.2, x, v, definite=True)]
+    mixed = 0
+    for blocks, got in zip(exact, definite):
+        scale = np.abs(blocks).max(axis=(1, 2))[:, None, None]
+        assert np.all(np.abs(got - eigh_negative_part(blocks)) <= 1e-14 * scale)
+        np.testing.assert_array_equal(got, np.swapaxes(got, 1, 2))
+        w = np.linalg.eigvalsh(0.5 * (blocks + np.swapaxes(blocks, 1, 2)))
+        mixed += int(np.sum((w[:, 0] < 0) & (w[:, -1] > 0)))
+    assert mixed >= 10  # blocks of both signs: their negative part is neither 0 nor the block
+
+
 def test_the_sparsity_pattern_is_fixed_across_fills():
     system = build_text(mixed_scene(3), dim=3).system
     assembler = JacobianAssembler(system)

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from helpers import FIXED_STEP_SOLVERS, build_text
+from helpers import FIXED_STEP_SOLVERS, build_text, run_recorded, scene_text
 from pbmsim.engine.jacobians import JacobianAssembler
 from pbmsim.engine.stability import stability_advice
 from pbmsim.errors import SimulationFailure
+from pbmsim.runner import Recorder, RunSettings
+from pbmsim.runner import run as run_scene
 from pbmsim.solvers import SOLVERS
 from pbmsim.solvers.implicit import ImplicitEuler
 
@@ -195,6 +198,100 @@ forces:
     assert np.abs(com - com[0]).max() < 1e-12
     assert np.abs(states[:, 0]).max() > 1e-8  # the heavy one does move
     assert solver.cg_iterations <= 4 * solver.linear_solves
+
+
+# --- time-dependent forces: taken at the step's end ------------------------------------------------
+
+
+def dragged_at_constant_speed(*, c: float, ks: float, u: float, until: float) -> str:
+    """A particle on a mouse spring (ks, and kd = 4 on the relative velocity) whose target moves
+    at u from the origin, with viscous drag c: the steady lag x − u t is −c u / ks."""
+    return f"""
+particles:
+  - {{name: p, x: [0, 0], mass: 1}}
+forces:
+  - {{type: drag, k: {c}}}
+events:
+  - kind: drag
+    from: 0
+    until: {until}
+    particle: p
+    ks: {ks}
+    kd: 4
+    path:
+      - {{t: 0, x: [0, 0]}}
+      - {{t: {until}, x: [{u * until}, 0]}}
+"""
+
+
+@pytest.mark.parametrize("h", [0.3, 0.1, 0.05, 0.02, 0.007])
+def test_a_mouse_spring_dragged_at_constant_speed_lags_by_exactly_minus_c_u_over_ks_at_every_step(h):
+    # Backward Euler's fixed point is the exact steady state when the target is taken at t + h;
+    # taken at t, the lag would be −c u/ks − u h. Frames from 14 s on, the last at the drag's end.
+    c, ks, u = 1.0, 25.0, 2.0
+    recorder = run_recorded(scene_text(dragged_at_constant_speed(c=c, ks=ks, u=u, until=20.0), duration=20.0,
+                                       method="implicit_euler", dt=h, interval=2.0))
+    t, states = np.array(recorder.times), np.array(recorder.states)
+    late = t >= 14.0
+    np.testing.assert_allclose(states[late, 0] - u * t[late], -c * u / ks, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(states[late, 2], u, rtol=0, atol=1e-11)
+
+
+def test_one_implicit_step_under_a_sinusoidal_wind_takes_the_force_at_the_step_s_end():
+    # f(t) alone: backward Euler gives v⁺ = v + h f(t + h)/m exactly.
+    body = """
+particles:
+  - {name: p, x: [0, 0], v: [0.5, 0], mass: 2}
+forces:
+  - {type: field, kind: wind, amplitude: [3, -1], omega: 2.0, phase: 0.25}
+"""
+    system = build_text(body).system
+    t, h = 0.4, 0.1
+    got = ImplicitEuler(system).step(t, system.get_state(), h)
+    force = np.array([3.0, -1.0]) * math.sin(2.0 * (t + h) + 0.25)
+    v = np.array([0.5, 0.0]) + h * force / 2.0
+    np.testing.assert_allclose(got, np.concatenate([h * v, v]), rtol=0, atol=1e-15)
+
+
+# --- portability: no BLAS, no LAPACK in the step ----------------------------------------------------
+
+
+def test_implicit_steps_with_fields_springs_and_a_mouse_spring_call_neither_lapack_nor_blas(monkeypatch):
+    # eigh, dot, einsum and norm pick kernels (and with them rounding) per CPU: the step must not
+    # reach them, so that its bits are the same on every machine.
+    body = """
+defaults: {mass: 0.2, spring: {ks: 300, kd: 0.4}}
+generators:
+  - {type: chain, name: rope, n: 5, start: [0, 0, 0], end: [2, 0.3, 0.1], pin: ["rope[0]"]}
+forces:
+  - {type: gravity}
+  - {type: drag, k: 0.1}
+  - {type: field, kind: radial, center: [1, -1, 0.5], strength: -2.0, falloff: 2, core: 0.1}
+  - {type: field, kind: expression, fx: "-x*vy", fy: "x*y - vz", fz: "-z", applies_to: ["rope[*]"]}
+events:
+  - kind: drag
+    from: 0
+    until: 0.3
+    particle: "rope[-1]"
+    ks: 40
+    kd: 1
+    path:
+      - {t: 0, x: [2, 0.3, 0.1]}
+      - {t: 0.3, x: [2.5, 0, 0.4]}
+"""
+    built = build_text(body, dim=3, duration=0.4, method="implicit_euler", dt=0.02, interval=0.1)
+    settings = dataclasses.replace(RunSettings.from_scene(built), diagnostics=False)  # steps only
+
+    def refused(*args, **kwargs):
+        raise AssertionError("the implicit step reached BLAS or LAPACK")
+
+    for name in ("dot", "vdot", "inner", "einsum", "tensordot"):
+        monkeypatch.setattr(np, name, refused)
+    for name in ("eigh", "eig", "eigvalsh", "solve", "norm", "cholesky", "lstsq"):
+        monkeypatch.setattr(np.linalg, name, refused)
+    recorder = Recorder()
+    run_scene(built, settings, sinks=[recorder])
+    assert recorder.times[-1] == 0.4 and np.isfinite(recorder.states[-1]).all()
 
 
 # --- stability advice ---------------------------------------------------------------------------
