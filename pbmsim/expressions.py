@@ -25,6 +25,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from pbmsim import portable
 from pbmsim.limits import DEFAULT_LIMITS, how_to_raise
 
 #: The default of ``max_length`` (the limit ``expression_chars``, see ``pbmsim.limits``).
@@ -35,12 +36,16 @@ MAX_EXPONENT = 64.0
 
 VELOCITIES = frozenset({"vx", "vy", "vz"})
 CONSTANTS = {"pi": np.float64(np.pi), "e": np.float64(np.e)}
-# name -> (numpy function, number of arguments)
+# name -> (function, number of arguments). Transcendental functions are pbmsim.portable's, whose
+# bits are the same on every CPU (numpy's run other SIMD code on AVX-512 machines); the rest are
+# exact or correctly rounded in numpy.
 FUNCTIONS: dict[str, tuple[Callable[..., Any], int]] = {
-    **{name: (getattr(np, name), 1) for name in (
-        "sin cos tan arcsin arccos arctan sinh cosh tanh exp log log10 log2 sqrt abs floor ceil sign"
+    **{name: (getattr(portable, name), 1) for name in (
+        "sin cos tan arcsin arccos arctan sinh cosh tanh exp log log10 log2"
     ).split()},
-    **{name: (getattr(np, name), 2) for name in ("arctan2", "hypot", "minimum", "maximum")},
+    **{name: (getattr(np, name), 1) for name in ("sqrt", "abs", "floor", "ceil", "sign")},
+    **{name: (getattr(portable, name), 2) for name in ("arctan2", "hypot")},
+    **{name: (getattr(np, name), 2) for name in ("minimum", "maximum")},
     "where": (np.where, 3),
     "clip": (np.clip, 3),
 }
@@ -204,7 +209,7 @@ class _Compiler:
         if isinstance(node, ast.BinOp):
             if isinstance(node.op, ast.Pow):
                 base = _as_float(self.compile(node.left, depth))
-                return _apply(np.power, [base, _Code(None, self.exponent(node.right))])
+                return _apply(portable.power, [base, _Code(None, self.exponent(node.right))])
             if type(node.op) not in _BINARY:
                 raise self.refused_operator(node.op, node.left)
             args = [_as_float(self.compile(side, depth)) for side in (node.left, node.right)]

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from pbmsim import expressions
+from pbmsim import expressions, portable
 from pbmsim.expressions import (
     MAX_EXPONENT,
     MAX_LENGTH,
@@ -258,7 +258,8 @@ def test_powers_accept_small_literal_or_param_exponents():
                  ("x**-n", x**-3.0), ("2**3", np.full(SIZE, 8.0))]
     for source, expected in cases:
         got = compile_expression(source, variables=VARIABLES, params=params)(env, SIZE)
-        np.testing.assert_array_equal(got, expected, err_msg=source)
+        # pbmsim.portable's power, within 1 ulp of numpy's (both are within 1 ulp of exact).
+        np.testing.assert_allclose(got, expected, rtol=4.5e-16, atol=0, err_msg=source)
 
 
 def test_powers_refuse_computed_large_or_boolean_exponents():
@@ -460,6 +461,10 @@ def test_the_compiled_tree_holds_no_python_eval():
 PROPERTY_VARIABLES = ["x", "y", "vx", "t"]
 PROPERTY_PARAMS = {"k": -1.5, "c": 3.25, "n": 3.0}
 NUMPY_NAME = {**{name: name for name in expressions.FUNCTIONS}, **expressions.ALIASES}
+#: Where the reference formula takes each function: transcendental ones from pbmsim.portable (the
+#: same bits on every CPU), the exact ones from numpy.
+MODULE = {name: "pm" if expressions.FUNCTIONS[NUMPY_NAME[name]][0].__module__.startswith("pbmsim.portable") else "np"
+          for name in NUMPY_NAME}
 BINARY = {"+": "add", "-": "subtract", "*": "multiply", "/": "true_divide", "%": "remainder"}
 COMPARE = {"<": "less", "<=": "less_equal", ">": "greater", ">=": "greater_equal",
            "==": "equal", "!=": "not_equal"}
@@ -501,13 +506,13 @@ def numbers(draw, depth: int = 4) -> tuple[str, str]:
         return f"+({a[0]})", a[1]
     if kind == "power":
         p = draw(st.sampled_from(EXPONENTS))
-        return f"({a[0]})**{p}", f"np.power({a[1]}, np.float64({p}))"
+        return f"({a[0]})**{p}", f"pm.power({a[1]}, np.float64({p}))"
     if kind == "function":
         f = draw(st.sampled_from(ONE_ARGUMENT))
-        return f"{f}({a[0]})", f"np.{NUMPY_NAME[f]}({a[1]})"
+        return f"{f}({a[0]})", f"{MODULE[f]}.{NUMPY_NAME[f]}({a[1]})"
     if kind == "function2":
         f = draw(st.sampled_from(TWO_ARGUMENTS))
-        return f"{f}({a[0]}, {b[0]})", f"np.{NUMPY_NAME[f]}({a[1]}, {b[1]})"
+        return f"{f}({a[0]}, {b[0]})", f"{MODULE[f]}.{NUMPY_NAME[f]}({a[1]}, {b[1]})"
     if kind == "clip":
         return f"clip({a[0]}, {b[0]}, {c[0]})", f"np.clip({a[1]}, {b[1]}, {c[1]})"
     if kind == "if":
@@ -540,7 +545,7 @@ values = st.floats(allow_nan=True, allow_infinity=True) | st.floats(-10, 10)
 
 @settings(max_examples=300, deadline=None)
 @given(pair=numbers(), size=st.integers(1, 6), data=st.data())
-def test_random_expressions_agree_with_the_same_formula_written_in_numpy(pair, size, data):
+def test_random_expressions_agree_with_the_same_formula_written_with_numpy_and_pbmsim_portable(pair, size, data):
     source, reference = pair
     assume(len(source) <= MAX_LENGTH)
     try:
@@ -553,7 +558,7 @@ def test_random_expressions_agree_with_the_same_formula_written_in_numpy(pair, s
            for name in PROPERTY_VARIABLES if name != "t"}
     env["t"] = data.draw(values)
     before = {name: np.copy(value) for name, value in env.items()}
-    namespace = {"np": np, **env, **{k: np.float64(v) for k, v in PROPERTY_PARAMS.items()}}
+    namespace = {"np": np, "pm": portable, **env, **{k: np.float64(v) for k, v in PROPERTY_PARAMS.items()}}
     with np.errstate(all="ignore"):
         expected = np.broadcast_to(np.asarray(eval(reference, namespace), dtype=np.float64), (size,))
     got = expression(env, size)

@@ -14,7 +14,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "pbmsim"
 #: What makes the bits of a state, and everything it imports for that.
 STATE_PATH = sorted(
     [*(PACKAGE / "engine").rglob("*.py"), *(PACKAGE / "solvers").rglob("*.py"),
-     PACKAGE / "runner.py", PACKAGE / "expressions.py", PACKAGE / "portable_math.py"]
+     *(PACKAGE / "portable").rglob("*.py"), PACKAGE / "runner.py", PACKAGE / "expressions.py"]
 )
 #: numpy and math functions whose results are not correctly rounded, or that reach BLAS/LAPACK.
 FORBIDDEN = {

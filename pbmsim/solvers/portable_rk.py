@@ -19,6 +19,8 @@ import warnings
 import numpy as np
 from scipy.integrate import DOP853, RK45, DenseOutput, OdeSolver
 
+from pbmsim.portable import power
+
 #: scipy's step-size control (Hairer–Nørsett–Wanner §II.4): the safety factor on the predicted
 #: step and the bounds on how much one step may shrink or grow it.
 SAFETY = 0.9
@@ -126,9 +128,7 @@ class PortableRungeKutta(OdeSolver):
         if d1 <= 1e-15 and d2 <= 1e-15:
             h1 = max(1e-6, h0 * 1e-3)
         else:
-            # A scalar ** is libm's pow (numpy's scalar power calls it), the same on every
-            # x86-64 CPU of one glibc.
-            h1 = (0.01 / max(d1, d2)) ** (1 / (self.error_estimator_order + 1))
+            h1 = float(power(0.01 / max(d1, d2), 1 / (self.error_estimator_order + 1)))
         return min(100 * h0, h1, interval, self.max_step)
 
     def _fill(self, rows, t: float, y: np.ndarray, h: float) -> None:
@@ -166,10 +166,9 @@ class PortableRungeKutta(OdeSolver):
             error = self._error_norm(h, scale)
             if error < 1:
                 break
-            # Scalar libm pow, as in _initial_step.
-            h_abs *= max(MIN_FACTOR, SAFETY * error ** self.error_exponent)
+            h_abs *= max(MIN_FACTOR, SAFETY * power(error, self.error_exponent))
             rejected = True
-        factor = MAX_FACTOR if error == 0 else min(MAX_FACTOR, SAFETY * error ** self.error_exponent)
+        factor = MAX_FACTOR if error == 0 else min(MAX_FACTOR, SAFETY * power(error, self.error_exponent))
         if rejected:
             factor = min(1, factor)
         self.h_previous, self.y_old = h, y
@@ -244,11 +243,11 @@ class PowerSeriesDenseOutput(DenseOutput):
         Q, y_old = self.Q, self.y_old
         if t.ndim:  # one column per time
             x, Q, y_old = x[None, :], [q[:, None] for q in Q], y_old[:, None]
-        power = x
-        total = Q[0] * power
+        x_k = x
+        total = Q[0] * x_k
         for q in Q[1:]:
-            power = power * x
-            total += q * power
+            x_k = x_k * x
+            total += q * x_k
         return self.h * total + y_old
 
 

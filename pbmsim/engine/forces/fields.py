@@ -12,6 +12,8 @@ from typing import Callable
 
 import numpy as np
 
+from pbmsim import portable
+
 Law = Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
 
@@ -67,9 +69,7 @@ def radial(center: np.ndarray, strength: float, falloff: float, core: float) -> 
     def law(t, x, v, m):
         d = x - center
         r2 = np.sum(d * d, axis=1) + core * core
-        safe = r2 > 0.0
-        factor = np.zeros_like(r2)
-        np.power(r2, -exponent, out=factor, where=safe)
+        factor = np.where(r2 > 0.0, portable.power(r2, -exponent), 0.0)
         return (strength * factor)[:, None] * d
 
     return law
@@ -87,8 +87,7 @@ def vortex(center: np.ndarray, axis: np.ndarray, strength: float, falloff: float
             turn = np.cross(axis, d)
         # |â × d| = |d⊥| because â is a unit vector.
         r2 = np.sum(turn * turn, axis=1) + core * core
-        factor = np.zeros_like(r2)
-        np.power(r2, -exponent, out=factor, where=r2 > 0.0)
+        factor = np.where(r2 > 0.0, portable.power(r2, -exponent), 0.0)
         return (strength * factor)[:, None] * turn
 
     return law
@@ -96,7 +95,7 @@ def vortex(center: np.ndarray, axis: np.ndarray, strength: float, falloff: float
 
 def wind(amplitude: np.ndarray, omega: float, phase: float) -> Law:
     """f = F0 sin(Ω t + φ), evaluated at the stage time the solver passes (S14 catches it)."""
-    return lambda t, x, v, m: np.broadcast_to(amplitude * np.sin(omega * t + phase), x.shape)
+    return lambda t, x, v, m: np.broadcast_to(amplitude * portable.sin(omega * t + phase), x.shape)
 
 
 def expression(components: list, dim: int) -> Law:
