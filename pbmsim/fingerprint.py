@@ -62,10 +62,13 @@ def _blas_core() -> str:
         from threadpoolctl import threadpool_info
     except ImportError:
         return "unknown"
-    for lib in threadpool_info():
-        if lib.get("user_api") == "blas":
-            return f"{lib.get('internal_api', '?')} {lib.get('version', '?')} {lib.get('architecture', '?')}"
-    return "none"
+    # numpy's own, whatever else is loaded (scipy may bring a second copy of OpenBLAS).
+    libraries = sorted((lib for lib in threadpool_info() if lib.get("user_api") == "blas"),
+                       key=lambda lib: ("numpy" not in str(lib.get("filepath", "")), str(lib.get("filepath", ""))))
+    if not libraries:
+        return "none"
+    lib = libraries[0]
+    return f"{lib.get('internal_api', '?')} {lib.get('version', '?')} {lib.get('architecture', '?')}"
 
 
 def fingerprint() -> dict[str, str]:

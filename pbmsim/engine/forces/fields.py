@@ -57,6 +57,20 @@ class Fields:
         return 0.0
 
 
+def inverse_power(r2: np.ndarray, exponent: float) -> np.ndarray:
+    """r2^(−exponent) with the same bits on every CPU. A whole or half exponent up to 4 (every
+    integer falloff up to 7) is a few products, a sqrt and a division (within 3 ulp); any other
+    goes through ``pbmsim.portable.power`` (within 1 ulp)."""
+    twice = 2.0 * exponent
+    if twice != int(twice) or abs(twice) > 8:
+        return portable.power(r2, -exponent)
+    m = abs(int(twice))
+    base = np.sqrt(r2) if m % 2 else np.ones_like(r2)
+    for _ in range(m // 2):
+        base = base * r2
+    return 1.0 / base if twice > 0 else base
+
+
 def uniform(force: np.ndarray) -> Law:
     """f = F."""
     return lambda t, x, v, m: np.broadcast_to(force, x.shape)
@@ -69,7 +83,7 @@ def radial(center: np.ndarray, strength: float, falloff: float, core: float) -> 
     def law(t, x, v, m):
         d = x - center
         r2 = np.sum(d * d, axis=1) + core * core
-        factor = np.where(r2 > 0.0, portable.power(r2, -exponent), 0.0)
+        factor = np.where(r2 > 0.0, inverse_power(r2, exponent), 0.0)
         return (strength * factor)[:, None] * d
 
     return law
@@ -87,7 +101,7 @@ def vortex(center: np.ndarray, axis: np.ndarray, strength: float, falloff: float
             turn = np.cross(axis, d)
         # |â × d| = |d⊥| because â is a unit vector.
         r2 = np.sum(turn * turn, axis=1) + core * core
-        factor = np.where(r2 > 0.0, portable.power(r2, -exponent), 0.0)
+        factor = np.where(r2 > 0.0, inverse_power(r2, exponent), 0.0)
         return (strength * factor)[:, None] * turn
 
     return law
