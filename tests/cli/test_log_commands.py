@@ -155,12 +155,15 @@ def test_diff_reports_both_unreadable_logs_at_once(tmp_path):
 
 
 def test_check_without_arguments_checks_every_scene_in_scenes(tmp_path, monkeypatch):
-    shutil.copytree(REPO / "scenes", tmp_path / "scenes")
+    # Three of the example scenes with their goldens (tests/log/test_golden.py checks them all).
+    (tmp_path / "scenes" / "golden").mkdir(parents=True)
+    for stem in ("kepler_orbit", "projectile_drag", "resting_ball"):
+        shutil.copy(REPO / "scenes" / f"{stem}.yaml", tmp_path / "scenes")
+        shutil.copy(REPO / "scenes" / "golden" / f"{stem}.mcap", tmp_path / "scenes" / "golden")
     monkeypatch.chdir(tmp_path)
     result = pbmsim("check")
     assert result.exit_code == 0, result.output
-    count = len(list((REPO / "scenes").glob("*.yaml")))
-    assert result.stdout.splitlines()[-1] == f"{count} scenes: {count} match, 0 differ"
+    assert result.stdout.splitlines()[-1] == "3 scenes: 3 match, 0 differ"
     assert "scenes/kepler_orbit.yaml: match (127 frames, bit-identical)" in result.stdout
 
 

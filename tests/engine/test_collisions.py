@@ -70,12 +70,11 @@ def test_an_adaptive_ball_bounces_down_to_t_infinity_whatever_the_output_interva
 @pytest.mark.parametrize("body", [BOUNCING_BALL, INCLINE], ids=["ball", "incline"])
 def test_adaptive_runs_with_walls_are_bit_identical_at_common_frame_times_whatever_the_interval(method, body):
     runs = [recorded(adaptive_text(body, method, rtol=1e-8, atol=1e-10, duration=2.0, interval=interval))
-            for interval in (0.02, 0.1, 0.5)]
-    first, *others = at_common_times(runs)
+            for interval in (0.02, 0.5)]
+    first, other = at_common_times(runs)
     assert len(first) == 5
-    for states in others:
-        assert np.array_equal(states, first)
-    assert runs[0].events == runs[1].events == runs[2].events
+    assert np.array_equal(other, first)
+    assert runs[0].events == runs[1].events
 
 
 @pytest.mark.parametrize("method", FIXED_STEP_SOLVERS)

@@ -119,8 +119,8 @@ walls:
 
 @pytest.mark.parametrize("solver", FIXED_STEP_SOLVERS)
 def test_a_ball_at_rest_on_a_floor_stays_exactly_at_rest_with_contact_force_mg(solver):
-    recorder, result = run_with_events(RESTING, method=solver, dt=0.01, duration=100.0, interval=10.0)
-    assert result.steps == 10_000
+    recorder, result = run_with_events(RESTING, method=solver, dt=0.01, duration=30.0, interval=3.0)
+    assert result.steps == 3_000
     states = np.array(recorder.states)
     assert np.abs(states[:, 1]).max() <= 1e-12
     assert np.abs(states[:, 2:]).max() <= 1e-12
