@@ -26,6 +26,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from pbmsim import portable
+from pbmsim.portable.products import LARGEST, whole_power
 from pbmsim.limits import DEFAULT_LIMITS, how_to_raise
 
 #: The default of ``max_length`` (the limit ``expression_chars``, see ``pbmsim.limits``).
@@ -209,7 +210,10 @@ class _Compiler:
         if isinstance(node, ast.BinOp):
             if isinstance(node.op, ast.Pow):
                 base = _as_float(self.compile(node.left, depth))
-                return _apply(portable.power, [base, _Code(None, self.exponent(node.right))])
+                exponent = self.exponent(node.right)
+                if exponent == int(exponent) and abs(exponent) <= LARGEST:  # products: cheaper
+                    return _apply(whole_power, [base, _Code(None, int(exponent))])
+                return _apply(portable.power, [base, _Code(None, exponent)])
             if type(node.op) not in _BINARY:
                 raise self.refused_operator(node.op, node.left)
             args = [_as_float(self.compile(side, depth)) for side in (node.left, node.right)]

@@ -13,6 +13,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from pbmsim import expressions, portable
+from pbmsim.portable.products import LARGEST, whole_power
 from pbmsim.expressions import (
     MAX_EXPONENT,
     MAX_LENGTH,
@@ -506,6 +507,10 @@ def numbers(draw, depth: int = 4) -> tuple[str, str]:
         return f"+({a[0]})", a[1]
     if kind == "power":
         p = draw(st.sampled_from(EXPONENTS))
+        name = p.lstrip("-")
+        value = (-1.0 if p.startswith("-") else 1.0) * PROPERTY_PARAMS[name] if name in PROPERTY_PARAMS else float(p)
+        if value == int(value) and abs(value) <= LARGEST:  # the compiler takes whole powers as products
+            return f"({a[0]})**{p}", f"whole_power({a[1]}, {int(value)})"
         return f"({a[0]})**{p}", f"pm.power({a[1]}, np.float64({p}))"
     if kind == "function":
         f = draw(st.sampled_from(ONE_ARGUMENT))
@@ -558,7 +563,7 @@ def test_random_expressions_agree_with_the_same_formula_written_with_numpy_and_p
            for name in PROPERTY_VARIABLES if name != "t"}
     env["t"] = data.draw(values)
     before = {name: np.copy(value) for name, value in env.items()}
-    namespace = {"np": np, "pm": portable, **env, **{k: np.float64(v) for k, v in PROPERTY_PARAMS.items()}}
+    namespace = {"np": np, "pm": portable, "whole_power": whole_power, **env, **{k: np.float64(v) for k, v in PROPERTY_PARAMS.items()}}
     with np.errstate(all="ignore"):
         expected = np.broadcast_to(np.asarray(eval(reference, namespace), dtype=np.float64), (size,))
     got = expression(env, size)

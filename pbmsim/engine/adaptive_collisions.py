@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.engine.collisions import MAX_SUBSTEPS, CollidingStepper, _span
+from pbmsim.engine.collisions import MAX_SUBSTEPS, CollidingStepper, exact_step
 from pbmsim.engine.forces.base import vector_dot
 
 #: Resting particles are put back on their plane once this fraction of ε off it.
@@ -38,7 +38,7 @@ class AdaptiveCollidingStepper(CollidingStepper):
         end = t + h
         t_now, y_now = t, y
         for _ in range(MAX_SUBSTEPS):
-            y_end = self.solver.step(t_now, y_now, h if t_now == t else _span(t_now, end))
+            y_end = self.solver.step(t_now, y_now, h if t_now == t else exact_step(t_now, end))
             event = self._first_event(t_now, end)
             if event is None:
                 return y_end

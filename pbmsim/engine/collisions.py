@@ -134,7 +134,7 @@ class CollidingStepper:
         t_now, y_now = t, y
         landed: set = set()  # (wall, particle) pairs that bounced within this step
         for _ in range(MAX_SUBSTEPS):
-            span = h if t_now == t else _span(t_now, end)
+            span = h if t_now == t else exact_step(t_now, end)
             y_end, pending = self._contact_step(t_now, y_now, span)
             hits = self._crossings(t_now, y_now, y_end, span)
             if hits is None:
@@ -145,7 +145,7 @@ class CollidingStepper:
             t_hit = float(times[group].max())
             if t_hit < end:
                 # The trial step is discarded, and with it what it would have released or stuck.
-                y_end, pending = self._contact_step(t_now, y_now, _span(t_now, t_hit))
+                y_end, pending = self._contact_step(t_now, y_now, exact_step(t_now, t_hit))
             else:
                 t_hit = end
             self._commit(pending)
@@ -325,7 +325,7 @@ class CollidingStepper:
         return self.system.particle_names[int(i)]
 
 
-def _span(t: float, end: float) -> float:
+def exact_step(t: float, end: float) -> float:
     """The step h [s] with t + h == end exactly (end − t may round so that t + (end − t) ≠ end)."""
     h = end - t
     for _ in range(4):

@@ -374,3 +374,25 @@ def test_the_public_list_names_every_function():
     assert sorted(pm.__all__) == sorted(UNARY + BINARY)
     for name in pm.__all__:
         assert callable(getattr(pm, name)) and getattr(pm, name).__doc__
+
+
+@pytest.mark.parametrize("n", [-4, -3, -2, -1, 0, 1, 2, 3, 4])
+def test_whole_powers_as_products_are_within_three_ulp_and_follow_pow_s_special_values(n):
+    from pbmsim.portable.products import whole_power
+
+    rng = np.random.default_rng(11)
+    x = np.concatenate([rng.uniform(-3, 3, 500), np.exp(rng.uniform(-60, 60, 500))])
+    exact = np.array([float(mpmath.mpf(float(v)) ** n) for v in x])
+    got = whole_power(x, n)
+    assert np.all(np.abs(got - exact) <= 3 * np.spacing(np.abs(exact)))
+    special = np.array([0.0, -0.0, np.inf, -np.inf, np.nan, 1.0, -1.0])
+    with np.errstate(all="ignore"):
+        np.testing.assert_array_equal(whole_power(special, n), np.power(special, float(n)))
+
+
+def test_whole_power_refuses_other_exponents():
+    from pbmsim.portable.products import whole_power
+
+    for n in (0.5, 5, -5):
+        with pytest.raises(ValueError, match="whole exponent"):
+            whole_power(np.ones(2), n)

@@ -13,6 +13,7 @@ from typing import Callable
 import numpy as np
 
 from pbmsim import portable
+from pbmsim.portable.products import LARGEST, whole_power
 
 Law = Callable[[float, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
@@ -58,16 +59,16 @@ class Fields:
 
 
 def inverse_power(r2: np.ndarray, exponent: float) -> np.ndarray:
-    """r2^(−exponent) with the same bits on every CPU. A whole or half exponent up to 4 (every
-    integer falloff up to 7) is a few products, a sqrt and a division (within 3 ulp); any other
-    goes through ``pbmsim.portable.power`` (within 1 ulp)."""
+    """r2^(−exponent) for r2 > 0 with the same bits on every CPU. A whole or half exponent up to
+    4.5 (every integer falloff up to 8) is products, a sqrt and a division (within 4 ulp); any
+    other goes through ``pbmsim.portable.power`` (within 1 ulp)."""
     twice = 2.0 * exponent
-    if twice != int(twice) or abs(twice) > 8:
+    if twice != int(twice) or abs(twice) > 2 * LARGEST + 1:
         return portable.power(r2, -exponent)
     m = abs(int(twice))
-    base = np.sqrt(r2) if m % 2 else np.ones_like(r2)
-    for _ in range(m // 2):
-        base = base * r2
+    base = whole_power(r2, m // 2)
+    if m % 2:
+        base = base * np.sqrt(r2)
     return 1.0 / base if twice > 0 else base
 
 
