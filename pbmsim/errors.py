@@ -80,3 +80,13 @@ class Terminated(BaseException):
     (marked interrupted) before the process exits with 143."""
 
     exit_code = 143
+
+
+def shown(value: object, limit: int = 40) -> str:
+    """User text as it can stand inside a one-line message: characters that are not printable
+    (a newline, a tab, NUL, a right-to-left override …) escaped as ``\\n``, ``\\x00``, ``\\u202e``,
+    and cut to ``limit`` characters with '…'."""
+    text = str(value)
+    cut = len(text) > limit
+    text = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text[:limit])
+    return text + ("…" if cut else "")

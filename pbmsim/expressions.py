@@ -1,12 +1,10 @@
-"""Force-field formulas from scene files, compiled once into numpy closures by an allow-list.
+"""Force-field formulas from scene files, compiled once into closures by an allow-list.
 
-A scene is untrusted text, so its formulas (``fx: "-k*y"``) are never given to ``eval``: Python
-objects reach ``__class__``, ``__subclasses__`` and from there anything. Libraries that sandbox
-``eval`` (numexpr, simpleeval, asteval) have each had escapes, and they judge by a deny-list of
-what looks dangerous. Here the source is parsed with ``ast`` and each node is checked against
-the small grammar below; everything else is refused with a message and the offset where it
-starts. Accepted nodes become nested closures over numpy ufuncs on float64, so evaluation needs
-no interpreter of its own, cannot touch a Python object, and cannot hang on huge integers.
+A scene is untrusted text, so its formulas (``fx: "-k*y"``) are never given to ``eval`` (Python
+objects reach ``__class__`` and from there anything; eval sandboxes such as numexpr or asteval
+have each had escapes). The source is parsed with ``ast``, each node checked against the small
+grammar below, anything else refused with a message and its offset. Accepted nodes become
+nested closures over numpy's exact ufuncs and pbmsim.portable's functions on float64.
 """
 
 from __future__ import annotations
@@ -26,7 +24,6 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from pbmsim import portable
-from pbmsim.portable.products import LARGEST, whole_power
 from pbmsim.limits import DEFAULT_LIMITS, how_to_raise
 
 #: The default of ``max_length`` (the limit ``expression_chars``, see ``pbmsim.limits``).
@@ -37,16 +34,12 @@ MAX_EXPONENT = 64.0
 
 VELOCITIES = frozenset({"vx", "vy", "vz"})
 CONSTANTS = {"pi": np.float64(np.pi), "e": np.float64(np.e)}
-# name -> (function, number of arguments). Transcendental functions are pbmsim.portable's, whose
-# bits are the same on every CPU (numpy's run other SIMD code on AVX-512 machines); the rest are
-# exact or correctly rounded in numpy.
+# name -> (function, number of arguments): pbmsim.portable's where numpy's bits depend on the CPU.
+_ONE = {portable: "sin cos tan arcsin arccos arctan sinh cosh tanh exp log log10 log2", np: "sqrt abs floor ceil sign"}
+_TWO = {portable: "arctan2 hypot", np: "minimum maximum"}
 FUNCTIONS: dict[str, tuple[Callable[..., Any], int]] = {
-    **{name: (getattr(portable, name), 1) for name in (
-        "sin cos tan arcsin arccos arctan sinh cosh tanh exp log log10 log2"
-    ).split()},
-    **{name: (getattr(np, name), 1) for name in ("sqrt", "abs", "floor", "ceil", "sign")},
-    **{name: (getattr(portable, name), 2) for name in ("arctan2", "hypot")},
-    **{name: (getattr(np, name), 2) for name in ("minimum", "maximum")},
+    **{name: (getattr(module, name), 1) for module, names in _ONE.items() for name in names.split()},
+    **{name: (getattr(module, name), 2) for module, names in _TWO.items() for name in names.split()},
     "where": (np.where, 3),
     "clip": (np.clip, 3),
 }
@@ -210,10 +203,7 @@ class _Compiler:
         if isinstance(node, ast.BinOp):
             if isinstance(node.op, ast.Pow):
                 base = _as_float(self.compile(node.left, depth))
-                exponent = self.exponent(node.right)
-                if exponent == int(exponent) and abs(exponent) <= LARGEST:  # products: cheaper
-                    return _apply(whole_power, [base, _Code(None, int(exponent))])
-                return _apply(portable.power, [base, _Code(None, exponent)])
+                return _apply(portable.power_of, [base, _Code(None, self.exponent(node.right))])
             if type(node.op) not in _BINARY:
                 raise self.refused_operator(node.op, node.left)
             args = [_as_float(self.compile(side, depth)) for side in (node.left, node.right)]

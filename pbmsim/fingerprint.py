@@ -9,6 +9,7 @@ scipy's Radau and BDF), and the versions of the libraries that compute.
 
 from __future__ import annotations
 
+import functools
 import json
 import platform
 from importlib import metadata
@@ -72,7 +73,12 @@ def _blas_core() -> str:
 
 
 def fingerprint() -> dict[str, str]:
-    """This machine's fingerprint (see the module docstring)."""
+    """This machine's fingerprint (see the module docstring); read once per process."""
+    return dict(_read())
+
+
+@functools.cache
+def _read() -> dict[str, str]:
     libc, libc_version = platform.libc_ver()
     return {
         "machine": platform.machine(),

@@ -18,7 +18,7 @@ import numpy as np
 
 from pbmsim.engine.build import BuiltScene
 from pbmsim.errors import SimulationFailure, Terminated
-from pbmsim.solvers import make_solver
+from pbmsim.solvers import NOT_BIT_PORTABLE, make_solver
 from pbmsim.solvers.base import grid_step, non_finite
 
 #: Frame times closer than this fraction of the interval to ``duration`` merge with it.
@@ -75,6 +75,12 @@ class RunSettings:
     @property
     def adaptive(self) -> bool:
         return self.dt is None
+
+    @property
+    def portable(self) -> str:
+        """``yes`` when the run's bits are the same on every x86-64 CPU, else ``no: why``."""
+        reason = NOT_BIT_PORTABLE.get(self.method)
+        return f"no: {reason}" if reason else "yes"
 
 
 def frame_times(duration: float, interval: float) -> np.ndarray:

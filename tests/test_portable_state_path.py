@@ -26,9 +26,8 @@ FORBIDDEN = {
 }
 #: (file, what the scan reports, or "*" for the whole file) → why it is safe there.
 ALLOWED = {
-    ("engine/stability.py", "*"): "advice printed before a run; never part of a state",
-    ("solvers/adaptive.py", "*"): "scipy's Radau and BDF (recorded as not bit-portable in the log); "
-                                  "rk45 and dop853 run pbmsim.solvers.portable_rk",
+    ("solvers/adaptive.py", "np.linalg"): "catches LinAlgError, the exception scipy's Radau and BDF raise; "
+                                          "no computation (they are recorded as not bit-portable)",
     ("solvers/implicit.py", "'@' (a BLAS product)"): "scipy.sparse matrix-vector products: C loops in CSR order",
     ("engine/jacobians.py", "'@' (a BLAS product)"): "scipy.sparse products that assemble the sparse Jacobian",
 }

@@ -15,7 +15,8 @@ changes neither when nor whether a particle collides, sticks or leaves a wall:
 2. The first such event at or before the call's end is applied at its time: the state there is
    read off the interpolant, changed, and the solver restarts from it. Events after the call's end
    wait for the next call, which continues the same internal step and finds the same event.
-3. The Zeno switch's default rest speed is √(2·a·ε) (``CollidingStepper._rest_speed``).
+3. The Zeno switch's default rest speed is √(2·a·ε); a re-landing within a call is resolved
+   like any crossing (the fixed steps' rule that it rests does not apply).
 """
 
 from __future__ import annotations
@@ -32,7 +33,9 @@ DRIFT = 0.5
 class AdaptiveCollidingStepper(CollidingStepper):
     """An adaptive solver's step with the walls' collisions and contacts (see the module doc)."""
 
-    adaptive = True
+    def _default_rest_speed(self, w: int, pressing):
+        """√(2·a·ε): the bounce's apex stays inside the wall's contact band ε [m]."""
+        return np.sqrt(2.0 * pressing * self.walls.epsilon[w])
 
     def step(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
         end = t + h

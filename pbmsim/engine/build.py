@@ -15,10 +15,9 @@ import numpy as np
 
 from pbmsim.engine.forces.base import vector_dot
 
-from pbmsim.errors import Position, Problem, SceneError
+from pbmsim.errors import Position, Problem, SceneError, shown
 from pbmsim.limits import how_to_raise
 from pbmsim.scene.load import Scene
-from pbmsim.scene.loader import shown
 from pbmsim.scene.selectors import Group, Names, SelectorError, resolve, resolve_one
 from pbmsim.scene import spec as S
 

@@ -81,9 +81,6 @@ class CollidingStepper:
     """A fixed-step solver's step with the walls' collisions and contacts applied (see the module
     doc); ``dt`` [s] is the scene's step (it sets the default rest speed)."""
 
-    #: Adaptive solvers get ``pbmsim.engine.adaptive_collisions.AdaptiveCollidingStepper``.
-    adaptive = False
-
     def __init__(self, solver, walls: WallSet, *, on_event: Callable[[float, dict], None], dt: float | None = None):
         self.solver = solver
         self.system = solver.system
@@ -271,7 +268,7 @@ class CollidingStepper:
             if vn >= 0.0 and d[w, i] >= 0.0:
                 continue  # reached the ε band moving away after all: nothing to do
             x[i] -= d[w, i] * n  # onto the plane, the collision point
-            if not self.adaptive and (w, i) in landed:
+            if (w, i) in landed:
                 a = self.solver.acceleration(t, y).reshape(x.shape)
                 if vector_dot(a[i], n) < 0.0:  # a flight shorter than the step: it rests
                     self._enter_contact(w, np.array([i]), x, v, t)
@@ -303,11 +300,10 @@ class CollidingStepper:
     def _rest_speed(self, w: int, normal_acceleration):
         """The Zeno switch speed [m/s] of wall w for a normal acceleration [m/s²] (see module doc)."""
         given = self.walls.rest_speed[w]
-        if not np.isnan(given):
-            return given
-        pressing = np.maximum(-normal_acceleration, 0.0)
-        if self.adaptive:
-            return np.sqrt(2.0 * pressing * self.walls.epsilon[w])
+        return given if not np.isnan(given) else self._default_rest_speed(w, np.maximum(-normal_acceleration, 0.0))
+
+    def _default_rest_speed(self, w: int, pressing):
+        """2·a·dt: slower than what the pressing acceleration a [m/s²] adds in two steps."""
         return 2.0 * pressing * self.dt
 
     def _enter_contact(self, w: int, index: np.ndarray, x, v, t: float) -> None:

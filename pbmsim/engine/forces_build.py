@@ -6,10 +6,9 @@ import numpy as np
 
 from pbmsim.engine.forces import fields as F
 from pbmsim.engine.forces.base import vector_dot
-from pbmsim.errors import Position, Problem
+from pbmsim.errors import Position, Problem, shown
 from pbmsim.limits import how_to_raise
 from pbmsim.scene import spec as S
-from pbmsim.scene.loader import shown
 from pbmsim.scene.selectors import Names
 
 STANDARD_GRAVITY = 9.81  # [m/s²], along −y when a gravity entry gives no g

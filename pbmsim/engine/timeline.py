@@ -27,8 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from pydantic import ValidationError
 
+from pbmsim.errors import shown
 from pbmsim.scene import spec as S
-from pbmsim.scene.loader import shown
 from pbmsim.scene.messages import did_you_mean
 from pbmsim.scene.selectors import Names, SelectorError, resolve, resolve_one
 

@@ -16,10 +16,10 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from pbmsim import fingerprint
 from pbmsim.errors import LogError, Position, SimulationFailure
 from pbmsim.log.diff import Comparison, compare, format_lines, tolerance_text
 from pbmsim.log.frames import time_range
+from pbmsim.log.provenance import platform_notes
 from pbmsim.log.reader import Log, read_log
 
 #: Outcomes of checking one scene; the first three are from a check, the last three from --update.
@@ -104,24 +104,11 @@ def _compare(scene: Path, golden: Path, fresh: Log, existing: Log, atol: float, 
     comparison = compare(fresh, existing)
     if comparison.equal and comparison.same_frame_times:
         return SceneCheck(scene, golden, MATCH, comparison)
-    notes = provenance_notes(existing, fresh, labels=("golden", "run"))
+    notes = platform_notes(existing.run, fresh.run, labels=("golden", "run"))
     if atol or rtol:
         comparison = compare(fresh, existing, atol=atol, rtol=rtol)
     outcome = MATCH if comparison.equal and comparison.same_frame_times else DIFFER
     return SceneCheck(scene, golden, outcome, comparison, atol, rtol, bitwise=False, notes=tuple(notes))
-
-
-def provenance_notes(theirs: Log, ours: Log, *, labels=("log", "run")) -> list[str]:
-    """Why two runs' bits may differ: their platforms, and what of either is not bit-portable."""
-    from pbmsim.scene.loader import shown
-
-    ours_print = fingerprint.parse(ours.run.get("fingerprint")) or fingerprint.fingerprint()
-    notes = [fingerprint.summary(fingerprint.parse(theirs.run.get("fingerprint")), ours_print, labels=labels)]
-    for label, log in zip(labels, (theirs, ours)):
-        portable = log.run.get("portable", "")
-        if portable.startswith("no"):
-            notes.append(f"the {label} is not bit-portable: {shown(portable.partition(':')[2].strip(), 200)}")
-    return notes
 
 
 def _read_golden(golden: Path, update: bool) -> Log | None:

@@ -34,6 +34,7 @@ from pbmsim.log.frames import (
     same_time,
     time_range,
 )
+from pbmsim.log.provenance import platform_notes, version_notes
 from pbmsim.log.reader import Log, StateFrame
 
 def truncation_note(log: Log) -> str | None:
@@ -467,38 +468,17 @@ def verify(log: Log) -> Verification:
     result.mismatch = checker.mismatch
     result.tolerance = (check.atol, check.rtol) if checker.bits_differ else None
     differs = checker.mismatch is not None or checker.bits_differ is not None
-    result.notes = _provenance_notes(log, checker.bits_differ, differs)
+    result.notes = version_notes(log.run)
+    if checker.bits_differ:
+        result.notes.insert(0, f"the bits differ ({checker.bits_differ}) within the scene's check tolerance")
+    if differs:
+        result.notes += platform_notes(log.run)
     if result.mismatch is None and checker.compared < len(log.frames):
         result.mismatch = (
             f"the re-run ended after {checker.compared} frames, the log has {len(log.frames)}"
             + (f"; {ended}" if ended else "")
         )
     return result
-
-
-def _provenance_notes(log: Log, bits_differ: str | None, differs: bool) -> list[str]:
-    """Other versions of pbmsim or numpy that wrote the log (bits may then legitimately differ),
-    and when bits do differ: how the platforms differ and what of the log's run is not portable."""
-    from importlib.metadata import PackageNotFoundError, version
-
-    from pbmsim import fingerprint
-    from pbmsim.scene.loader import shown
-
-    meta = log.run
-    notes = [f"the bits differ ({bits_differ}) within the scene's check tolerance"] if bits_differ else []
-    for package in ("pbmsim", "numpy"):
-        try:
-            here = version(package)
-        except PackageNotFoundError:
-            continue
-        there = meta.get(package)
-        if there and there != here:
-            notes.append(f"the log was written with {package} {shown(there)}; this is {package} {here}")
-    if differs:
-        notes.append(fingerprint.summary(fingerprint.parse(meta.get("fingerprint")), fingerprint.fingerprint()))
-        if meta.get("portable", "").startswith("no"):
-            notes.append(f"the log's run is not bit-portable: {shown(meta['portable'].partition(':')[2].strip(), 200)}")
-    return notes
 
 
 def format_verification(v: Verification) -> str:

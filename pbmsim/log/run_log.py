@@ -55,16 +55,8 @@ def run_metadata(built, settings, *, command: list[str]) -> dict[str, str]:
         "output_interval": repr(settings.interval),
         "duration": repr(settings.duration),
         "fingerprint": json.dumps(fingerprint.fingerprint(), separators=(",", ":")),
-        "portable": portability(settings.method),
+        "portable": settings.portable,
     }
-
-
-def portability(method: str) -> str:
-    """``yes`` when the run's bits are the same on every x86-64 CPU, else ``no: why``."""
-    from pbmsim.solvers import NOT_BIT_PORTABLE
-
-    reason = NOT_BIT_PORTABLE.get(method)
-    return f"no: {reason}" if reason else "yes"
 
 
 def run_end_metadata(result) -> dict[str, str]:

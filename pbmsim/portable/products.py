@@ -14,6 +14,16 @@ import numpy as np
 LARGEST = 4
 
 
+def power_of(x, y: float):
+    """x**y for a constant exponent y: products for a whole y up to LARGEST in size, else
+    ``pbmsim.portable.power`` (within 1 ulp)."""
+    if y == int(y) and abs(y) <= LARGEST:
+        return whole_power(x, int(y))
+    from pbmsim.portable.power import power
+
+    return power(x, y)
+
+
 def whole_power(x, n: int):
     """x**n [same units as x**n] for a whole n with |n| ≤ LARGEST (``ValueError`` otherwise)."""
     if int(n) != n or abs(n) > LARGEST:

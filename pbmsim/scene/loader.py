@@ -27,7 +27,7 @@ from typing import Any
 
 import yaml
 
-from pbmsim.errors import Position, Problem, SceneError
+from pbmsim.errors import Position, Problem, SceneError, shown
 from pbmsim.limits import Limits, current, how_to_raise
 
 Path_ = tuple  # a path into the data: keys (str) and list indices (int)
@@ -92,16 +92,6 @@ class LoadedDocument:
             if not path:
                 return Position(self.file, 1, 1)
             path = path[:-1]
-
-
-def shown(value: Any, limit: int = 40) -> str:
-    """User text as it can stand inside a one-line message: characters that are not printable
-    (a newline, a tab, NUL, a right-to-left override …) escaped as ``\\n``, ``\\x00``, ``\\u202e``,
-    and cut to ``limit`` characters with '…'."""
-    text = str(value)
-    cut = len(text) > limit
-    text = "".join(c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in text[:limit])
-    return text + ("…" if cut else "")
 
 
 _EDITOR_BREAK = re.compile(r"\r\n|\r|\n")

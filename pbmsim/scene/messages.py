@@ -15,8 +15,8 @@ from typing import Any, Literal, Union
 
 from pydantic import BaseModel, ValidationError
 
-from pbmsim.errors import Problem
-from pbmsim.scene.loader import LoadedDocument, shown
+from pbmsim.errors import Problem, shown
+from pbmsim.scene.loader import LoadedDocument
 
 
 def did_you_mean(word: str, choices: typing.Iterable[str]) -> str:

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pbmsim.scene.loader import shown
+from pbmsim.errors import shown
 from pbmsim.scene.messages import did_you_mean
 
 _SELECTOR = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_\-]*)\s*(?:\[([^\[\]]*)\])?\s*$")

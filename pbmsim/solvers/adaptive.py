@@ -280,7 +280,7 @@ class AdaptiveSolver:
         self._trial_times, self._calls_in_step = [], 0
         try:
             message = ode.step()
-        except (np.linalg.LinAlgError, RuntimeError) as exc:
+        except (np.linalg.LinAlgError, RuntimeError) as exc:  # an exception type only: no linear algebra here
             if isinstance(exc, RuntimeError) and "singular" not in str(exc):
                 raise
             message = f"the Newton matrix is singular ({exc})"

@@ -37,8 +37,8 @@ def scatter_add(f: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
 
 
 # Dot products in the state path are written as sums of products in a fixed order (k = 0, 1, …):
-# BLAS (``@``, ``np.dot``, ``einsum``) picks its kernel, summation order and FMA use per CPU, so
-# its last bits differ between machines; ``+`` and ``×`` are correctly rounded everywhere.
+# a BLAS library picks its kernel, summation order and FMA use per CPU, so its last bits differ
+# between machines; ``+`` and ``×`` are correctly rounded everywhere.
 
 
 def row_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
