@@ -28,14 +28,16 @@ FIELDS = {
 }
 
 
-def _version(package: str) -> str:
+def package_version(package: str) -> str:
+    """The installed version of ``package``, or ``absent``."""
     try:
         return metadata.version(package)
     except metadata.PackageNotFoundError:
         return "absent"
 
 
-def _cpu_model() -> str:
+def cpu_model() -> str:
+    """The CPU model as the operating system names it."""
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as info:
             for line in info:
@@ -82,14 +84,14 @@ def _read() -> dict[str, str]:
     libc, libc_version = platform.libc_ver()
     return {
         "machine": platform.machine(),
-        "cpu": _cpu_model(),
+        "cpu": cpu_model(),
         "simd": _simd_targets(),
         "blas": _blas_core(),
         "libc": f"{libc} {libc_version}".strip() or "unknown",
         "python": platform.python_version(),
-        "numpy": _version("numpy"),
-        "scipy": _version("scipy"),
-        "numba": _version("numba"),
+        "numpy": package_version("numpy"),
+        "scipy": package_version("scipy"),
+        "numba": package_version("numba"),
     }
 
 

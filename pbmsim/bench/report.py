@@ -50,6 +50,7 @@ from dataclasses import astuple
 from typing import Iterable, TextIO
 
 from pbmsim.bench.sweep import COLUMNS, Row
+from pbmsim.fingerprint import cpu_model
 
 TARGETS = (1e-3, 1e-6)
 #: The CSV's columns: every field of a Row, then the derived ``pareto``.
@@ -74,7 +75,7 @@ def environment() -> dict[str, str]:
         pbmsim_version = "unknown"
     info = {
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "machine": f"{platform.machine()}, {_cpu_model()}, {os.cpu_count()} logical CPUs",
+        "machine": f"{platform.machine()}, {cpu_model()}, {os.cpu_count()} logical CPUs",
         "os": platform.platform(),
         "python": sys.version.split()[0],
         "numpy": numpy.__version__,
@@ -84,17 +85,6 @@ def environment() -> dict[str, str]:
     if hasattr(os, "getloadavg"):
         info["load average (1, 5, 15 min)"] = ", ".join(f"{x:.2f}" for x in os.getloadavg())
     return info
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 # --- CSV -----------------------------------------------------------------------------------------

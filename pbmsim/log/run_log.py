@@ -7,7 +7,6 @@ import json
 import os
 import platform
 import sys
-from importlib import metadata
 
 from pbmsim.errors import SimulationFailure, Terminated
 from pbmsim import fingerprint
@@ -15,13 +14,6 @@ from pbmsim.log.writer import LogWriter
 
 #: Version of the log layout, so readers can refuse logs they do not understand.
 LOG_FORMAT = "pbmsim-log/1"
-
-
-def _version(package: str) -> str:
-    try:
-        return metadata.version(package)
-    except metadata.PackageNotFoundError:
-        return "unknown"
 
 
 def run_metadata(built, settings, *, command: list[str]) -> dict[str, str]:
@@ -32,10 +24,10 @@ def run_metadata(built, settings, *, command: list[str]) -> dict[str, str]:
     groups = {name: {"start": g.start, "shape": list(g.shape)} for name, g in built.names.groups.items()}
     return {
         "format": LOG_FORMAT,
-        "pbmsim": _version("pbmsim"),
+        "pbmsim": fingerprint.package_version("pbmsim"),
         "python": platform.python_version(),
         "numpy": numpy.__version__,
-        "mcap": _version("mcap"),
+        "mcap": fingerprint.package_version("mcap"),
         "platform": platform.platform(),
         "command": " ".join(command),
         "scene_name": built.scene.spec.name,
