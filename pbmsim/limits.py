@@ -49,6 +49,13 @@ class Limits:
       take from one output frame (or event) to the next [steps]; past it, or as soon as a
       prediction says ten times as many are needed, the run stops (exit 3): the scene is too
       stiff for the method.
+    * ``steps`` — solver steps of one run [steps]: a fixed-step run's duration / dt is checked
+      when the scene is built; an adaptive run counts its accepted steps as it goes (exit 3).
+    * ``problems`` — problems one command reports [problems]; past it the rest are counted
+      ("… and N more"), and checks that cost time per problem (e.g. "did you mean") stop.
+    * ``chunk_bytes`` — what one chunk of a log may expand to when it is read [bytes], beyond
+      the largest frame the log's own layout allows; bounds decompression bombs.
+    * ``runs`` — runs of one sweep (the combinations of its parameters) [runs].
     """
 
     file_bytes: int = 4 * 1024 * 1024
@@ -62,6 +69,10 @@ class Limits:
     selected: int = 50_000_000
     expression_chars: int = 500
     adaptive_steps: int = 50_000
+    steps: int = 100_000_000
+    problems: int = 200
+    chunk_bytes: int = 16 * 1024 * 1024
+    runs: int = 10_000
 
     def __post_init__(self):
         for name, value in self.items():
