@@ -22,8 +22,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pbmsim.errors import LogError, Position
+from pbmsim.errors import LogError, Position, shown
+from pbmsim.log import json_text
 from pbmsim.log.reader import Log, StateFrame
+from pbmsim.log.tables import table_problem
 
 #: Two frame times [s] are the same frame if they differ by at most this fraction of the larger.
 #: Frame k is written at k·interval, so logs with intervals 0.05 and 0.1 s meet at 0.1, 0.2, …
@@ -121,29 +123,26 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _names_ok(names) -> bool:
-    return isinstance(names, list) and all(isinstance(n, str) for n in names)
-
-
 def _initial(log: Log) -> Particles:
-    """Layout 0, from the ``pbmsim.run`` metadata."""
+    """Layout 0, from the ``pbmsim.run`` metadata, its JSON bounded and its shape checked."""
 
     def error(message: str) -> LogError:
         return LogError.at(Position(str(log.path)), message)
 
     run = log.run
     try:
-        names = json.loads(run["particle_names"])
-        dim = int(run["dim"])
-        groups = json.loads(run.get("groups", "{}"))
-        fixed = json.loads(run.get("fixed", "[]"))
+        names = json_text.loads(run["particle_names"])
+        dim = run["dim"].strip()
+        groups = json_text.loads(run.get("groups", "{}"))
+        fixed = json_text.loads(run.get("fixed", "[]"))
     except KeyError as exc:
         raise error(f"the pbmsim.run metadata has no {exc.args[0]!r}; the log was not written by `pbmsim run`") from None
     except ValueError as exc:
         raise error(f"the pbmsim.run metadata is malformed ({exc}); the log is corrupt") from None
-    if not _names_ok(names) or dim not in (2, 3):
-        raise error("the pbmsim.run metadata has a malformed particle table; the log is corrupt")
-    return Particles(names, dim, groups if isinstance(groups, dict) else {}, fixed if isinstance(fixed, list) else [])
+    problem = table_problem(names, groups, fixed) or (None if dim in ("2", "3") else f"dim is {shown(dim)!r}, not 2 or 3")
+    if problem:
+        raise error(f"the pbmsim.run metadata has a malformed particle table ({problem}); the log is corrupt")
+    return Particles(names, int(dim), groups, fixed)
 
 
 def _announced(log: Log, base: Particles) -> list[Particles]:
@@ -160,8 +159,9 @@ def _announced(log: Log, base: Particles) -> list[Particles]:
             raise _corrupt(log, f"{where} announces layout {k!r}, not a whole number ≥ 1")
         if k in records:
             raise _corrupt(log, f"{where} announces layout {k} again (first at t = {format_time(records[k]['t'])} s)")
-        if not _names_ok(event.get("particle_names")):
-            raise _corrupt(log, f"{where} (layout {k}) has no valid list of particle_names")
+        problem = table_problem(event.get("particle_names"), event.get("groups", {}), event.get("fixed", []), distinct=False)
+        if problem:
+            raise _corrupt(log, f"{where} (layout {k}) has a malformed particle table ({problem})")
         records[k] = event
     tables = [base]
     for k in sorted(records):
@@ -182,7 +182,7 @@ def _announced(log: Log, base: Particles) -> list[Particles]:
                 what = f"it has {len(names)} particles, layout {k - 1} has {before.count}"
             else:
                 row = next(i for i, (a, b) in enumerate(zip(kept, before.names)) if a != b)
-                what = f"row {row} is '{before.names[row]}' in layout {k - 1} but '{kept[row]}' in layout {k}"
+                what = f"row {row} is '{shown(before.names[row])}' in layout {k - 1} but '{shown(kept[row])}' in layout {k}"
             raise _corrupt(
                 log,
                 f"{where}: layout {k} does not append to layout {k - 1} ({what}); layouts keep every "
@@ -194,22 +194,13 @@ def _announced(log: Log, base: Particles) -> list[Particles]:
         if repeated:
             raise _corrupt(log, f"{where}: layout {k} names {_quoted(repeated)} twice")
         groups, fixed = event.get("groups", {}), event.get("fixed", [])
-        tables.append(
-            Particles(
-                list(names),
-                base.dim,
-                groups if isinstance(groups, dict) else {},
-                fixed if isinstance(fixed, list) else [],
-                layout=k,
-                since=t,
-            )
-        )
+        tables.append(Particles(list(names), base.dim, groups, fixed, layout=k, since=t))
     return tables
 
 
 def _quoted(names: list[str], limit: int = 5) -> str:
-    shown = ", ".join(f"'{n}'" for n in names[:limit])
-    return shown + (f" and {len(names) - limit} more" if len(names) > limit else "")
+    listed = ", ".join(f"'{shown(n)}'" for n in names[:limit])
+    return listed + (f" and {len(names) - limit} more" if len(names) > limit else "")
 
 
 def layouts_of(log: Log) -> Layouts:

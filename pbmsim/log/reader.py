@@ -1,28 +1,31 @@
 """Reads a pbmsim MCAP log back: run metadata, scene, state frames, diagnostics and events.
 
-A finished log (footer and closing magic present) is read through its index, with every CRC the
-format has checked: chunks, the summary, the data section and the scene attachment. A log whose
-run was killed has no footer: it is read linearly up to the last complete chunk and marked
-``truncated``. Whatever the bytes, the result is a :class:`Log` or a :class:`LogError`.
+A log is untrusted input: whatever the bytes, the result is a :class:`Log` or one
+:class:`LogError`, quickly and in memory bounded by the file and the limits. Only a regular file
+is opened. The container is read strictly by :mod:`pbmsim.log.container`: a finished log (footer
+and closing magic present) with every CRC checked and its summary matching its data section; a
+log whose run was killed (no footer) up to the last complete chunk, marked ``truncated``. Then
+the messages must be what :mod:`pbmsim.log.writer` writes: per channel, sequence numbers that
+increase; each message's log time equal to the time inside it; state frames at finite times that
+strictly increase; JSON within :mod:`pbmsim.log.json_text`'s bounds.
 """
 
 from __future__ import annotations
 
-import json
-import struct
-import zlib
+import math
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-from mcap.opcode import Opcode
-from mcap.reader import make_reader
-from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
-from mcap.stream_reader import CRCValidationError, StreamReader
 
-from pbmsim.errors import LogError, Position
-from pbmsim.log.cdr import STATE_SCHEMA_NAME, CdrError, decode_state
+from pbmsim.errors import LogError, Position, shown
+from pbmsim.limits import current, how_to_raise
+from pbmsim.log import container, json_text
+from pbmsim.log.cdr import STATE_SCHEMA_NAME, CdrError, decode_state, encoded_size
+from pbmsim.log.records import MAGIC, ContainerError, LimitExceeded, Message
 from pbmsim.log.writer import (
     DIAGNOSTICS_TOPIC,
     EVENTS_TOPIC,
@@ -33,11 +36,11 @@ from pbmsim.log.writer import (
     STATE_TOPIC,
 )
 
-MAGIC = b"\x89MCAP0\r\n"
-_FOOTER = struct.Struct("<BQQQI")  # opcode, length, summary_start, summary_offset_start, crc
-_DATA_END = struct.Struct("<BQI")  # opcode, length, data_section_crc
-_BLOCK = 1 << 20
 _RERUN = "run the scene again, or restore the log from a copy"
+#: Room in a chunk besides its messages' payloads: record headers, schemas, channels [bytes].
+_CHUNK_SLACK = 1 << 16
+#: Log times are uint64 nanoseconds: no message is at or after 2**64 ns (584 years) [s].
+_MAX_TIME = 2**64 / 1e9
 
 
 @dataclass(frozen=True)
@@ -79,21 +82,8 @@ class Log:
         return self.frames[-1].t if self.truncated and self.frames else None
 
 
-@dataclass
-class _Records:
-    """The raw MCAP records that a log is assembled from, whichever way they were read."""
-
-    header: Header | None = None
-    metadata: list[Metadata] = field(default_factory=list)
-    attachments: list[Attachment] = field(default_factory=list)
-    schemas: dict[int, Schema] = field(default_factory=dict)
-    channels: dict[int, Channel] = field(default_factory=dict)
-    messages: list[Message] = field(default_factory=list)
-    stopped_by: str = ""  # why a linear read stopped early
-
-
-class _Corrupt(Exception):
-    """A damaged complete file; the message says where."""
+class _Refused(Exception):
+    """The log is not what pbmsim writes; the message says where (without the file)."""
 
 
 def read_log(path: str | Path, *, validate_crcs: bool = True) -> Log:
@@ -103,132 +93,126 @@ def read_log(path: str | Path, *, validate_crcs: bool = True) -> Log:
     def error(message: str) -> LogError:
         return LogError.at(Position(str(path)), message)
 
+    with _open_regular(path, error) as f:
+        size = os.fstat(f.fileno()).st_size
+        head = f.read(len(MAGIC))
+        if not head:
+            raise error("the file is empty: no log was written to it; run the scene again")
+        if head != MAGIC:
+            raise error(f"not an MCAP file (it starts with {head[:8]!r}); give a log written by `pbmsim run`")
+        complete = container.has_footer(f, size)
+        try:
+            limit = current().chunk_bytes
+            rec = container.read(f, size, complete=complete, validate=validate_crcs, bound=_chunk_bound(limit))
+            return _assemble(path, rec, truncated=not complete, size=size)
+        except LimitExceeded as exc:
+            raise error(f"{exc}; if the log is genuine, {how_to_raise(exc.limit)}") from None
+        except (ContainerError, _Refused) as exc:
+            raise error(f"{exc}: the file is corrupt; {_RERUN}") from None
+        except LogError:
+            raise
+        except MemoryError:
+            raise error(f"not enough memory to read the log; {_RERUN}") from None
+        except OSError as exc:
+            raise error(f"cannot read the log ({exc.strerror}); check the file") from None
+
+
+def _open_regular(path: Path, error) -> IO[bytes]:
+    """Open ``path`` for reading if it is a regular file. Opened non-blocking and checked through
+    the descriptor, so a FIFO, socket or device (even one swapped in after a check of the path)
+    is refused at once instead of blocking."""
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0) | getattr(os, "O_BINARY", 0)
     try:
-        f = open(path, "rb")
+        fd = os.open(path, flags)
     except FileNotFoundError:
         raise error("no such file; give the path of a log written by `pbmsim run`") from None
     except IsADirectoryError:
         raise error("is a directory, not a log; give the path of a .mcap file") from None
     except OSError as exc:
-        raise error(f"cannot open the log ({exc.strerror}); check its permissions") from None
-    with f:
-        head = f.read(len(MAGIC))
-        if not head:
-            raise error("the file is empty: no log was written to it; run the scene again")
-        if head != MAGIC:
-            raise error(f"not an MCAP file (it starts with {head!r}); give a log written by `pbmsim run`")
-        size = f.seek(0, 2)
-        f.seek(size - len(MAGIC))
-        complete = size >= 2 * len(MAGIC) + _FOOTER.size and f.read(len(MAGIC)) == MAGIC
-        try:
-            if complete:
-                records = _read_indexed(f, size, validate_crcs)
-            else:
-                records = _read_linear(f, validate_crcs)
-            return _assemble(path, records, truncated=not complete, size=size)
-        except _Corrupt as exc:
-            raise error(f"{exc}: the file is corrupt; {_RERUN}") from None
-        except LogError:
-            raise
-        except MemoryError:
-            raise error(f"not enough memory to read the log (or a damaged length in it); {_RERUN}") from None
-        except Exception as exc:  # any parse failure of damaged bytes
-            raise error(f"the file is corrupt ({type(exc).__name__}: {exc}); {_RERUN}") from None
-
-
-def _read_indexed(f: IO[bytes], size: int, validate: bool) -> _Records:
-    """Read a complete file through its summary; the container CRCs are checked if ``validate``."""
-    summary_at = _check_summary_crc(f, size) if validate else 0
-    f.seek(0)
-    reader = make_reader(f, validate_crcs=validate)
-    out = _Records(header=reader.get_header())
-    summary = reader.get_summary()
-    out.metadata = list(reader.iter_metadata())
-    out.attachments = list(reader.iter_attachments())
-    if summary is not None:
-        out.schemas, out.channels = dict(summary.schemas), dict(summary.channels)
-        if validate:
-            for record, index in zip(out.attachments, summary.attachment_indexes):
-                _check_attachment_crc(f, record, index.offset + index.length)
+        raise error(f"cannot open the log ({exc.strerror}); check the path and its permissions") from None
     try:
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            if schema is not None:
-                out.schemas.setdefault(schema.id, schema)
-            out.channels.setdefault(channel.id, channel)
-            out.messages.append(message)
-    except CRCValidationError as exc:
-        chunk = exc.record
-        offsets = [
-            i.chunk_start_offset
-            for i in (summary.chunk_indexes if summary else [])
-            if (i.message_start_time, i.message_end_time, i.uncompressed_size)
-            == (chunk.message_start_time, chunk.message_end_time, chunk.uncompressed_size)
-        ]
-        where = f" at byte {offsets[0]}" if offsets else ""
-        raise _Corrupt(f"CRC mismatch in chunk{where}") from None
-    if validate and summary_at:
-        _check_data_crc(f, summary_at)
-    return out
+        mode = os.fstat(fd).st_mode
+        if stat.S_ISDIR(mode):
+            raise error("is a directory, not a log; give the path of a .mcap file")
+        if not stat.S_ISREG(mode):
+            raise error("is not a regular file (a FIFO, socket or device?); give the path of a .mcap file")
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
 
 
-def _read_linear(f: IO[bytes], validate: bool) -> _Records:
-    """Read a file without footer record by record; stop at the first damaged or missing byte.
+def _chunk_bound(limit: int):
+    """The most a chunk may expand to [bytes]: ``limit`` beyond the largest state frame the log's
+    particle tables (the pbmsim.run metadata and the layout events read so far) allow."""
+    most = {"names": 0, "seen": 0}
 
-    Chunks are decoded whole or not at all, so only complete, CRC-valid chunks contribute.
-    """
-    out = _Records()
-    f.seek(0)
-    try:
-        for record in StreamReader(f, validate_crcs=validate).records:
-            if isinstance(record, Header):
-                out.header = record
-            elif isinstance(record, Metadata):
-                out.metadata.append(record)
-            elif isinstance(record, Attachment):
-                if validate:
-                    _check_attachment_crc(f, record, f.tell())
-                out.attachments.append(record)
-            elif isinstance(record, Schema):
-                out.schemas[record.id] = record
-            elif isinstance(record, Channel):
-                out.channels[record.id] = record
-            elif isinstance(record, Message):
-                out.messages.append(record)
-    except Exception as exc:  # the torn end of a killed run, or damage: keep what came before
-        torn = not _read_at(f, f.tell(), 1)  # the error came from running out of bytes
-        out.stopped_by = "the file ends inside a record" if torn else str(exc) or type(exc).__name__
-    # The indexed reader yields messages in log-time order; match it (stable for equal times).
-    out.messages.sort(key=lambda m: m.log_time)
-    return out
+    def bound(rec: container.Records) -> int:
+        run = next((values for name, values in rec.metadata if name == RUN_METADATA), {})
+        # A JSON list of n names holds n - 1 commas at least: a bound without parsing it.
+        names = run.get("particle_names", "").count(",") + 1
+        events = {c.id for c in rec.channels.values() if c.topic == EVENTS_TOPIC}
+        for message in rec.messages[most["seen"] :]:
+            if message.channel_id in events and b"particle_names" in message.data:
+                names = max(names, bytes(message.data).count(b",") + 1)
+        most["seen"] = len(rec.messages)
+        most["names"] = max(most["names"], names)
+        n = 3 * most["names"]  # values of a 3-D frame
+        return limit + encoded_size(n, n) + _CHUNK_SLACK
+
+    return bound
 
 
-def _assemble(path: Path, rec: _Records, *, truncated: bool, size: int) -> Log:
+def _assemble(path: Path, rec: container.Records, *, truncated: bool, size: int) -> Log:
     def error(message: str) -> LogError:
         return LogError.at(Position(str(path)), message)
 
     def cut(what: str) -> str:
         why = rec.stopped_by or "no footer"
         return f"the log is cut off or damaged before {what} ({why}; {size} bytes): nothing to recover"
-    ours = rec.header is None or rec.header.profile == PROFILE
-    metadata = {}
-    for record in rec.metadata:
-        metadata.setdefault(record.name, dict(record.metadata))
+
+    ours = rec.profile is None or rec.profile == PROFILE
+    metadata: dict[str, dict[str, str]] = {}
+    for name, values in rec.metadata:
+        if name in (RUN_METADATA, RUN_END_METADATA) and name in metadata:
+            raise _Refused(f"the log holds the {name} metadata twice")
+        metadata.setdefault(name, values)
     if RUN_METADATA not in metadata:
         if truncated and ours:
             raise error(f"{cut(f'its {RUN_METADATA} metadata')}; {_RERUN}")
-        library = rec.header.library if rec.header else "unknown"
         raise error(
-            f"MCAP file written by another tool ({library!r}): no {RUN_METADATA} metadata; "
-            "give a log written by `pbmsim run`"
+            f"MCAP file written by another tool ({shown(rec.library or 'unknown')!r}): no {RUN_METADATA} "
+            "metadata; give a log written by `pbmsim run`"
         )
-    scene = next((a for a in rec.attachments if a.media_type == SCENE_MEDIA_TYPE), None)
-    if scene is None:
+    scenes = [a for a in rec.attachments if a.media_type == SCENE_MEDIA_TYPE]
+    if not scenes:
         if truncated:
             raise error(f"{cut('the scene attachment')}; {_RERUN}")
         raise error(f"the log has no scene attachment ({SCENE_MEDIA_TYPE}); {_RERUN}")
+    if len(scenes) > 1:
+        raise _Refused(f"the log has {len(scenes)} scene attachments ({SCENE_MEDIA_TYPE}), not one")
+    topics = _topics(rec, truncated, error)
+    log = Log(
+        path=path,
+        run=metadata[RUN_METADATA],
+        run_end=metadata.get(RUN_END_METADATA),
+        scene_name=scenes[0].name,
+        scene_bytes=scenes[0].data,
+        truncated=truncated,
+    )
+    _add_messages(log, rec, topics)
+    return log
 
-    topics = {c.topic: c for c in rec.channels.values()}
-    state = topics.get(STATE_TOPIC)
+
+def _topics(rec: container.Records, truncated: bool, error) -> dict[int, str]:
+    """The channel id of each pbmsim topic, after checking the state channel is pbmsim's."""
+    ours: dict[int, str] = {}
+    for channel in rec.channels.values():
+        if channel.topic in (STATE_TOPIC, DIAGNOSTICS_TOPIC, EVENTS_TOPIC):
+            if channel.topic in ours.values():
+                raise _Refused(f"the log has two channels for {channel.topic}")
+            ours[channel.id] = channel.topic
+    state = next((rec.channels[i] for i, topic in ours.items() if topic == STATE_TOPIC), None)
     if state is None and not truncated:
         raise error(f"MCAP file written by another tool: no {STATE_TOPIC} channel")
     if state is not None:
@@ -236,105 +220,67 @@ def _assemble(path: Path, rec: _Records, *, truncated: bool, size: int) -> Log:
         name = schema.name if schema else "none"
         if name != STATE_SCHEMA_NAME or state.message_encoding != "cdr":
             raise error(
-                f"MCAP file written by another tool: {STATE_TOPIC} is {state.message_encoding!r} "
-                f"with schema {name!r}, not 'cdr' with {STATE_SCHEMA_NAME!r}"
+                f"MCAP file written by another tool: {STATE_TOPIC} is {shown(state.message_encoding)!r} "
+                f"with schema {shown(name)!r}, not 'cdr' with {STATE_SCHEMA_NAME!r}"
             )
+    return ours
 
-    log = Log(
-        path=path,
-        run=metadata[RUN_METADATA],
-        run_end=metadata.get(RUN_END_METADATA),
-        scene_name=scene.name,
-        scene_bytes=bytes(scene.data),
-        truncated=truncated,
-    )
+
+def _add_messages(log: Log, rec: container.Records, topics: dict[int, str]) -> None:
+    """Decode the messages of the pbmsim topics into ``log``, checking each against the others
+    of its channel; messages of other topics (later versions, other tools) are skipped."""
+    last: dict[int, Message] = {}
+    kept: list[Message] = []
     for message in rec.messages:
-        channel = rec.channels.get(message.channel_id)
-        topic = channel.topic if channel else None
-        where = f"{topic} message {message.sequence} at {message.log_time} ns"
+        before = last.get(message.channel_id)
+        last[message.channel_id] = message
+        if before is not None and message.sequence <= before.sequence:
+            raise _Refused(
+                f"{_where(message, topics)} has sequence number {message.sequence} after {before.sequence}: "
+                "messages are repeated or out of order"
+            )
+        if before is not None and message.log_time < before.log_time:
+            raise _Refused(f"{_where(message, topics)} is earlier than the message before it: out of order")
+        if message.channel_id in topics:
+            kept.append(message)
+    # Frames, diagnostics and events of one time come in the order written.
+    kept.sort(key=lambda m: m.log_time)
+    previous = -math.inf
+    for message in kept:
+        topic = topics[message.channel_id]
         try:
             if topic == STATE_TOPIC:
-                log.frames.append(StateFrame(*decode_state(message.data)))
-            elif topic == DIAGNOSTICS_TOPIC:
-                log.diagnostics.append(_json_object(message.data))
-            elif topic == EVENTS_TOPIC:
-                log.events.append(_json_object(message.data))
-            # Other topics (added by later versions or other tools) are skipped.
+                frame = StateFrame(*decode_state(message.data))
+                _check_time(frame.t, message)
+                if not frame.t > previous:
+                    raise ValueError(f"its time {frame.t!r} s does not come after the frame before ({previous!r} s)")
+                previous = frame.t
+                log.frames.append(frame)
+            else:
+                value = _json_object(message.data, topic)
+                _check_time(value.get("t"), message)
+                (log.diagnostics if topic == DIAGNOSTICS_TOPIC else log.events).append(value)
         except (CdrError, ValueError) as exc:
-            raise error(f"{where} is malformed ({exc}); the log is corrupt; {_RERUN}") from None
-    return log
+            raise _Refused(f"{_where(message, topics)} is malformed ({exc})") from None
 
 
-def _json_object(data: bytes) -> dict[str, Any]:
-    value = json.loads(data)
+def _where(message: Message, topics: dict[int, str]) -> str:
+    topic = topics.get(message.channel_id, f"channel {message.channel_id}")
+    return f"{topic} message {message.sequence} (at {message.log_time} ns, in the record at byte {message.at})"
+
+
+def _check_time(t: Any, message: Message) -> None:
+    """The time [s] inside a message must be finite, >= 0, and its log time in whole ns."""
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or not 0 <= t < _MAX_TIME:
+        raise ValueError(f"its time t = {t!r} is not a finite number of seconds >= 0")
+    if round(t * 1e9) != message.log_time:
+        raise ValueError(f"its time t = {t!r} s disagrees with its log time {message.log_time} ns")
+
+
+def _json_object(data, topic: str) -> dict[str, Any]:
+    value = json_text.loads(bytes(data))
     if not isinstance(value, dict):
         raise ValueError(f"expected a JSON object, got {type(value).__name__}")
+    if topic == EVENTS_TOPIC and not isinstance(value.get("kind"), str):
+        raise ValueError("an event without a string 'kind'")
     return value
-
-
-def _read_at(f: IO[bytes], offset: int, n: int) -> bytes:
-    """Read ``n`` bytes at ``offset`` without moving the stream (a linear read may be going on)."""
-    back = f.tell()
-    try:
-        f.seek(offset)
-        return f.read(n)
-    finally:
-        f.seek(back)
-
-
-def _crc_of_range(f: IO[bytes], start: int, end: int) -> int:
-    crc, f_pos = 0, start
-    while f_pos < end:
-        block = _read_at(f, f_pos, min(_BLOCK, end - f_pos))
-        if not block:
-            break
-        crc = zlib.crc32(block, crc)
-        f_pos += len(block)
-    return crc
-
-
-def _check_summary_crc(f: IO[bytes], size: int) -> int:
-    """Check the footer's CRC over the summary; return where the summary (or footer) starts."""
-    footer_at = size - len(MAGIC) - _FOOTER.size
-    opcode, length, summary_start, _, crc = _FOOTER.unpack(_read_at(f, footer_at, _FOOTER.size))
-    if opcode != Opcode.FOOTER or length != _FOOTER.size - 9:
-        raise _Corrupt(f"no MCAP footer at byte {footer_at}")
-    begin = summary_start or footer_at
-    if not len(MAGIC) <= begin <= footer_at:
-        raise _Corrupt(f"the footer points to byte {begin}, outside the file")
-    # The CRC covers the summary and the footer up to (not including) the CRC field itself.
-    if crc and _crc_of_range(f, begin, size - len(MAGIC) - 4) != crc:
-        raise _Corrupt(f"CRC mismatch in the summary section at byte {begin}")
-    return begin
-
-
-def _check_data_crc(f: IO[bytes], summary_at: int) -> None:
-    """Check the data-section CRC in the DataEnd record just before the summary, if present."""
-    data_end_at = summary_at - _DATA_END.size
-    if data_end_at < len(MAGIC):
-        return
-    opcode, length, crc = _DATA_END.unpack(_read_at(f, data_end_at, _DATA_END.size))
-    if opcode != Opcode.DATA_END or length != 4 or crc == 0:
-        return  # laid out differently (another writer) or written without a data CRC
-    if _crc_of_range(f, 0, data_end_at) != crc:
-        raise _Corrupt(f"CRC mismatch in the data section (bytes 0 to {data_end_at})")
-
-
-def _check_attachment_crc(f: IO[bytes], a: Attachment, end: int) -> None:
-    """Check an attachment's CRC (the mcap package skips it); ``end`` is where its record ends."""
-    (stored,) = struct.unpack("<I", _read_at(f, end - 4, 4))
-    if stored == 0:  # written without CRC
-        return
-    name, media = a.name.encode(), a.media_type.encode()
-    body = b"".join(
-        [
-            struct.pack("<QQI", a.log_time, a.create_time, len(name)),
-            name,
-            struct.pack("<I", len(media)),
-            media,
-            struct.pack("<Q", len(a.data)),
-            a.data,
-        ]
-    )
-    if zlib.crc32(body) != stored:
-        raise _Corrupt(f"CRC mismatch in attachment {a.name!r} ending at byte {end}")
