@@ -26,27 +26,54 @@ class Position:
 
 @dataclass(frozen=True)
 class Problem:
-    """One user mistake: where it is and what to do about it."""
+    """One user mistake: where it is and what to do about it.
+
+    ``more`` > 0 marks the last line of a capped list, which stands for that many problems not
+    shown (see ``UserError``)."""
 
     position: Position
     message: str
+    more: int = field(default=0, compare=False)
 
     def __str__(self) -> str:
         return f"{self.position}: {self.message}"
 
 
 class UserError(Exception):
-    """Base of every error caused by user input; the CLI prints it and exits with ``exit_code``."""
+    """Base of every error caused by user input; the CLI prints it and exits with ``exit_code``.
+
+    ``problems`` are sorted by position and capped at ``limit`` (the limit ``problems`` in force
+    when not given): the rest are counted in a last line '… and N more problems', which is kept,
+    and summed, when the problems of several errors are gathered into one."""
 
     exit_code = 2
 
-    def __init__(self, problems: list[Problem]):
-        self.problems = sorted(problems, key=lambda p: (p.position, p.message))
+    def __init__(self, problems: list[Problem], *, limit: int | None = None):
+        if limit is None and len(problems) > 1:  # one problem needs no cap (nor the limits, whose
+            from pbmsim.limits import current  # own errors are made here: limits imports this module)
+
+            limit = current().problems
+        limit = limit or 1
+        shown_ = sorted((p for p in problems if not p.more), key=lambda p: (p.position, p.message))
+        hidden = sum(p.more for p in problems) + max(len(shown_) - limit, 0)
+        self.problems = shown_[:limit]
+        if hidden:
+            first_file = next((p.position.file for p in problems if p.more), shown_[-1].position.file if shown_ else "")
+            self.problems.append(more_problems(first_file, hidden, limit))
         super().__init__("\n".join(str(p) for p in self.problems))
 
     @classmethod
     def at(cls, position: Position, message: str) -> "UserError":
         return cls([Problem(position, message)])
+
+
+def more_problems(file: str, count: int, limit: int) -> Problem:
+    """The last line of a list of problems capped at ``limit``: how many more there are."""
+    from pbmsim.limits import how_to_raise
+
+    return Problem(Position(file), (
+        f"… and {count:,} more problem{'s' if count != 1 else ''} not shown (the limit problems is {limit:,}); "
+        f"fix these first, or {how_to_raise('problems')}"), more=count)
 
 
 class SceneError(UserError):
@@ -80,6 +107,12 @@ class Terminated(BaseException):
     (marked interrupted) before the process exits with 143."""
 
     exit_code = 143
+
+
+def one_line(text: str) -> str:
+    """``text`` with every character that is not printable escaped, never cut: a line on a
+    terminal that no control character or newline from a file can rewrite or forge."""
+    return text if text.isprintable() else shown(text, len(text))  # isprintable runs in C: fast when clean
 
 
 def shown(value: object, limit: int = 40) -> str:

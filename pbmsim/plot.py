@@ -43,12 +43,25 @@ def _figure():
     return fig
 
 
+def _text(value: object, limit: int = 80) -> str:
+    """Text from a log as matplotlib draws it literally (see ``pbmsim.bench.plot.literal``)."""
+    from pbmsim.bench.plot import literal
+
+    return literal(value, limit)
+
+
 def _title(data) -> str:
     run = data.run
-    solver = run.get("solver", "?")
-    step = f", dt = {run['dt']} s" if run.get("dt", "adaptive") != "adaptive" else ""
-    status = "" if data.status == "ok" else f" ({data.status})"
-    return f"{run.get('scene_name', data.path.name)}: {solver}{step}{status}"
+    solver = _text(run.get("solver", "?"), 20)
+    step = f", dt = {_text(run['dt'], 20)} s" if run.get("dt", "adaptive") != "adaptive" else ""
+    status = "" if data.status == "ok" else f" ({_text(data.status, 40)})"
+    return f"{_text(run.get('scene_name', data.path.name))}: {solver}{step}{status}"
+
+
+def _plain(value: object) -> str:
+    from pbmsim.log.untrusted import plain
+
+    return plain(value)
 
 
 def _need_diagnostics(data, what: str) -> None:
@@ -69,7 +82,7 @@ def energy_figure(data):
         t, values = data.diagnostic(key)
         if key.startswith("potential_") and not np.any(values):
             continue  # a potential the scene does not have
-        ax.plot(t, values, label=key.replace("_", " "), linewidth=2.0 if key == "total" else 1.2)
+        ax.plot(t, values, label=_text(key.replace("_", " ")), linewidth=2.0 if key == "total" else 1.2)
     t, work = data.diagnostic("work_mouse")
     if np.isfinite(work).any():
         ax.plot(t, data.diagnostic("total")[1] - work, "--", label="total − work of the mouse springs")
@@ -91,7 +104,7 @@ def trajectory_figure(data, names: list[str], axes: str = "xy"):
             raise CommandError.at(
                 Position("--particle"),
                 f"the log has {len(data.names)} particles; choose up to {MAX_TRAJECTORIES} with "
-                f"--particle NAME (repeatable), e.g. --particle '{data.names[0]}'",
+                f"--particle NAME (repeatable), e.g. --particle '{_plain(data.names[0])}'",
             )
         names = data.names
     paths = {}
@@ -99,12 +112,12 @@ def trajectory_figure(data, names: list[str], axes: str = "xy"):
         try:
             paths[name] = data.particle(name)[0]
         except ValueError as exc:
-            raise CommandError.at(Position("--particle"), str(exc)) from None
+            raise CommandError.at(Position("--particle"), _plain(exc)) from None
     i, j = (dims.index(a) for a in axes)
     fig = _figure()
     ax = fig.add_subplot()
     for name, x in paths.items():
-        line, = ax.plot(x[:, i], x[:, j], label=name, linewidth=1.2)
+        line, = ax.plot(x[:, i], x[:, j], label=_text(name), linewidth=1.2)
         first = np.flatnonzero(np.isfinite(x[:, i]))
         if first.size:
             ax.plot(x[first[0], i], x[first[0], j], "o", color=line.get_color(), markersize=4)
@@ -123,7 +136,7 @@ def stats_figure(data):
     fig = _figure()
     ax = fig.add_subplot()
     for key in counters:
-        ax.plot(*data.diagnostic(key), label=key, drawstyle="steps-post")
+        ax.plot(*data.diagnostic(key), label=_text(key), drawstyle="steps-post")
     ax.set(xlabel="t [s]", ylabel="count so far", title=_title(data))
     ax.legend()
     ax.grid(alpha=0.3)

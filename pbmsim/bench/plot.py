@@ -52,6 +52,15 @@ def check_available() -> None:
     load_matplotlib()
 
 
+def literal(text: object, limit: int = 200) -> str:
+    """Text from a file (a bench CSV's problem and solver names, a file name) as matplotlib
+    draws it literally: control characters escaped, and '$' escaped (a pair of them would start
+    mathtext, whose parse error ends the drawing)."""
+    from pbmsim.errors import shown
+
+    return shown(text, limit).replace("$", r"\$")
+
+
 def _not_plotted(group: list[Row]) -> str:
     """"3 blow-ups, 1 skipped" for the rows of one solver that have nothing to plot."""
     kinds: dict[str, int] = {}
@@ -114,7 +123,7 @@ def figure(rows: Iterable[Row], *, title: str | None = None, footer: str | None 
             absent = _not_plotted([r for r, _ in group])
             if absent:
                 missing.append(Line2D([], [], color=color[solver], marker="x", linestyle="none",
-                                      markersize=6, markeredgewidth=1.5, label=f"{solver}: {absent}"))
+                                      markersize=6, markeredgewidth=1.5, label=f"{literal(solver)}: {absent}"))
         on_front = sorted((max(r.err_l2, ZERO_ERROR), r.time_min_s)
                           for r, f in zip(rows, front) if f and r.problem == problem)
         if on_front:
@@ -123,7 +132,7 @@ def figure(rows: Iterable[Row], *, title: str | None = None, footer: str | None 
                     markeredgecolor="black", markeredgewidth=1.1, zorder=5)
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_title(problem, fontsize=10)
+        ax.set_title(literal(problem), fontsize=10)
         ax.grid(True, which="major", linewidth=0.4, alpha=0.5)
         ax.tick_params(which="both", labelsize=7)
         if missing:
@@ -137,13 +146,13 @@ def figure(rows: Iterable[Row], *, title: str | None = None, footer: str | None 
         ax.set_ylabel("wall time, min of repeats [s]", fontsize=8)
 
     handles = [Line2D([], [], color=color[s], marker=shape[s], markersize=5, linestyle="--" if adaptive[s] else "-",
-                      label=f"{s} (rtol)" if adaptive[s] else s) for s in solvers]
+                      label=f"{literal(s)} (rtol)" if adaptive[s] else literal(s)) for s in solvers]
     handles.append(Line2D([], [], linestyle="none", marker="o", markersize=10, markerfacecolor="none",
                           markeredgecolor="black", label="Pareto front"))
     fig.legend(handles=handles, loc="lower center", ncol=min(len(handles), 6), fontsize=8, frameon=False)
-    fig.suptitle(title or "Work-precision: wall time against L2 error (lower left is better)", fontsize=11)
+    fig.suptitle(literal(title) if title else "Work-precision: wall time against L2 error (lower left is better)", fontsize=11)
     if footer:
-        fig.text(0.5, 0.004, footer, ha="center", va="bottom", fontsize=6, color="0.4")
+        fig.text(0.5, 0.004, literal(footer), ha="center", va="bottom", fontsize=6, color="0.4")
     legend_rows = math.ceil(len(handles) / min(len(handles), 6))
     fig.legends[0].set_bbox_to_anchor((0.5, 0.14 / fig.get_figheight()))
     fig.tight_layout(rect=(0, (0.3 + 0.22 * legend_rows) / fig.get_figheight(), 1, 0.97))

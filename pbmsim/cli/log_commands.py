@@ -3,6 +3,10 @@
 Exit codes: 0 success or equal, 1 a difference was found (``replay --verify``, ``diff``,
 ``check``), 2 bad input (an unreadable log, a bad scene, a bad option). The heavy modules
 (numpy, mcap, the engine) are imported inside the commands so that ``pbmsim run`` starts fast.
+
+What these commands print comes largely from files (names, metadata, paths); it is escaped
+where it is put into a report, and each report and message passes :func:`_echo` or
+:func:`_fail`, which escape any control character left, so that none reaches the terminal.
 """
 
 from __future__ import annotations
@@ -15,7 +19,9 @@ from typing import Optional
 import typer
 
 from pbmsim.cli.app import app, check_backend_option, fail
+from pbmsim.cli.limit_option import limit_option, limits_from
 from pbmsim.errors import CommandError, Position, UserError
+from pbmsim.limits import using
 
 
 class Format(str, Enum):
@@ -33,6 +39,7 @@ def replay(
     verify: bool = typer.Option(
         False, "--verify", help="Re-run the attached scene and check that every frame is bit-identical."
     ),
+    limit: list[str] = limit_option(),
 ) -> None:
     """Summarize LOG, print states at frame times or a particle's trajectory, or verify it.
 
@@ -42,29 +49,30 @@ def replay(
     from pbmsim.log.reader import read_log
 
     try:
-        if verify and (at or particle is not None):
-            raise CommandError.at(Position("--verify"), "--verify re-runs the whole log; use it without --at and --particle")
-        opened = read_log(log)
-        if verify:
-            result = show.verify(opened)
-            typer.echo(show.format_verification(result), nl=False)
-            if not result.ok:
-                raise typer.Exit(1)
-            return
-        if not at and particle is None:
-            typer.echo(show.format_summary(opened), nl=False)
-            return
-        frames = show.frames_at(opened, at) if at else opened.frames
-        if particle is not None:
-            text = show.trajectory(opened, frames, particle, fmt.value)
-        else:
-            text = show.state_at(opened, frames, fmt.value)
+        with using(limits_from(limit)):
+            if verify and (at or particle is not None):
+                raise CommandError.at(Position("--verify"), "--verify re-runs the whole log; use it without --at and --particle")
+            opened = read_log(log)
+            if verify:
+                result = show.verify(opened)
+                _echo(show.format_verification(result), nl=False)
+                if not result.ok:
+                    raise typer.Exit(1)
+                return
+            if not at and particle is None:
+                _echo(show.format_summary(opened), nl=False)
+                return
+            frames = show.frames_at(opened, at) if at else opened.frames
+            if particle is not None:
+                text = show.trajectory(opened, frames, particle, fmt.value)
+            else:
+                text = show.state_at(opened, frames, fmt.value)
     except UserError as error:
-        fail(error)
+        _fail(error)
     note = show.truncation_note(opened)
     if note:  # on stderr, so that CSV and JSON on stdout stay clean
-        typer.echo(note, err=True)
-    typer.echo(text, nl=False)
+        _echo(note, err=True)
+    _echo(text, nl=False)
 
 
 @app.command("diff")
@@ -74,6 +82,7 @@ def diff_logs(
     atol: float = typer.Option(0.0, "--atol", help="Absolute tolerance [m for positions, m/s for velocities]."),
     rtol: float = typer.Option(0.0, "--rtol", help="Relative tolerance (dimensionless)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of text."),
+    limit: list[str] = limit_option(),
 ) -> None:
     """Compare the state frames of two logs at their common frame times.
 
@@ -86,20 +95,21 @@ def diff_logs(
     from pbmsim.log.reader import read_log
 
     try:
-        _check_tolerances(atol, rtol)
-        problems = []
-        logs = []
-        for path in (a, b):  # report both unreadable logs at once
-            try:
-                logs.append(read_log(path))
-            except UserError as error:
-                problems.extend(error.problems)
-        if problems:
-            raise UserError(problems)
-        result = compare(*logs, atol=atol, rtol=rtol)
+        with using(limits_from(limit)):
+            _check_tolerances(atol, rtol)
+            problems = []
+            logs = []
+            for path in (a, b):  # report both unreadable logs at once
+                try:
+                    logs.append(read_log(path))
+                except UserError as error:
+                    problems.extend(error.problems)
+            if problems:
+                raise UserError(problems)
+            result = compare(*logs, atol=atol, rtol=rtol)
     except UserError as error:
-        fail(error)
-    typer.echo(format_json(result) if as_json else format_text(result), nl=False)
+        _fail(error)
+    _echo(format_json(result) if as_json else format_text(result), nl=False)
     if not result.equal:
         raise typer.Exit(1)
 
@@ -114,6 +124,7 @@ def check(
     backend: Optional[str] = typer.Option(
         None, "--backend", help="Run on this backend (auto, numpy, compiled) instead of each scene's own."
     ),
+    limit: list[str] = limit_option(),
 ) -> None:
     """Run scenes and compare each log with its golden log (scenes/golden/<stem>.mcap).
 
@@ -130,20 +141,22 @@ def check(
             raise CommandError.at(Position("scenes"), "no scenes given and no scenes/*.yaml here; name the scene files")
         _check_distinct_goldens(paths, golden, golden_path)
         check_backend_option(backend)
+        limits = limits_from(limit)
     except UserError as error:
-        fail(error)
+        _fail(error)
     results, problems = [], []
     for scene in paths:
         try:
-            result = check_scene(scene, golden_dir=golden, update=update, backend=backend)
+            with using(limits):
+                result = check_scene(scene, golden_dir=golden, update=update, backend=backend)
         except UserError as error:
             problems.extend(error.problems)
             continue
         results.append(result)
-        typer.echo(format_check(result), nl=False)
-    typer.echo(summary_line(results, update=update))
+        _echo(format_check(result), nl=False)
+    _echo(summary_line(results, update=update))
     if problems:
-        fail(UserError(problems))
+        _fail(UserError(problems))
     if not all(r.ok for r in results):
         raise typer.Exit(1)
 
@@ -164,3 +177,17 @@ def _check_distinct_goldens(scenes: list[Path], golden_dir: Path | None, golden_
                 Position(str(scene)), f"has the same golden log {target} as {seen[target]}; check them separately"
             )
         seen[target] = scene
+
+
+def _echo(text: str, *, nl: bool = True, err: bool = False) -> None:
+    """Print a report; control characters still in it (a field missed) are escaped."""
+    from pbmsim.log.untrusted import printable
+
+    typer.echo(printable(text), nl=nl, err=err)
+
+
+def _fail(error: UserError) -> None:
+    """:func:`pbmsim.cli.app.fail` with the problems' files and messages escaped."""
+    from pbmsim.log.untrusted import escaped_error
+
+    fail(escaped_error(error))

@@ -21,6 +21,7 @@ from pbmsim.log.diff import Comparison, compare, format_lines, tolerance_text
 from pbmsim.log.frames import time_range
 from pbmsim.log.provenance import platform_notes
 from pbmsim.log.reader import Log, read_log
+from pbmsim.log.untrusted import plain
 
 #: Outcomes of checking one scene; the first three are from a check, the last three from --update.
 MATCH, DIFFER, MISSING, CREATED, CHANGED, UNCHANGED = "match", "differ", "missing", "created", "changed", "unchanged"
@@ -125,8 +126,11 @@ def _read_golden(golden: Path, update: bool) -> Log | None:
 
 def _update(fresh_path: Path, fresh: Log, existing: Log | None, golden: Path) -> str:
     if existing is not None:
-        same = compare(fresh, existing)
-        if same.equal and same.same_frame_times:
+        try:
+            same = compare(fresh, existing)
+        except LogError:  # frames that do not fit the golden's own layouts or times
+            same = None  # a golden that cannot be compared is replaced, as an unreadable one is
+        if same is not None and same.equal and same.same_frame_times:
             return UNCHANGED  # leave the file alone: no churn in the repository
     created = not golden.exists()  # an unreadable golden is replaced: changed, not created
     _install(fresh_path, golden)
@@ -155,11 +159,12 @@ def _install(source: Path, golden: Path) -> None:
 
 def format_check(c: SceneCheck) -> str:
     """One line per scene, followed by the diff report (indented) when it differs."""
-    head = f"{c.scene}: {c.outcome}"
+    scene, golden = plain(c.scene), plain(c.golden)
+    head = f"{scene}: {c.outcome}"
     if c.outcome == MISSING:
-        return f"{c.scene}: no golden log at {c.golden}; run `pbmsim check --update {c.scene}` to create it\n"
+        return f"{scene}: no golden log at {golden}; run `pbmsim check --update {scene}` to create it\n"
     if c.outcome in (CREATED, CHANGED, UNCHANGED):
-        return f"{head} {c.golden}\n"
+        return f"{head} {golden}\n"
     cmp = c.comparison
     assert cmp is not None
     notes = [f"  {note}" for note in c.notes]
@@ -168,7 +173,7 @@ def format_check(c: SceneCheck) -> str:
             return f"{head} ({cmp.common} frames, bit-identical)\n"
         return "\n".join([f"{head} ({cmp.common} frames, within {tolerance_text(c.atol, c.rtol)}; the bits differ)",
                           *notes]) + "\n"
-    lines = [f"{head} from {c.golden} (tolerance: {tolerance_text(c.atol, c.rtol)})", *notes]
+    lines = [f"{head} from {golden} (tolerance: {tolerance_text(c.atol, c.rtol)})", *notes]
     if not cmp.same_frame_times and not cmp.particles_differ:
         lines.append(
             f"  the frame times differ: run {time_range(cmp.a.times)} ({cmp.a.frames} frames), "

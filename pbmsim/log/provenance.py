@@ -29,8 +29,9 @@ def platform_notes(theirs: dict[str, str], ours: dict[str, str] | None = None, *
     """How the platform of ``theirs`` differs from that of ``ours`` (None: this machine), and a
     line for each run that is not bit-portable (its ``portable`` metadata says why)."""
     here = fingerprint.parse(ours.get("fingerprint")) if ours else None
-    notes = [fingerprint.summary(fingerprint.parse(theirs.get("fingerprint")), here or fingerprint.fingerprint(),
-                                 labels=labels)]
+    # The fingerprints' values (a CPU model …) come from the logs: escaped like every log text.
+    notes = [shown(fingerprint.summary(fingerprint.parse(theirs.get("fingerprint")), here or fingerprint.fingerprint(),
+                                       labels=labels), 2000)]
     for label, meta in zip(labels, (theirs, ours or {})):
         portable = meta.get("portable", "")
         if portable.startswith("no"):

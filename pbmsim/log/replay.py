@@ -1,29 +1,23 @@
-"""What ``pbmsim replay`` shows of a log: a summary, the state at frame times, one particle's
-trajectory (as a table, CSV or JSON), and :func:`verify`, which re-runs the attached scene and
-checks that every logged frame comes out bit-identical.
+"""What ``pbmsim replay`` shows of a log: a summary, the state at frame times, and one particle's
+trajectory (as a table, CSV or JSON). :func:`verify` (in :mod:`pbmsim.log.rerun`) re-runs the
+attached scene and checks that every logged frame comes out bit-identical.
 
 A log whose scene creates particles mid-run has several particle layouts (see
 :mod:`pbmsim.log.frames`): each frame shows the particles of its own layout, and a trajectory
-covers the frames in which the particle exists."""
+covers the frames in which the particle exists. Every name and metadata value shown is escaped
+(:mod:`pbmsim.log.untrusted`): the log may not be pbmsim's."""
 
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import math
-import struct
-from dataclasses import dataclass, field
 
 from pbmsim.errors import CommandError, Position
 from pbmsim.log.frames import (
-    LAYOUT_EVENT,
     Layouts,
     Particles,
-    bits,
-    component,
     find_time,
-    first_flagged,
     format_time,
     format_value,
     json_value,
@@ -34,14 +28,16 @@ from pbmsim.log.frames import (
     same_time,
     time_range,
 )
-from pbmsim.log.provenance import platform_notes, version_notes
 from pbmsim.log.reader import Log, StateFrame
+from pbmsim.log.rerun import Verification, _FrameChecker, _Stop, format_verification, verify  # noqa: F401 (their home was here)
+from pbmsim.log.untrusted import plain, short
+
 
 def truncation_note(log: Log) -> str | None:
     """``<path>: truncated after t = … s; …`` for a log of a killed run, else None."""
     if not log.truncated:
         return None
-    return f"{log.path}: {_truncated(log)} ({_why_cut(log)}); showing the frames it has"
+    return f"{plain(log.path)}: {_truncated(log)} ({_why_cut(log)}); showing the frames it has"
 
 
 def _why_cut(log: Log) -> str:
@@ -62,22 +58,23 @@ def status_text(log: Log) -> str:
     """``ok``, ``failed: reason``, ``interrupted: reason``, or ``truncated after t = … s``."""
     if log.status == "truncated":
         return _truncated(log)
-    reason = (log.run_end or {}).get("reason", "")
-    return f"{log.status}: {reason}" if reason else log.status
+    reason = short((log.run_end or {}).get("reason", ""))
+    status = short(log.status, 40)
+    return f"{status}: {reason}" if reason else status
 
 
 def summary(log: Log) -> list[tuple[str, str]]:
     """(label, value) lines describing a log: scene, versions, solver, frames, particles (at the
     end, and how many were created), status."""
-    run = log.run
+    run = {key: short(value) for key, value in log.run.items()}
     layouts = layouts_of(log)
     particles = layouts.at_end
     times = [f.t for f in log.frames]
     fixed = f", {len(particles.fixed)} nailed" if particles.fixed else ""
     at_end = " at the end" if layouts.end else ""
     lines = [
-        ("log", str(log.path)),
-        ("scene", f"{run.get('scene_name', '?')} ({log.scene_name})"),
+        ("log", plain(log.path)),
+        ("scene", f"{run.get('scene_name', '?')} ({short(log.scene_name)})"),
         ("scene sha256", run.get("scene_sha256", "?")),
         ("pbmsim", f"{run.get('pbmsim', '?')} (numpy {run.get('numpy', '?')}, python {run.get('python', '?')})"),
         ("solver", f"{run.get('solver', '?')}, dt = {run.get('dt', '?')} s, {run.get('backend', 'numpy')} backend"),
@@ -88,13 +85,13 @@ def summary(log: Log) -> list[tuple[str, str]]:
     if layouts.end:
         lines.append(("created", _created(layouts)))
     if particles.groups:
-        lines.append(("groups", ", ".join(_group(name, g) for name, g in particles.groups.items())))
+        lines.append(("groups", _groups(particles.groups)))
     status = status_text(log)
     if log.truncated:
         status += f" (the file ends early: {_why_cut(log)})"
     lines.append(("status", status))
     if log.run_end is not None:
-        end = log.run_end
+        end = {key: short(value, 40) for key, value in log.run_end.items()}
         lines.append(("steps", f"{end.get('steps', '?')} ({end.get('nfev', '?')} derivative evaluations)"))
         lines.append(("wall time", f"{end.get('wall_seconds', '?')} s"))
     return lines
@@ -112,9 +109,20 @@ def _created(layouts: Layouts) -> str:
     )
 
 
-def _group(name: str, group: dict) -> str:
-    shape = group.get("shape") or []
-    return f"{name} {'×'.join(str(s) for s in shape)}" if shape else name
+def _groups(groups: dict, limit: int = 20) -> str:
+    """``rope 4, cloth 10×10``: each group with its shape (a list of whole numbers) when the
+    log gives one; whatever else the log holds there, just the name."""
+    shown = [_group(name, g) for name, g in list(groups.items())[:limit]]
+    more = len(groups) - limit
+    return ", ".join(shown) + (f" and {more} more" if more > 0 else "")
+
+
+def _group(name: str, group) -> str:
+    shape = group.get("shape") if isinstance(group, dict) else None
+    sizes = shape if isinstance(shape, list) and len(shape) <= 3 else []
+    if not sizes or not all(isinstance(n, int) and not isinstance(n, bool) and 0 <= n < 10**12 for n in sizes):
+        return short(name, 64)
+    return f"{short(name, 64)} {'×'.join(str(n) for n in sizes)}"
 
 
 def format_summary(log: Log) -> str:
@@ -143,7 +151,7 @@ def frames_at(log: Log, times: list[float]) -> list[StateFrame]:
 
 def _no_frame_at(log: Log, frame_times: list[float], t: float) -> str:
     if not frame_times:
-        return f"no frame at t = {format_time(t)} s: {log.path} has no frames"
+        return f"no frame at t = {format_time(t)} s: {plain(log.path)} has no frames"
     near = " and ".join(format_time(n) for n in nearest_times(frame_times, t))
     message = f"no frame at t = {format_time(t)} s; the nearest frame times are {near} s"
     if len(nearest_times(frame_times, t)) == 1:
@@ -161,10 +169,10 @@ def particle_row(particles: Particles | Layouts, name: str) -> int:
     table = particles.last if isinstance(particles, Layouts) else particles
     row = table.index(name)
     if row is None:
-        listing = ", ".join(table.names[:12]) + (", …" if table.count > 12 else "")
+        listing = ", ".join(short(n, 64) for n in table.names[:12]) + (", …" if table.count > 12 else "")
         raise CommandError.at(
             Position("--particle"),
-            f"no particle '{name}' in the log{did_you_mean(name, table.names)}; it has: {listing}",
+            f"no particle '{short(name, 64)}' in the log{plain(did_you_mean(name, table.names))}; it has: {listing}",
         )
     return row
 
@@ -212,9 +220,10 @@ def state_at(log: Log, frames: list[StateFrame], fmt: str) -> str:
         )
     header = ["particle", *_columns(layouts.dim)]
     if fmt == "csv":
-        return _csv(["t", *header], [[format_value(f.t), n, *_values(x, v)] for f, body in blocks for n, x, v in body])
+        return _csv(["t", *header], [[format_value(f.t), plain(n), *_values(x, v)] for f, body in blocks for n, x, v in body])
     return "\n".join(
-        f"t = {format_time(f.t)} s ({_frame_label(f, len(body))})\n" + _table(header, [[n, *_values(x, v)] for n, x, v in body])
+        f"t = {format_time(f.t)} s ({_frame_label(f, len(body))})\n"
+        + _table(header, [[plain(n), *_values(x, v)] for n, x, v in body])
         for f, body in blocks
     )
 
@@ -240,10 +249,10 @@ def trajectory(log: Log, frames: list[StateFrame], name: str, fmt: str, *, at: b
         missing = next(f for f in frames if row >= layouts.of(f).count)
         raise CommandError.at(
             Position("--at"),
-            f"particle '{name}' does not exist at t = {format_time(missing.t)} s; {_exists_from(layouts, name)}",
+            f"particle '{short(name, 64)}' does not exist at t = {format_time(missing.t)} s; {_exists_from(layouts, name)}",
         )
     if not present:
-        raise CommandError.at(Position("--particle"), f"particle '{name}' is in none of the frames; {_exists_from(layouts, name)}")
+        raise CommandError.at(Position("--particle"), f"particle '{short(name, 64)}' is in none of the frames; {_exists_from(layouts, name)}")
     samples = [(f, *(a[row] for a in rows(f, layouts))) for f in present]
     if fmt == "json":
         return pretty_json({"particle": name, "frames": [_json_row({"t": f.t, "step": f.step}, x, v) for f, x, v in samples]})
@@ -255,7 +264,7 @@ def trajectory(log: Log, frames: list[StateFrame], name: str, fmt: str, *, at: b
     since = ""
     if len(present) < len(frames):
         since = f" (it exists from t = {format_time(present[0].t)} s)"
-    return f"particle '{name}', {count}{since}\n" + _table(header, body)
+    return f"particle '{plain(name)}', {count}{since}\n" + _table(header, body)
 
 
 def _values(x, v) -> list[str]:
@@ -283,218 +292,3 @@ def _table(header: list[str], body: list[list[str]]) -> str:
         return "  ".join([first.ljust(widths[0]), *(c.rjust(w) for c, w in zip(rest, widths[1:]))]).rstrip()
 
     return "".join(line(r) + "\n" for r in [header, *body])
-
-
-# -- verify ------------------------------------------------------------------------------------------
-
-
-@dataclass
-class Verification:
-    """The outcome of re-running a log's scene: ``compared`` frames matched bit for bit; if
-    ``mismatch`` is set, it says how the next frame (or the run) differed."""
-
-    log: Log
-    compared: int
-    mismatch: str | None = None
-    #: Why bits may differ (the platforms, versions, a solver that is not bit-portable).
-    notes: list[str] = field(default_factory=list)
-    #: (atol, rtol) when the frames matched only within the scene's ``check:`` tolerances.
-    tolerance: tuple[float, float] | None = None
-
-    @property
-    def ok(self) -> bool:
-        return self.mismatch is None
-
-
-class _Stop(Exception):
-    """Ends the re-run early: at the first difference, or after the last frame of an
-    incomplete log."""
-
-
-class _FrameChecker:
-    """A run sink that compares each re-run frame with the logged one, bit for bit: time, layout
-    id, size and every value. The re-run's layout ids are counted from its layout events, in
-    order, as the log writes them."""
-
-    #: Ask the run loop for the layout id of each frame (cross-checked with the count).
-    layouts = True
-
-    def __init__(self, log: Log, layouts: Layouts, stop_after_last: bool, atol: float = 0.0, rtol: float = 0.0):
-        self.log = log
-        self.logged = layouts
-        self.stop_after_last = stop_after_last
-        self.compared = 0
-        self.layout = 0  # layout events seen in the re-run so far
-        self.mismatch: str | None = None
-        #: The scene's ``check:`` tolerances: frames whose bits differ may still match within them.
-        self.atol, self.rtol = atol, rtol
-        #: The first difference in bits when the frames matched within the tolerances only.
-        self.bits_differ: str | None = None
-
-    def event(self, t, record):
-        if record.get("kind") != LAYOUT_EVENT:
-            return
-        self.layout += 1
-        names = list(record.get("particle_names", []))
-        tables = self.logged.tables
-        if self.layout >= len(tables):
-            # Reported at the next frame, which the log (if it has one) then has in another layout.
-            return
-        logged = tables[self.layout].names
-        if names != logged:
-            if len(names) != len(logged):
-                what = f"{len(names)} particles, the log's {len(logged)}"
-            else:
-                row = next(i for i, (a, b) in enumerate(zip(names, logged)) if a != b)
-                what = f"row {row} is '{names[row]}', in the log '{logged[row]}'"
-            self.mismatch = f"the re-run's layout {self.layout} at t = {format_time(t)} s has other particles than the log's: {what}"
-            raise _Stop
-
-    def frame(self, t, step, y, diagnostics, *, layout: int | None = None):
-        frames = self.log.frames
-        k = self.compared
-        if k >= len(frames):
-            self.mismatch = f"the re-run writes a frame at t = {format_time(t)} s after the log's last frame"
-            raise _Stop
-        logged = frames[k]
-        if struct.pack("<d", t) != struct.pack("<d", logged.t):
-            self.mismatch = f"frame {k}: the re-run writes it at t = {t!r} s, the log at t = {logged.t!r} s"
-            raise _Stop
-        if layout is not None and layout != self.layout:
-            self.mismatch = (
-                f"frame {k} at t = {format_time(t)} s: the re-run says layout {layout} "
-                f"after announcing {self.layout} layouts"
-            )
-            raise _Stop
-        if self.layout != logged.layout:
-            self.mismatch = (
-                f"frame {k} at t = {format_time(t)} s: the re-run writes it in layout {self.layout}, "
-                f"the log in layout {logged.layout}"
-            )
-            raise _Stop
-        half = y.size // 2
-        dim = self.logged.dim
-        x, v = y[:half].reshape(-1, dim), y[half:].reshape(-1, dim)
-        lx, lv = rows(logged, self.logged)
-        if x.shape != lx.shape or v.shape != lv.shape:
-            self.mismatch = (
-                f"frame {k} at t = {format_time(t)} s: the re-run has {x.shape[0]} particles, "
-                f"the log {lx.shape[0]}"
-            )
-            raise _Stop
-        hit = first_flagged(bits(x) != bits(lx), bits(v) != bits(lv))
-        if hit is not None:
-            row, q, c = hit
-            rerun, mine = (x, lx) if q == "x" else (v, lv)
-            what = (
-                f"frame {k} at t = {format_time(t)} s differs: particle '{self.logged.of(logged).names[row]}', "
-                f"{component(q, c)}: logged {format_value(mine[row, c])}, re-run {format_value(rerun[row, c])}"
-            )
-            if not (self.atol or self.rtol) or not (self._within(x, lx) and self._within(v, lv)):
-                self.mismatch = what
-                raise _Stop
-            self.bits_differ = self.bits_differ or what
-        self.compared += 1
-        if self.stop_after_last and self.compared == len(frames):
-            raise _Stop
-
-    def _within(self, rerun, logged) -> bool:
-        """|re-run − logged| ≤ atol + rtol·|logged| everywhere (NaN only where both are NaN)."""
-        import numpy as np
-
-        both_nan = np.isnan(rerun) & np.isnan(logged)
-        close = np.abs(rerun - logged) <= self.atol + self.rtol * np.abs(logged)
-        return bool(np.all(close | both_nan))
-
-
-
-def verify(log: Log) -> Verification:
-    """Re-run the scene attached to ``log`` with the logged solver, dt and duration and compare
-    every state frame bit for bit (so NaN payloads and -0.0 count). A truncated, interrupted or
-    failed log is verified over the frames it has. Raises LogError if the log cannot be re-run
-    (unknown solver, damaged settings) and SceneError if the attached scene no longer builds."""
-    from pbmsim.engine.build import build
-    from pbmsim.errors import LogError, SimulationFailure
-    from pbmsim.runner import RunSettings, run
-    from pbmsim.scene.load import parse_scene
-    from pbmsim.solvers import SOLVERS
-
-    layouts = layouts_of(log)
-    meta = log.run
-
-    def error(message: str) -> LogError:
-        return LogError.at(Position(str(log.path)), message)
-
-    if hashlib.sha256(log.scene_bytes).hexdigest() != meta.get("scene_sha256", ""):
-        raise error("the attached scene does not match the SHA-256 in pbmsim.run; the log is corrupt")
-    from pbmsim.engine.compiled import available as compiled_available, import_problem
-
-    method = meta.get("solver", "")
-    if method not in SOLVERS:
-        raise error(f"the log's solver '{method}' is not one this pbmsim knows ({', '.join(SOLVERS)})")
-    try:
-        duration, interval = (float(meta[k]) for k in ("duration", "output_interval"))
-        # Adaptive runs log dt as "adaptive" and their tolerances instead.
-        dt = None if meta["dt"] == "adaptive" else float(meta["dt"])
-        rtol, atol = float(meta.get("rtol", "1e-6")), float(meta.get("atol", "1e-9"))
-    except (KeyError, ValueError) as exc:
-        raise error(f"the pbmsim.run metadata has no valid solver settings ({exc}); the log is corrupt") from None
-
-    scene = parse_scene(log.scene_bytes, f"{log.scene_name} (attached to {log.path})")
-    built = build(scene)
-    result = Verification(log, 0)
-    if built.system.particle_names != layouts.initial.names:
-        result.mismatch = "the attached scene builds other particles than the log records"
-        return result
-    settings = RunSettings(
-        method=method, dt=dt, duration=duration, interval=interval, diagnostics=scene.spec.output.diagnostics,
-        rtol=rtol, atol=atol, max_step=scene.spec.solver.max_step,
-        # The backends agree bit for bit, so a compiled log verifies on numpy where numba is absent.
-        backend="compiled" if meta.get("backend") == "compiled" and compiled_available() and not import_problem() else "numpy",
-    )
-    incomplete = log.status != "ok"
-    if incomplete and not log.frames:
-        return result  # nothing was logged, so nothing can differ
-    check = scene.spec.check
-    checker = _FrameChecker(log, layouts, stop_after_last=incomplete, atol=check.atol, rtol=check.rtol)
-    ended = ""
-    try:
-        run(built, settings, sinks=[checker])
-    except _Stop:
-        pass
-    except SimulationFailure as failure:
-        ended = f"the re-run failed: {failure.reason}"
-    result.compared = checker.compared
-    result.mismatch = checker.mismatch
-    result.tolerance = (check.atol, check.rtol) if checker.bits_differ else None
-    differs = checker.mismatch is not None or checker.bits_differ is not None
-    result.notes = version_notes(log.run)
-    if checker.bits_differ:
-        result.notes.insert(0, f"the bits differ ({checker.bits_differ}) within the scene's check tolerance")
-    if differs:
-        result.notes += platform_notes(log.run)
-    if result.mismatch is None and checker.compared < len(log.frames):
-        result.mismatch = (
-            f"the re-run ended after {checker.compared} frames, the log has {len(log.frames)}"
-            + (f"; {ended}" if ended else "")
-        )
-    return result
-
-
-def format_verification(v: Verification) -> str:
-    """``verified N frames bit-identical`` (with a note for an incomplete log), or the first
-    difference."""
-    lines = []
-    if v.ok:
-        how = "bit-identical" if v.tolerance is None else f"within atol = {v.tolerance[0]:g}, rtol = {v.tolerance[1]:g}"
-        line = f"verified {v.compared} frame{'s' if v.compared != 1 else ''} {how}"
-        incomplete = {"failed": "the run failed", "interrupted": "the run was interrupted"}
-        if v.log.truncated:
-            line += f" (the log is {_truncated(v.log)}; checked the frames it has)"
-        elif v.log.status != "ok":
-            line += f" ({incomplete.get(v.log.status, v.log.status)}; checked the frames it has)"
-        lines.append(line)
-    else:
-        lines.append(f"{v.log.path}: verification failed after {v.compared} identical frames: {v.mismatch}")
-    lines.extend(f"note: {n}" for n in v.notes)
-    return "\n".join(lines) + "\n"
