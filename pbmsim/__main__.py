@@ -1,4 +1,4 @@
-from pbmsim.cli import main
+from pbmsim.cli import main  # installs the signal handling before anything heavy is imported
 
 if __name__ == "__main__":
     main()

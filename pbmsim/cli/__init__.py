@@ -1,6 +1,14 @@
-"""The ``pbmsim`` command line: ``app`` is the typer application, ``main`` the console script."""
+"""The ``pbmsim`` command line: ``app`` is the typer application, ``main`` the console script.
 
-from pbmsim.cli.app import app, main
+SIGINT and SIGTERM are taken over first (``pbmsim.cli.signals``), before typer and the commands
+are imported, so that a Ctrl-C during start-up too ends in one line and exit 130, not a traceback.
+"""
+
+from pbmsim.cli import signals
+
+signals.install()
+
+from pbmsim.cli.app import app, main  # noqa: E402
 from pbmsim.cli import scene_commands, log_commands, bench_commands  # noqa: E402,F401  (register the commands)
 from pbmsim.cli import new_command, plot_commands, sweep_commands  # noqa: E402,F401
 

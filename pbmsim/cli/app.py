@@ -13,12 +13,11 @@
 
 from __future__ import annotations
 
-import signal
 import sys
 
 import typer
 
-from pbmsim.errors import Terminated, UserError
+from pbmsim.errors import Terminated, UserError, one_line
 
 app = typer.Typer(
     add_completion=True,
@@ -29,9 +28,10 @@ app = typer.Typer(
 
 
 def fail(error: UserError) -> None:
-    """Print every problem of a user error, one per line, and exit with its code."""
+    """Print every problem of a user error, one per line (escaped: it may quote a file), and exit
+    with its code."""
     for problem in error.problems:
-        typer.echo(str(problem), err=True)
+        typer.echo(one_line(str(problem)), err=True)
     raise typer.Exit(error.exit_code)
 
 
@@ -49,10 +49,6 @@ def check_backend_option(backend: str | None) -> None:
         )
 
 
-def _terminate(signum, frame):
-    raise Terminated()
-
-
 def _click_exceptions():
     """click's exception classes: typer ≥ 0.2x carries its own copy of click, older ones use it."""
     try:
@@ -63,24 +59,70 @@ def _click_exceptions():
 
 
 def main() -> None:
-    click = _click_exceptions()
-    signal.signal(signal.SIGTERM, _terminate)
+    """The console script: run the command of ``sys.argv``, then exit with its code."""
+    from pbmsim.cli import signals
+
+    signals.install()  # already done by importing pbmsim.cli; again for a caller that did not
     try:
-        # Not standalone: click's usage errors come here, to be said in one line like every
-        # other mistake (click would draw a box of several).
-        code = app(standalone_mode=False, prog_name="pbmsim")
+        code = _command_code(sys.argv[1:])
+    except (KeyboardInterrupt, Terminated) as stop:  # anywhere: in click, a command, a message
+        code = signals.stopped(stop)
+    except Exception as error:
+        # A stop raised where Python wraps what is raised (e.g. in a class body's __set_name__,
+        # as a RuntimeError) is still a stop.
+        stop = signals.stop_behind(error)
+        if stop is None:
+            raise
+        code = signals.stopped(stop)
+    signals.closing()
+    sys.exit(code)
+
+
+def _command_code(args: list[str]) -> int:
+    """Run the command of ``args``; its exit code, with user errors said in one line each."""
+    click = _click_exceptions()
+    try:
+        return _invoke(args)
     except UserError as error:  # raised outside a command's own handling
         for problem in error.problems:
-            print(problem, file=sys.stderr)
-        sys.exit(error.exit_code)
+            print(one_line(str(problem)), file=sys.stderr)
+        return error.exit_code
     except click.UsageError as error:
         command = error.ctx.command_path if error.ctx is not None else "pbmsim"
         message = error.format_message().rstrip(".")
         print(f"{command}: {message}; see '{command} --help'", file=sys.stderr)
-        sys.exit(2)
+        return 2
     except click.ClickException as error:  # e.g. a file option that cannot be opened
         print(f"pbmsim: {error.format_message()}", file=sys.stderr)
-        sys.exit(error.exit_code)
-    except typer.Abort:  # Ctrl-C at a prompt
-        sys.exit(130)
-    sys.exit(code if isinstance(code, int) else 0)
+        return error.exit_code
+    except typer.Abort:  # Ctrl-C or end of input at a prompt
+        raise KeyboardInterrupt from None
+
+
+def _invoke(args: list[str]) -> int:
+    """Parse ``args`` and run the command, as typer's own main does, except that Ctrl-C is not
+    caught here: typer would turn it into a silent exit 130, and click into a blank line."""
+    import errno
+
+    import typer.main
+
+    command = typer.main.get_command(app)
+    command._main_shell_completion({}, "pbmsim", None)  # a completion request is answered, then exits
+    try:
+        with command.make_context("pbmsim", args) as ctx:
+            result = command.invoke(ctx)
+    except typer.Exit as done:  # a command's own exit code, and --help
+        return done.exit_code
+    except OSError as error:
+        if error.errno != errno.EPIPE:
+            raise
+        # The reader of stdout went away (e.g. `| head`): exit quietly, as typer does.
+        try:
+            from typer._click.utils import PacifyFlushWrapper
+        except ImportError:
+            from click.utils import PacifyFlushWrapper
+
+        sys.stdout = PacifyFlushWrapper(sys.stdout)
+        sys.stderr = PacifyFlushWrapper(sys.stderr)
+        return 1
+    return result if isinstance(result, int) else 0

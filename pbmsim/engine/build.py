@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from pbmsim.engine.forces.base import vector_dot
+from pbmsim.engine.step_count import scene_steps_problem
 
 from pbmsim.errors import Position, Problem, SceneError, shown
 from pbmsim.limits import how_to_raise
@@ -299,6 +300,9 @@ def _build(scene: Scene) -> BuiltScene:
     too_many = frames_problem(scene.spec.duration, scene.spec.output.interval, b.limits)
     if too_many:
         b.problem(("output", "interval"), too_many)
+    too_long = scene_steps_problem(scene.spec, b.limits)
+    if too_long:
+        b.problem(("solver", "dt"), too_long)
     timeline = None
     if scene.spec.events and not b.problems:
         from pbmsim.engine.timeline import Timeline, World

@@ -27,35 +27,34 @@ interpolant of the internal step that reaches or passes it (or that step's own s
   ``ValueError`` (an ulp past it is clipped to it).
 
 ``dense(τ)`` evaluates, for τ in the last call's span, the interpolants of the internal steps
-overlapping it (the one carried over included); ``last_internal_times`` gives their boundaries
-(first ≤ t, last ≥ t + h). DOP853's interpolant costs 3 evaluations per step (in ``nfev``).
-``keep_dense=False`` keeps only the interpolant landing needed (none when the call ended on a step end).
+overlapping it (the carried-over one included); ``last_internal_times`` gives their boundaries (first
+≤ t, last ≥ t + h). DOP853's interpolant costs 3 evaluations per step (in ``nfev``). ``keep_dense=False``
+keeps only the interpolant landing needed (none when the call ended on a step end).
 
-Jacobians. Radau and BDF get ``jacobian(t, y) → scipy.sparse matrix`` as ``jac``, or without one a
-sparsity pattern as ``jac_sparsity``, so that scipy's finite differences perturb independent columns
-together (a 2-D chain: 15 evaluations per Jacobian, whatever its length). The pattern is
-[[0, I], [C⊗1, C⊗1]] (no ∂a/∂v block when no force depends on velocity; state layout [x, v] with
-dx/dt = v), C from a probe made once per solver: at a randomly perturbed copy of the first state (so
-that no coupling vanishes by accident, as a spring's transverse stiffness does at rest length), each
-particle is perturbed in turn (n + 1 evaluations, in ``nfev`` and ``probe_nfev``) and every particle
-whose acceleration changes (or becomes non-finite) is coupled to it. A coupling the probe cannot
-see only slows Newton's convergence. RK45 and DOP853 ignore ``jacobian``.
+Jacobians. Radau and BDF get ``jacobian(t, y) → scipy.sparse matrix`` as ``jac``, or else a
+``jac_sparsity`` pattern, so that scipy's finite differences perturb independent columns together (a
+2-D chain: 15 evaluations per Jacobian, whatever its length). The pattern is [[0, I], [C⊗1, C⊗1]] (no
+∂a/∂v block when no force depends on velocity), C from a probe made once per solver: at a randomly
+perturbed copy of the first state (so no coupling vanishes by accident, as a spring's transverse
+stiffness does at rest length) each particle is perturbed in turn (n + 1 evaluations, in ``nfev`` and
+``probe_nfev``) and coupled to every particle whose acceleration changes (or becomes non-finite); a
+coupling the probe cannot see only slows Newton. RK45 and DOP853 ignore ``jacobian``.
 
 ``stats()`` (summed over restarts): ``steps`` accepted, ``calls``, ``restarts``, ``nfev`` (every
-evaluation, counted in ``fun``: stages, initial steps, dense output, scipy's finite-difference columns,
-which its own ``nfev`` leaves out, and the probe), scipy's ``njev`` and ``nlu`` (0 for RK), and
-``rejected``, derived from the evaluations inside each ``OdeSolver.step()`` (every retry has a smaller
-step size, so its own stage times): RK evaluations / ``n_stages`` (exact); BDF distinct evaluation
-times after the step's start (a Newton retry after a new Jacobian keeps the step size); Radau ⌊those
-/ 3⌋ (three collocation times per attempt).
+evaluation, counted in ``fun``: stages, initial steps, dense output, scipy's finite-difference columns
+and the probe), scipy's ``njev`` and ``nlu`` (0 for RK), and ``rejected``, from the evaluations inside
+each ``OdeSolver.step()`` (a retry has a smaller step, so its own stage times): RK evaluations /
+``n_stages``; BDF distinct evaluation times after the step's start (a Newton retry after a new
+Jacobian keeps the step); Radau ⌊those / 3⌋ (three collocation times per attempt).
 
 The step guard. A failed ``OdeSolver`` raises ``SimulationFailure`` with its message and time. A scene
 far too stiff for the method makes steps of picoseconds and never finishes: ``max_steps`` (the
 ``adaptive_steps`` limit, read when the solver is made) bounds the step attempts of one call, and
 after ``GUARD_AFTER`` accepted steps since the call began or the solver restarted, a call predicted to
 need ``PREDICTED_MARGIN`` times that is stopped at once (the margin because steps often grow after a
-start). Either raises ``SimulationFailure`` naming the step size, the time and what to try. Counting
-steps, not wall time, keeps runs deterministic. scipy is imported on first use, not with pbmsim.
+start). Either raises ``SimulationFailure`` naming the step size, the time and what to try; so does
+an accepted step past the ``steps`` limit of the whole run. Counting steps, not wall time, keeps runs
+deterministic. scipy is imported on first use, not with pbmsim.
 """
 
 from __future__ import annotations
@@ -66,6 +65,7 @@ from typing import Callable, ClassVar
 import numpy as np
 
 from pbmsim.errors import SimulationFailure
+from pbmsim.limits import current, how_to_raise
 
 #: pbmsim name → (module, class) of its ``OdeSolver``.
 ODE_CLASS = {"rk45": ("pbmsim.solvers.portable_rk", "PortableRK45"), "radau": ("scipy.integrate", "Radau"),
@@ -73,10 +73,11 @@ ODE_CLASS = {"rk45": ("pbmsim.solvers.portable_rk", "PortableRK45"), "radau": ("
 IMPLICIT = frozenset({"radau", "bdf"})
 #: Nominal order (BDF: the highest it uses).
 NOMINAL_ORDER = {"rk45": 5, "dop853": 8, "radau": 5, "bdf": 5}
+#: The least rtol an OdeSolver takes without a warning; a smaller --rtol is raised to it, silently.
+RTOL_FLOOR = 100 * float(np.finfo(np.float64).eps)
 #: Two times within this many ulps are the same time (see the module doc, "Continuing").
 _ULPS = 4.0
-#: Accepted steps after a (re)start before the step guard predicts (the first steps of a start
-#: are small while the solver finds its step size).
+#: Accepted steps after a (re)start before the step guard predicts (a start's first steps are small).
 GUARD_AFTER = 100
 #: A call predicted to need this many times ``max_steps`` is stopped before it gets there.
 PREDICTED_MARGIN = 10
@@ -108,11 +109,11 @@ class AdaptiveSolver:
         self.jacobian = jacobian
         self.keep_dense = keep_dense
         if max_steps is None:
-            from pbmsim.limits import current
-
             max_steps = current().adaptive_steps
         #: Bound on internal step attempts (see the module doc, "The step guard").
         self.max_steps = int(max_steps)
+        #: Bound on the accepted steps of the whole run (the limit ``steps``).
+        self.total_steps = current().steps
         self._since = (np.nan, 0)  # (time, accepted steps) when the call began or the solver restarted
         self._call_attempts = 0  # step attempts (steps + rejected) when the call began
         self._call_end = np.nan
@@ -189,10 +190,7 @@ class AdaptiveSolver:
             self._advance(t_end)
             if self.keep_dense:
                 segments.append(self._dense_of_last_step())
-        if ode.t == t_end:
-            y_new = ode.y.copy()
-        else:
-            y_new = np.array(self._dense_of_last_step()(t_end), dtype=np.float64)
+        y_new = ode.y.copy() if ode.t == t_end else np.array(self._dense_of_last_step()(t_end), dtype=np.float64)
         if not self.keep_dense:
             segments = [self._interp] if self._interp is not None and self._interp.t_max >= t_end else []
         self._segments = segments
@@ -253,7 +251,7 @@ class AdaptiveSolver:
             raise SimulationFailure(
                 reason=f"{self.name}: cannot start from a non-finite state at t = {t:.9g} s", time=t
             )
-        options = {"rtol": self.rtol, "atol": self.atol, "max_step": self.max_step}
+        options = {"rtol": max(self.rtol, RTOL_FLOOR), "atol": self.atol, "max_step": self.max_step}
         if self.name in IMPLICIT:
             if self.jacobian is not None:
                 options["jac"] = self.jacobian
@@ -307,6 +305,10 @@ class AdaptiveSolver:
 
     def _guard(self, t: float) -> None:
         """Stop a call that takes, or clearly will take, more than ``max_steps`` attempts."""
+        if self.steps > self.total_steps:
+            reason = (f"the adaptive solver {self.name} took more than {self.total_steps:,} steps in all, at "
+                      f"t = {t:.9g} s; loosen rtol/atol or shorten the duration, or {how_to_raise('steps')}")
+            raise SimulationFailure(reason=reason, time=t, details={"method": self.name, "steps": self.steps})
         attempts = self.steps + self.rejected - self._call_attempts
         started, steps_then = self._since
         taken = self.steps - steps_then
@@ -316,8 +318,6 @@ class AdaptiveSolver:
             predicted += (self._call_end - t) / average
         if attempts <= self.max_steps and predicted <= PREDICTED_MARGIN * self.max_steps:
             return
-        from pbmsim.limits import how_to_raise
-
         if self.name in IMPLICIT:
             advice = "try implicit_euler with a fixed dt, looser tolerances, or softer springs and dampers"
         else:

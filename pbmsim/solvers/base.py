@@ -26,7 +26,8 @@ import numpy as np
 def grid_step(t0: float, k: int, dt: float, target: float, slack: float):
     """The next fixed step towards ``target`` [s] on the grid t0 + k·dt [s], as
     (t, h, t0', k'): its start t, its length h, and the grid after it; None once ``target`` is
-    reached (within slack·dt).
+    reached (within slack·dt). SimulationFailure if the next grid time does not come after t (dt
+    below the resolution of t).
 
     Every step is a whole dt and starts at t0 + k·dt (by multiplication, so no error accumulates
     and the steps do not depend on the frames), except a last step to a target that is not on the
@@ -34,7 +35,14 @@ def grid_step(t0: float, k: int, dt: float, target: float, slack: float):
     t = t0 + k * dt
     if t >= target - slack * dt:
         return None
-    if t0 + (k + 1) * dt <= target + slack * dt:
+    after = t0 + (k + 1) * dt
+    if not after > t:  # below the resolution of t: the run would never end
+        from pbmsim.errors import SimulationFailure
+
+        reason = (f"time no longer advances: at t = {t:.9g} s a step of {dt:g} s is below the resolution of t "
+                  f"({math.ulp(t):g} s); make the step longer or the duration shorter")
+        raise SimulationFailure(reason=reason, time=t)
+    if after <= target + slack * dt:
         return t, dt, t0, k + 1
     return t, target - t, target, 0
 

@@ -19,6 +19,7 @@ compiled, and the others (fields, mouse springs) stay numpy objects evaluated af
 from __future__ import annotations
 
 import importlib.util
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +29,14 @@ COMPILED_KINDS = ("gravity", "drag", "spring")
 #: (particles + springs) × steps above which ``auto`` compiles: 3·10⁷ is about 1 s on the numpy
 #: path (≈ 30 ns per spring-step), three times numba's start-up from its cache.
 AUTO_WORK = 3e7
+#: [s] of work per call of the step kernel: the compiled loop returns to Python this often, so a
+#: signal is honoured within about that time (the numpy path returns after every step).
+CALL_SECONDS = 0.1
+#: (particles + springs) × steps of the first call, before any rate is measured (≈ 10 ms).
+FIRST_CALL_WORK = 1e6
+#: Bounds on how the steps per call change: growth per call, and the most (the kernel counts in int64).
+GROWTH = 4
+MAX_CALL_STEPS = 2**40
 
 
 def available() -> bool:
@@ -108,24 +117,46 @@ class CompiledForces:
         self.fixed = np.ascontiguousarray(system.particle_fixed)
         self.inv_mass = np.ascontiguousarray(system.particle_inv_mass)
         self._args = (self.weight, self.drag, *self.springs, self.damped, self.eps2)
+        #: Steps of the next kernel call: at first about FIRST_CALL_WORK, then from measured rates.
+        self._budget = max(1, int(FIRST_CALL_WORK / (system.n_particles + len(self.springs[0]) + 1)))
 
     def accumulate(self, x, v, f) -> None:
         """Clear ``f`` and add the compiled forces [N] into it."""
         self.kernels.accumulate(x, v, f, *self._args)
 
     def symplectic_euler(self, y, t0, k, dt, target, slack, f):
-        """Steps on the grid t0 + k·dt to ``target`` (see ``kernels.symplectic_euler_steps``)."""
-        start = y  # not modified: the kernel works on a copy
-        y = y.copy()
-        steps, t0_end, k_end, ok = self.kernels.symplectic_euler_steps(y, t0, k, dt, target, slack, -1, self.fixed,
-                                                                       self.inv_mass, f, *self._args)
-        if ok:
-            return y, t0_end, k_end, steps, None
-        # The steps run in place; redo the finite ones (the same arithmetic) for the last good state.
-        good = start.copy()
-        _, t0_end, k_end, _ = self.kernels.symplectic_euler_steps(good, t0, k, dt, target, slack, steps, self.fixed,
+        """Steps on the grid t0 + k·dt to ``target`` (see ``kernels.symplectic_euler_steps``), in
+        kernel calls of about ``CALL_SECONDS`` each: between them Python runs, so Ctrl-C and
+        SIGTERM are honoured within a call. The grid, not the calls, fixes every step, so the
+        states are the same bits however the steps are split.
+
+        Returns (y, t0, k, steps, bad): the last finite state and the grid it was reached on,
+        the steps taken, and the non-finite state of the step after them (None if all were)."""
+        y = y.copy()  # the caller's state is not modified
+        total = 0
+        while True:
+            start, budget = y.copy(), self._budget
+            began = time.perf_counter()
+            steps, t0_next, k_next, ok = self.kernels.symplectic_euler_steps(
+                y, t0, k, dt, target, slack, budget, self.fixed, self.inv_mass, f, *self._args)
+            self._adapt(steps, time.perf_counter() - began)
+            total += steps
+            if not ok:
+                # The steps run in place; redo the finite ones (the same arithmetic) for the last good state.
+                _, t0, k, _ = self.kernels.symplectic_euler_steps(start, t0, k, dt, target, slack, steps, self.fixed,
                                                                   self.inv_mass, f, *self._args)
-        return good, t0_end, k_end, steps, y
+                return start, t0, k, total, y
+            t0, k = t0_next, k_next
+            if steps < budget:  # the target is reached
+                return y, t0, k, total, None
+
+    def _adapt(self, steps: int, seconds: float) -> None:
+        """Steps for the next call, from this one's rate: about CALL_SECONDS of work, growing by at
+        most GROWTH times a call (the first calls also compile or load the kernels)."""
+        if steps < self._budget:  # a short call says little about the rate
+            return
+        rate = steps / max(seconds, 1e-9)  # [steps/s]
+        self._budget = int(max(1, min(rate * CALL_SECONDS, self._budget * GROWTH, MAX_CALL_STEPS)))
 
 
 def attach(system, backend: str) -> None:
