@@ -1,11 +1,15 @@
 """Parameter sweeps (``pbmsim sweep``): every combination of scene overrides and solvers, one log
 each, run on a process pool or a Dask cluster, summarized in one CSV.
 
-    plan(...)    the scene and every --set value checked, one ``Task`` per combination (nothing
-                 runs before every combination is a valid scene)
+    prepare(...) the scene and every --set value checked, the number of runs bounded by the
+                 ``runs`` limit before any combination is built, and each value checked in one
+                 combination (the first values of the others); returns a ``Plan``
+    Plan.tasks() one ``Task`` per combination, made and checked as a whole scene only when the
+                 runs reach it, so the first runs start at once however large the sweep; a
+                 combination that is no valid scene is an ``error`` row, never a crashed sweep
     execute(...) runs the tasks (in this process, on a process pool, or on Dask); a run that
-                 fails is a row with status ``failed``, never a crashed sweep
-    write_csv    one row per run, in run order
+                 fails is a row with status ``failed``
+    sweep_summary one CSV line per run, in run order, written as runs finish
 
 A task carries the overridden scene as YAML text, and that text is what the run attaches to its
 log, so each log replays (``pbmsim replay --verify``) without the sweep. Runs depend only on
@@ -14,7 +18,6 @@ their task: the pool's results are bit-identical to a sequential run's.
 
 from __future__ import annotations
 
-import csv
 import itertools
 import math
 import os
@@ -22,18 +25,17 @@ import re
 import signal
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable, Iterator
 
 from pbmsim.errors import CommandError, Position, Problem, SceneError, SimulationFailure, Terminated, UserError
+from pbmsim.limits import Limits, current, how_to_raise
+from pbmsim.sweep_cluster import CLUSTER_MISSING  # noqa: F401  (part of this module's interface)
+from pbmsim.sweep_summary import MEASURES, Reference, SummaryCsv, compare_to, csv_rows, write_csv  # noqa: F401
 
 #: The summary file in the output directory.
 CSV_NAME = "sweep.csv"
-#: Columns after the parameters.
-MEASURES = ["status", "reason", "frames", "steps", "nfev", "t_end", "wall_seconds",
-            "energy_start", "energy_end", "energy_drift", "energy_drift_rel"]
 _UNSAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
 _INTERRUPTED, _TERMINATED = "interrupted (Ctrl-C)", "terminated (SIGTERM)"
-CLUSTER_MISSING = "pbmsim sweep --scheduler needs dask.distributed: pip install 'pbmsim[cluster]'"
 
 
 @dataclass(frozen=True)
@@ -48,6 +50,9 @@ class Task:
     log: str
     force: bool
     flush_seconds: float = math.inf
+    limits: Limits | None = None  # the sweep's (--limit, PBMSIM_MAX_*); None: the worker's own
+    #: Why this combination is no valid scene (found when its turn came); it then does not run.
+    problems: tuple[Problem, ...] = ()
 
 
 @dataclass
@@ -74,21 +79,123 @@ class Row:
 # -- planning ---------------------------------------------------------------------------------------
 
 
-def plan(scene_path: Path, sets: list[str], solvers: list[str], out_dir: Path, *, force: bool) -> list[Task]:
-    """Every combination (cartesian product, last --set fastest, solvers last) as a Task, each
-    checked as a whole scene now; UserError with every problem found otherwise."""
+@dataclass
+class Plan:
+    """A checked sweep: the base scene, the values of each --set (``axes``) and the solvers;
+    ``total`` runs, made one by one by :meth:`tasks`."""
+
+    base: object  # the loaded scene
+    axes: list[list]  # per --set, its Overrides
+    methods: list[str | None]
+    out_dir: Path
+    force: bool
+    limits: Limits
+    keys: list[str] = field(default_factory=list)
+    checked: dict = field(default_factory=dict)  # choice (value indices) -> scene bytes or problems
+
+    @property
+    def total(self) -> int:
+        return math.prod(len(axis) for axis in self.axes) * len(self.methods)
+
+    def _choices(self) -> Iterator[tuple[int, ...]]:
+        return itertools.product(*(range(len(axis)) for axis in self.axes))
+
+    def log_paths(self) -> Iterator[Path]:
+        """Every run's log path, in run order, without building any scene."""
+        width = len(str(self.total - 1))
+        index = 0
+        for choice in self._choices():
+            chosen = [axis[i] for axis, i in zip(self.axes, choice)]
+            for method in self.methods:
+                yield self.out_dir / _log_name(self.base.spec.name, index, width, chosen, method)
+                index += 1
+
+    def tasks(self) -> Iterator[Task]:
+        """One Task per run, in run order; each combination is made and checked as it comes."""
+        width = len(str(self.total - 1))
+        index = 0
+        for choice in self._choices():
+            chosen = [axis[i] for axis, i in zip(self.axes, choice)]
+            scene = self.checked.pop(choice, None) or self._scene(chosen)
+            for method in self.methods:
+                source = _with_header(scene, _header(self.base.path.name, chosen, index)) if isinstance(scene, str) else b""
+                yield Task(
+                    index=index,
+                    params=tuple((o.key, o.text) for o in chosen),
+                    method=method,
+                    source=source,
+                    scene_file=self.base.path.name,
+                    log=str(self.out_dir / _log_name(self.base.spec.name, index, width, chosen, method)),
+                    force=self.force,
+                    limits=self.limits,
+                    problems=() if isinstance(scene, str) else tuple(scene),
+                )
+                index += 1
+
+    def _scene(self, chosen: list) -> str | list[Problem]:
+        """The overridden scene as YAML (without its header comment), checked as a whole scene,
+        or its problems."""
+        from pbmsim.engine.build import build
+        from pbmsim.scene import overrides as O
+
+        try:
+            document = O.apply(self.base.document, chosen)
+            body = O.scene_yaml(document.data, header="")
+            build(_validated(self.base, document, body.encode("utf-8"), self.limits))
+        except UserError as error:
+            return error.problems
+        return body
+
+    def check_each_value(self) -> list[Problem]:
+        """Check every value of every --set in one combination (the others at their first
+        values), so a bad value stops the sweep before anything runs; each combination checked
+        is one of the sweep's, so nothing valid is refused. One scene per value, not per run."""
+        problems: list[Problem] = []
+        crossing = {tuple(0 for _ in self.axes)}
+        for k, axis in enumerate(self.axes):
+            crossing.update(tuple(i if j == k else 0 for j in range(len(self.axes))) for i in range(1, len(axis)))
+        for choice in sorted(crossing):
+            scene = self._scene([axis[i] for axis, i in zip(self.axes, choice)])
+            if isinstance(scene, str):
+                self.checked[choice] = scene
+            else:
+                problems.extend(scene)
+        return problems
+
+
+def _with_header(body: str, header: str) -> bytes:
+    """The scene's YAML after its header comment, as ``overrides.scene_yaml`` writes it."""
+    return ("".join(f"# {line}\n" for line in header.splitlines()) + body).encode("utf-8")
+
+
+def prepare(scene_path: Path, sets: list[str], solvers: list[str], out_dir: Path, *, force: bool,
+            limits: Limits | None = None) -> Plan:
+    """The sweep of ``sets`` (``KEY=V1,V2,...``) and ``solvers`` over the scene: UserError with
+    every problem found if a key, a value or a solver is wrong, or if there are more runs than
+    ``limits.runs`` (counted from the values, before any scene is made)."""
     from pbmsim.engine.build import build
     from pbmsim.scene import overrides as O
     from pbmsim.scene.load import load_scene
 
-    base = load_scene(scene_path)
+    limits = current() if limits is None else limits
+    base = load_scene(scene_path, limits=limits)
     build(base)  # the scene itself first: its own mistakes at its own positions
-    axes: list[list[O.Override]] = []
+    split: list[tuple[str, list[str]]] = []
     problems: list[Problem] = []
-    seen: set[str] = set()
     for option in sets:
         try:
-            key, texts = O.split_set(option)
+            split.append(O.split_set(option))
+        except UserError as error:
+            problems.extend(error.problems)
+    problems.extend(_check_solvers(solvers))
+    if problems:
+        raise CommandError(problems)
+    methods = list(dict.fromkeys(solvers)) or [None]
+    _check_runs([len(texts) for _, texts in split], len(methods), limits, where="--set" if sets else "--solver")
+    axes: list[list[O.Override]] = []
+    seen: set[str] = set()
+    for key, texts in split:
+        try:
             if key in seen:
                 raise CommandError.at(Position(f"--set {key}"), "is given twice; give all its values in one --set KEY=V1,V2,...")
             seen.add(key)
@@ -100,32 +207,33 @@ def plan(scene_path: Path, sets: list[str], solvers: list[str], out_dir: Path, *
             axes.append([O.Override(key, path, text, O.parse_value(key, text)) for text in texts])
         except UserError as error:
             problems.extend(error.problems)
-    problems.extend(_check_solvers(solvers))
     if problems:
         raise CommandError(problems)
-    methods = list(dict.fromkeys(solvers)) or [None]
-    combos = list(itertools.product(*axes, methods))
-    width = len(str(len(combos) - 1))
-    tasks = []
-    for index, (*chosen, method) in enumerate(combos):
-        try:
-            document = O.apply(base.document, chosen)
-            text = O.scene_yaml(document.data, header=_header(base.path.name, chosen, index))
-            scene = _validated(base, document, text.encode("utf-8"))
-            build(scene)
-        except UserError as error:
-            problems.extend(error.problems)
-            continue
-        name = _log_name(base.spec.name, index, width, chosen, method)
-        tasks.append(Task(
-            index=index,
-            params=tuple((o.key, o.text) for o in chosen),
-            method=method,
-            source=scene.source,
-            scene_file=base.path.name,
-            log=str(out_dir / name),
-            force=force,
+    sweep = Plan(base=base, axes=axes, methods=methods, out_dir=out_dir, force=force, limits=limits,
+                 keys=[key for key, _ in split])
+    problems = sweep.check_each_value()
+    if problems:
+        raise SceneError(_merged(problems))
+    return sweep
+
+
+def _check_runs(counts: list[int], methods: int, limits: Limits, *, where: str) -> None:
+    total = math.prod(counts) * methods
+    if total > limits.runs:
+        factors = " × ".join(f"{n:,}" for n in [*counts, *([methods] if methods > 1 else [])])
+        raise CommandError.at(Position(where), (
+            f"the sweep would make {total:,} runs ({factors}); the limit is {limits.runs:,}: "
+            f"give fewer values, or {how_to_raise('runs')}"
         ))
+
+
+def plan(scene_path: Path, sets: list[str], solvers: list[str], out_dir: Path, *, force: bool,
+         limits: Limits | None = None) -> list[Task]:
+    """Every task of the sweep, each combination checked as a whole scene now; UserError with
+    every problem found otherwise (for small sweeps from Python; the CLI runs ``prepare``'s
+    tasks as they are made)."""
+    tasks = list(prepare(scene_path, sets, solvers, out_dir, force=force, limits=limits).tasks())
+    problems = [p for t in tasks for p in t.problems]
     if problems:
         raise SceneError(_merged(problems))
     return tasks
@@ -157,7 +265,7 @@ def _check_solvers(solvers: list[str]) -> list[Problem]:
             for s in solvers if s not in SOLVERS]
 
 
-def _validated(base, document, source: bytes):
+def _validated(base, document, source: bytes, limits: Limits):
     """The overridden scene, validated with the positions of ``document`` (the file's, and the
     options' for the values they set)."""
     from pydantic import ValidationError
@@ -171,10 +279,10 @@ def _validated(base, document, source: bytes):
     except ValidationError as exc:
         raise SceneError(problems_from_validation(exc, document, SceneSpec)) from None
     # The YAML the log will carry must read back as the same scene, or --verify would differ.
-    again = parse_scene(source, base.path.name)
+    again = parse_scene(source, base.path.name, limits=limits)
     if again.spec.model_dump_json() != spec.model_dump_json():
         raise RuntimeError(f"the overridden scene does not read back as written:\n{source.decode()}")
-    return Scene(path=base.path, source=source, document=document, spec=spec)
+    return Scene(path=base.path, source=source, document=document, spec=spec, limits=limits)
 
 
 def _header(file: str, chosen, index: int) -> str:
@@ -190,12 +298,13 @@ def _log_name(scene: str, index: int, width: int, chosen, method: str | None) ->
     return f"{scene}-{index:0{width}d}" + (f"_{tail}" if tail else "") + ".mcap"
 
 
-def existing_outputs(tasks: list[Task], out_dir: Path) -> list[Path]:
+def existing_outputs(sweep: Plan | list[Task], out_dir: Path) -> list[Path]:
     """The logs (or their partial files) and the CSV a sweep would overwrite."""
     from pbmsim.log.writer import partial_path
 
-    paths = [out_dir / CSV_NAME] + [p for t in tasks for p in (Path(t.log), partial_path(Path(t.log)))]
-    return [p for p in paths if p.exists()]
+    logs = sweep.log_paths() if isinstance(sweep, Plan) else (Path(t.log) for t in sweep)
+    paths = itertools.chain([out_dir / CSV_NAME], (p for log in logs for p in (log, partial_path(log))))
+    return [p for p in paths if os.path.lexists(p)]
 
 
 # -- running ----------------------------------------------------------------------------------------
@@ -224,8 +333,10 @@ def run_task(task: Task) -> Row:
 
     energies = _Energies()
     method = task.method or "?"
+    if task.problems:  # no valid scene: nothing to run
+        return Row(task=task, method=method, status="error", reason="; ".join(str(p) for p in task.problems))
     try:
-        built = build(parse_scene(task.source, task.scene_file, path=Path(task.scene_file)))
+        built = build(parse_scene(task.source, task.scene_file, path=Path(task.scene_file), limits=task.limits))
         settings = RunSettings.from_scene(built, method=task.method)
         method = settings.method
         writer = LogWriter(Path(task.log), force=task.force, flush_seconds=task.flush_seconds)
@@ -251,45 +362,62 @@ def run_task(task: Task) -> Row:
     return row
 
 
-def execute(tasks: list[Task], *, jobs: int, scheduler: str = "pool", on_row: Callable[[Row], None] | None = None) -> list[Row]:
+def execute(tasks: Iterable[Task], *, jobs: int, scheduler: str = "pool", on_row: Callable[[Row], None] | None = None,
+            total: int | None = None) -> list[Row]:
     """Run every task: here when ``jobs`` is 1, else on ``jobs`` processes, or with Dask
     (``scheduler`` "dask" for a local cluster, or a scheduler address such as tcp://host:8786).
+    ``tasks`` may be a generator: it is read as runs are handed out, so the first runs start
+    before the last tasks are made (``total``: how many there are, if not ``len(tasks)``).
     Returns the rows in task order."""
+    from pbmsim import sweep_cluster
+
     done = on_row or (lambda row: None)
     rows: list[Row] = []
+    total = len(tasks) if total is None else total
 
     def collect(row: Row) -> None:
         rows.append(row)
         done(row)
 
-    if scheduler == "pool" and (jobs == 1 or len(tasks) <= 1):
+    if scheduler == "pool" and (jobs == 1 or total <= 1):
         for task in tasks:
             row = run_task(task)
             collect(row)
             if row.status == "interrupted":  # Ctrl-C here stops the sweep, not only this run
                 raise Terminated() if row.reason == _TERMINATED else KeyboardInterrupt()
     elif scheduler == "pool":
-        _run_pool(tasks, jobs, collect)
+        _run_pool(tasks, min(jobs, total), collect)
     else:
-        _run_dask(tasks, jobs, scheduler, collect)
+        sweep_cluster.run_dask(tasks, jobs, scheduler, run_task, collect, _result)
     return sorted(rows, key=lambda r: r.task.index)
 
 
-def _run_pool(tasks: list[Task], jobs: int, collect) -> None:
+def _run_pool(tasks: Iterable[Task], jobs: int, collect) -> None:
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     context = multiprocessing.get_context()
     stop = context.Event()
-    pool = ProcessPoolExecutor(max_workers=min(jobs, len(tasks)), mp_context=context,
-                               initializer=_start_worker, initargs=(stop,))
+    pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_start_worker, initargs=(stop,))
+    pending = iter(tasks)
+    futures: dict = {}
+
+    def submit() -> None:  # two per worker in flight: none idles, and planning keeps pace
+        for task in pending:
+            futures[pool.submit(_pool_task, task)] = task
+            if len(futures) >= 2 * jobs:
+                return
+
     try:
-        futures = {pool.submit(_pool_task, task): task for task in tasks}
-        for future in as_completed(futures):
-            collect(_result(future, futures[future]))
+        submit()
+        while futures:
+            finished, _ = wait(list(futures), return_when=FIRST_COMPLETED)
+            for future in finished:
+                collect(_result(future, futures.pop(future)))
+            submit()
     except BaseException:
         stop.set()  # runs in progress stop and finish their logs; queued ones do not start
-        _stop_workers(pool, futures)
+        _stop_workers(pool, list(futures))
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
@@ -370,100 +498,3 @@ def _result(future, task: Task) -> Row:
         return future.result()
     except Exception as exc:  # the worker process itself died (killed, out of memory)
         return Row(task=task, method=task.method or "?", status="error", reason=f"the worker failed: {type(exc).__name__}: {exc}")
-
-
-def _run_dask(tasks: list[Task], jobs: int, scheduler: str, collect) -> None:
-    try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise CommandError.at(Position("--scheduler"), CLUSTER_MISSING) from None
-    import logging
-
-    cluster = None
-    try:
-        if scheduler == "dask":
-            cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, silence_logs=logging.ERROR)
-            client = Client(cluster)
-        else:
-            client = Client(scheduler, timeout="10s")
-    except (OSError, TimeoutError) as exc:
-        if cluster is not None:
-            cluster.close()
-        raise CommandError.at(
-            Position("--scheduler"),
-            f"cannot reach the Dask scheduler at {scheduler} ({exc}); start one (`dask scheduler`) "
-            "or use --scheduler dask for a local cluster",
-        ) from None
-    try:
-        futures = {client.submit(run_task, task, key=f"pbmsim-sweep-{os.getpid()}-{task.index}", pure=False): task
-                   for task in tasks}
-        for future in as_completed(list(futures)):
-            collect(_result(future, futures[future]))
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-# -- the summary ------------------------------------------------------------------------------------
-
-
-def compare_to(rows: list[Row], reference: Path) -> None:
-    """Set each row's ``error_final``: the largest distance [m] between a particle's position in
-    the run and in the ``reference`` log at the last frame time both have (particles matched by
-    name; None when they share no frame time or particle)."""
-    import numpy as np
-
-    from pbmsim.errors import LogError
-    from pbmsim.log.arrays import read_log
-    from pbmsim.log.frames import match_times
-
-    ref = read_log(reference)
-    for row in rows:
-        try:
-            run = read_log(row.task.log)
-        except LogError:
-            continue  # a run that could not start has no log
-        pairs = match_times(list(run.times), list(ref.times))
-        common = [(i, ref.names.index(name)) for i, name in enumerate(run.names) if name in ref.names]
-        if not pairs or not common:
-            continue
-        k, j = pairs[-1]
-        ours, theirs = zip(*common)
-        d = run.x[k, list(ours)] - ref.x[j, list(theirs)]
-        distances = np.sqrt((d * d).sum(axis=1))
-        distances = distances[~np.isnan(distances)]  # particles not present at that frame
-        row.error_final = float(distances.max()) if distances.size else None
-
-
-def _cell(value) -> str:
-    if value is None:
-        return ""
-    if isinstance(value, float):
-        return repr(value) if math.isfinite(value) else ""
-    return str(value)
-
-
-def csv_rows(rows: list[Row]) -> list[list[str]]:
-    """The header and one line per run: run, log, each --set key, method, then ``MEASURES``."""
-    keys = [k for k, _ in rows[0].task.params] if rows else []
-    compared = any(r.error_final is not None for r in rows)
-    table = [["run", "log", *keys, "method", *MEASURES, *(["error_final"] if compared else [])]]
-    reproducible = "SOURCE_DATE_EPOCH" in os.environ
-    for row in rows:
-        start, end = (row.energy[0], row.energy[-1]) if row.energy else (None, None)
-        drift = end - start if start is not None and end is not None else None
-        relative = drift / abs(start) if drift is not None and start else None
-        wall = 0.0 if reproducible else row.wall_seconds
-        measures = [row.status, row.reason, row.frames, row.steps, row.nfev, row.t_end, round(wall, 6),
-                    start, end, drift, relative, *([row.error_final] if compared else [])]
-        table.append([str(row.task.index), Path(row.task.log).name, *(v for _, v in row.task.params), row.method,
-                      *(_cell(m) for m in measures)])
-    return table
-
-
-def write_csv(rows: list[Row], path: Path, *, force: bool) -> Path:
-    with open(path, "w" if force else "x", newline="", encoding="utf-8") as f:
-        csv.writer(f, lineterminator="\n").writerows(csv_rows(rows))
-    return path

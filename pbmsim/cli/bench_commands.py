@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 
 from pbmsim.cli.app import app, fail
+from pbmsim.cli.outputs import check_output, write_output
 from pbmsim.errors import CommandError, Position, Problem, UserError
 
 
@@ -37,8 +38,9 @@ def bench(
     Example: pbmsim bench -p kepler -s rk4 -s verlet --csv kepler.csv --plot kepler.png
     """
     from pbmsim.bench.problems import PROBLEMS, scene_problem
-    from pbmsim.bench.report import environment, text_report, write_csv
+    from pbmsim.bench.report import csv_text, environment, text_report
     from pbmsim.bench.sweep import sweep
+    from pbmsim.log.destination import same_file
     from pbmsim.scene.messages import did_you_mean
     from pbmsim.solvers import SOLVERS
 
@@ -62,11 +64,13 @@ def bench(
                 raise typer.Exit(2)
             if plot.suffix.lower() != ".png":
                 raise CommandError.at(Position(str(plot)), "--plot writes a PNG; give a file name ending in .png")
-        outputs = [(flag, path) for flag, path in (("--csv", csv), ("--plot", plot)) if path is not None]
-        if len(outputs) == 2 and csv.resolve() == plot.resolve():
+        if csv is not None and plot is not None and (csv.resolve() == plot.resolve() or same_file(csv, plot)):
             raise CommandError.at(Position(str(csv)), "--csv and --plot name the same file")
-        for flag, path in outputs:
-            _check_output(path, flag=flag, force=force)
+        inputs = [(scene, "the scene file")] if scene is not None else []
+        if csv is not None:
+            check_output(csv, force=force, what="CSV", example="bench.csv", inputs=inputs)
+        if plot is not None:
+            check_output(plot, force=force, what="PNG", example="bench.png", inputs=inputs)
         chosen = [PROBLEMS[name] for name in dict.fromkeys(problem_names)]
         if scene is not None:
             chosen.append(_scene_problem(scene, scene_problem))
@@ -77,29 +81,19 @@ def bench(
         fail(error)
     env = environment()
     rows = sweep(chosen, solvers, quick=quick, on_row=_progress() if sys.stderr.isatty() else None)
-    if csv is not None:
-        try:
-            with open(csv, "w" if force else "x", encoding="utf-8", newline="") as out:
-                write_csv(rows, out)
-        except FileExistsError:
-            fail(CommandError.at(Position(str(csv)), "the file appeared while the benchmark ran; pass --force to overwrite it"))
-    if plot is not None:
-        from pbmsim.bench.plot import write_plot
+    try:
+        # Whole files or none, and again never over a file that appeared while the benchmark ran.
+        if csv is not None:
+            write_output(csv, csv_text(rows).encode("utf-8"), force=force, what="CSV")
+        if plot is not None:
+            from pbmsim.bench.plot import figure
+            from pbmsim.plot import png_bytes
 
-        try:
-            write_plot(rows, plot, force=force, footer=f"{env.get('date', '')}; {env.get('machine', '')}")
-        except FileExistsError:
-            fail(CommandError.at(Position(str(plot)), "the file appeared while the benchmark ran; pass --force to overwrite it"))
+            fig = figure(rows, footer=f"{env.get('date', '')}; {env.get('machine', '')}")
+            write_output(plot, png_bytes(fig), force=force, what="PNG")
+    except UserError as error:
+        fail(error)
     typer.echo(text_report(rows, env, problems=chosen, markdown=markdown), nl=False)
-
-
-def _check_output(path: Path, *, flag: str = "--csv", force: bool) -> None:
-    if path.is_dir():
-        raise CommandError.at(Position(str(path)), f"{flag} names a directory; give a file name")
-    if path.exists() and not force:
-        raise CommandError.at(Position(str(path)), "the file exists; pass --force to overwrite it")
-    if not path.parent.is_dir():
-        raise CommandError.at(Position(str(path)), f"the directory {path.parent} does not exist")
 
 
 def _scene_problem(path: Path, make):

@@ -12,16 +12,8 @@ import typer
 
 from pbmsim.cli.app import app, check_backend_option, fail
 from pbmsim.errors import CommandError, Position, SimulationFailure, Terminated, UserError
-from pbmsim.limits import Limits, using
-
-_LIMIT_HELP = ("Raise or lower a limit, e.g. --limit particles=5000000 (repeatable; names and defaults: "
-               "docs/limits.md). Also PBMSIM_MAX_<NAME> in the environment.")
-
-
-def _limits(options: list[str]) -> Limits:
-    """The defaults, then PBMSIM_MAX_* from the environment, then the --limit options."""
-    return Limits.from_environment().with_options(options)
-
+from pbmsim.cli.limit_option import limit_option, limits_from
+from pbmsim.limits import using
 
 @app.command()
 def run(
@@ -40,7 +32,7 @@ def run(
     viz: bool = typer.Option(
         False, "--viz", help="Add Foxglove channels (particles, springs, walls, mouse springs; docs/logs.md)."),
     viz_every: int = typer.Option(1, "--viz-every", help="With --viz: draw every Nth frame only."),
-    limit: list[str] = typer.Option([], "--limit", help=_LIMIT_HELP, metavar="NAME=VALUE"),
+    limit: list[str] = limit_option(),
 ) -> None:
     """Simulate SCENE and write an MCAP log.
 
@@ -68,16 +60,15 @@ def run(
                 raise CommandError.at(Position(flag), f"{flag} must be a positive number{unit}; got {value}")
         if viz_every < 1:
             raise CommandError.at(Position("--viz-every"), f"must be a whole number >= 1 (1 draws every frame); got {viz_every}")
-        limits = _limits(limit)
+        limits = limits_from(limit)
         loaded = load_scene(scene, limits=limits)
         path = output if output is not None else Path.cwd() / f"{loaded.spec.name}.mcap"
-        if path.exists() and path.resolve() == scene.resolve():
-            raise CommandError.at(Position(str(path)), "the output would overwrite the scene file itself; choose another -o")
         # Flushing by wall time bounds what a kill loses but makes chunk boundaries timing-
         # dependent; under SOURCE_DATE_EPOCH (reproducible output) chunks end by size only.
         reproducible = "SOURCE_DATE_EPOCH" in os.environ
         flush = math.inf if reproducible else _flush_seconds()
-        writer = LogWriter(path, force=force, flush_seconds=flush)
+        # The scene compared as a file (device and inode): a hard link or bind mount of it counts.
+        writer = LogWriter(path, force=force, flush_seconds=flush, inputs=[(scene, "the scene file")])
     except UserError as error:
         fail(error)
     try:
@@ -127,7 +118,7 @@ def run(
 @app.command()
 def validate(
     scenes: list[Path] = typer.Argument(..., help="Scene files to check."),
-    limit: list[str] = typer.Option([], "--limit", help=_LIMIT_HELP, metavar="NAME=VALUE"),
+    limit: list[str] = limit_option(),
 ) -> None:
     """Check scenes without running them; print every problem as file:line:col: message.
 
@@ -137,7 +128,7 @@ def validate(
     from pbmsim.scene.load import load_scene
 
     try:
-        limits = _limits(limit)
+        limits = limits_from(limit)
     except UserError as error:
         fail(error)
     problems = []
@@ -154,18 +145,25 @@ def validate(
 @app.command()
 def schema(
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write to this file instead of stdout."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing file."),
 ) -> None:
     """Print the scene format's JSON Schema (draft-07).
 
-    Example: pbmsim schema -o schemas/scene.schema.json
+    Example: pbmsim schema -o schemas/scene.schema.json --force
     """
+    from pbmsim.cli.outputs import check_output, write_output
     from pbmsim.scene.schema import schema_text
 
-    text = schema_text()
-    if output is None:
-        typer.echo(text, nl=False)
-    else:
-        output.write_text(text, encoding="utf-8")
+    try:
+        if output is not None:
+            check_output(output, force=force, what="schema", example="scene.schema.json")
+        text = schema_text()
+        if output is None:
+            typer.echo(text, nl=False)
+        else:
+            write_output(output, text.encode("utf-8"), force=force, what="schema")
+    except UserError as error:
+        fail(error)
 
 
 def _flush_seconds() -> float:

@@ -4,12 +4,15 @@ summarize them in a CSV (docs/sweep.md)."""
 from __future__ import annotations
 
 import os
+from contextlib import suppress
 from pathlib import Path
 from typing import Optional
 
 import typer
 
 from pbmsim.cli.app import app, fail
+from pbmsim.cli.limit_option import limit_option, limits_from
+from pbmsim.limits import using
 from pbmsim.errors import CommandError, Position, Terminated, UserError
 
 
@@ -27,32 +30,38 @@ def sweep(
         None, "--reference", help="A log to measure each run against: the CSV gets error_final [m] at the last common frame."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing logs and sweep.csv."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the summary line."),
+    limit: list[str] = limit_option(),
 ) -> None:
     """Run every combination of --set values: one log each, and a CSV summary.
 
     KEY is a dotted path into the scene: solver.dt, forces.0.ks,
     forces.tie.ks (an entry by name), forces.spring.ks (by type, if only
     one entry has it). Each run writes DIR/<scene>-<run>_<values>.mcap and
-    a row of DIR/sweep.csv. Exit 0 all ok, 3 some run failed.
+    a row of DIR/sweep.csv. Exit 0 all ok, 3 some run failed. At most 10,000 runs
+    (--limit runs=N).
 
     Example: pbmsim sweep scenes/spring_pendulum.yaml -o pendulum
     --set solver.dt=0.01,0.005 --set forces.spring.ks=500,1000 -j 2
     """
     from pbmsim import sweep as S
+    from pbmsim import sweep_cluster
+    from pbmsim.log.destination import check_target
 
     solvers = [s.strip() for s in solver.split(",")] if solver else []
     try:
         if jobs is not None and jobs < 1:
             raise CommandError.at(Position("--jobs"), f"must be a whole number >= 1; got {jobs}")
-        if scheduler not in ("pool", "dask") and "://" not in scheduler:
-            raise CommandError.at(Position("--scheduler"), f"'{scheduler}' is not pool, dask or a Dask address such as tcp://127.0.0.1:8786")
+        problem = sweep_cluster.address_problem(scheduler)
+        if problem:
+            raise CommandError.at(Position("--scheduler"), problem)
         if scheduler != "pool":
             _need_dask(S.CLUSTER_MISSING)
+        limits = limits_from(limit)
         out_dir = output
         if out_dir is None:
             from pbmsim.scene.load import load_scene
 
-            out_dir = Path(f"{load_scene(scene).spec.name}-sweep")
+            out_dir = Path(f"{load_scene(scene, limits=limits).spec.name}-sweep")
         if out_dir.exists() and not out_dir.is_dir():
             raise CommandError.at(Position(str(out_dir)), "is a file, not a directory; give a directory for the logs with -o")
         if not out_dir.parent.is_dir():
@@ -60,36 +69,49 @@ def sweep(
         if reference is not None:
             from pbmsim.log.reader import read_log
 
-            read_log(reference)  # unreadable: say so before running anything
-        tasks = S.plan(scene, list(set_ or []), solvers, out_dir, force=force)
-        existing = S.existing_outputs(tasks, out_dir)
+            with using(limits):
+                read_log(reference)  # unreadable: say so before running anything
+        plan = S.prepare(scene, list(set_ or []), solvers, out_dir, force=force, limits=limits)
+        existing = S.existing_outputs(plan, out_dir)
         if existing and not force:
             others = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
             raise CommandError.at(Position(str(existing[0])), f"already exists{others}; pass --force to overwrite, or choose another -o")
+        csv_path = out_dir / S.CSV_NAME
+        # Replaced with --force only if a regular file (and never the scene, should it be named so).
+        if out_dir.is_dir():
+            check_target(csv_path, force=True, refuse=lambda p, m: CommandError.at(Position(str(p)), m),
+                         what="summary", example=S.CSV_NAME, inputs=[(scene, "the scene file")])
+        if scheduler.startswith("tcp://"):
+            sweep_cluster.check_scheduler(scheduler)  # before any file is made: is it one at all?
         created = not out_dir.exists()
         out_dir.mkdir(exist_ok=True)
+        summary = S.SummaryCsv(csv_path, plan.keys, compared=reference is not None, force=force,
+                               reference=S.Reference(reference) if reference is not None else None)
     except UserError as error:
         fail(error)
-    total = len(tasks)
+    total = plan.total
 
     def show(row) -> None:
+        summary.add(row)
         if not quiet:
             detail = f"{row.frames} frames, {row.steps} steps" if row.ok else row.reason
             typer.echo(f"run {row.task.index + 1}/{total} {row.status}: {Path(row.task.log).name} ({detail})")
 
     try:
-        rows = S.execute(tasks, jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, on_row=show)
+        rows = S.execute(plan.tasks(), jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, on_row=show, total=total)
     except (KeyboardInterrupt, Terminated) as stop:
+        summary.close()
         typer.echo(f"{scene}: sweep interrupted; the logs so far are kept in {out_dir} (cut short ones marked interrupted); "
-                   f"no {S.CSV_NAME} was written", err=True)
+                   f"{csv_path} has a row for each run that finished", err=True)
         raise typer.Exit(143 if isinstance(stop, Terminated) else 130)
     except UserError as error:  # e.g. no Dask scheduler at that address: nothing ran
-        if created and not any(out_dir.iterdir()):
-            out_dir.rmdir()
+        summary.close()
+        with suppress(OSError):
+            csv_path.unlink()
+            if created:
+                out_dir.rmdir()  # only if nothing else is in it
         fail(error)
-    if reference is not None:
-        S.compare_to(rows, reference)
-    csv_path = S.write_csv(rows, out_dir / S.CSV_NAME, force=force)
+    summary.close()
     bad = [r for r in rows if not r.ok]
     counts = ", ".join(f"{sum(r.status == s for r in rows)} {s}" for s in ("ok", "failed", "error", "interrupted")
                        if s == "ok" or any(r.status == s for r in rows))

@@ -24,13 +24,13 @@ import time
 from contextlib import contextmanager, suppress
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any, BinaryIO, Iterator
+from typing import Any, BinaryIO, Iterable, Iterator
 
 import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from pbmsim.errors import LogError, Position
-from pbmsim.log import forked
+from pbmsim.log import destination, forked
 from pbmsim.log.background import OrderedWorker
 from pbmsim.log.cdr import STATE_SCHEMA, STATE_SCHEMA_NAME, state_parts
 
@@ -114,7 +114,10 @@ class LogWriter:
     written as a partial log (as a crash would), or removes it if no message was written.
 
     With ``force``, a stale ``.partial`` is removed at once, but an existing log at ``path`` is
-    replaced only when :meth:`finish` renames the new one over it.
+    replaced only when :meth:`finish` renames the new one over it, and only a regular file
+    (:mod:`pbmsim.log.destination` has the rules; ``inputs``: (path, "the scene file") pairs the
+    log must not overwrite). The ``.partial`` is locked (``flock``) for the writer's life, so a
+    second run on the same log is refused while this one writes.
 
     From the first state frame on, the messages are chunked, compressed and written elsewhere
     (``writes``, see :data:`WRITES`): by a forked process for large frames
@@ -137,25 +140,18 @@ class LogWriter:
         flush_seconds: float = 2.0,
         compression: str = "lz4",
         writes: str = "auto",
+        inputs: Iterable[tuple[Path, str]] = (),
     ):
         if writes not in WRITES:
             raise ValueError(f"writes must be one of {', '.join(WRITES)}, not {writes!r}")
         self.path = Path(path)
-        self.partial = partial_path(self.path)
         self._force = force
         self._flush_seconds = flush_seconds
-        self._check_destination()
-        try:
-            if force:
-                self.partial.unlink(missing_ok=True)
-            self._file = _open_exclusive(self.partial)
-        except FileExistsError:
-            raise self._error(
-                f"{self.partial} was created by another run just now; "
-                "wait for it to finish or write to another file"
-            ) from None
-        except OSError as exc:
-            raise self._error(f"cannot create {self.partial}: {exc.strerror}; check the directory") from exc
+        self._pid = os.getpid()  # a forked writing process has another: it closes its copy of the file
+        destination.check_target(self.path, force=force, refuse=lambda p, m: self._error(m), what="log",
+                                 example="run.mcap", inputs=inputs, exists="the log already exists")
+        self.partial = partial_path(self.path)  # after the checks: "." or "/" has no file name
+        self._file = self._create_partial()
         # Data-section CRCs let the reader detect a flipped byte anywhere, not only inside chunks.
         # LZ4 by default, not zstd: it costs a fraction of zstd's time for most of its size saving
         # (the logging table of benchmarks/performance.py compares all three).
@@ -290,9 +286,11 @@ class LogWriter:
         run_end = _str_dict("run_end", run_end)
         self._on_owner("finishing the log", "_finish_file", run_end)
         self._stop_worker()
-        self._file.close()  # this process's copy, when a process wrote it (it holds no bytes)
         self._state = "failed"  # until the rename has worked; abort() must not delete a whole log
-        self._publish()
+        try:
+            self._publish()  # still holding the lock: this process's copy of the file is open
+        finally:
+            self._file.close()  # (when a process wrote the log, this copy holds no bytes)
         self._state = "finished"
         return self.path
 
@@ -301,9 +299,7 @@ class LogWriter:
         rename failed: a complete log is never deleted)."""
         self._stop_worker(discard=True)
         if self._state in ("open", "started", "left"):
-            self._close_quietly()
-            with suppress(FileNotFoundError):
-                self.partial.unlink()
+            self._remove_partial()
             self._state = "aborted"
 
     def __enter__(self) -> "LogWriter":
@@ -337,25 +333,24 @@ class LogWriter:
     def _error(self, message: str) -> LogError:
         return LogError.at(Position(str(self.path)), message)
 
-    def _check_destination(self) -> None:
-        path, parent = self.path, self.path.parent
-        if path.is_dir():
-            raise self._error("is a directory; give a file name for the log, e.g. run.mcap")
-        if not parent.is_dir():
-            if parent.exists():
-                raise self._error(f"{parent} is a file, not a directory; choose another place for the log")
-            raise self._error(f"the directory {parent} does not exist; create it first")
-        if not os.access(parent, os.W_OK | os.X_OK):
-            raise self._error(f"the directory {parent} is not writable; choose another place")
-        if self._force:
-            return
-        if path.exists():
-            raise self._error("the log already exists; pass --force to overwrite it")
-        if self.partial.exists():
-            raise self._error(
-                f"a partial log from an interrupted run exists at {self.partial}; "
-                "pass --force to replace it, or recover it with `pbmsim replay`"
-            )
+    def _create_partial(self) -> BinaryIO:
+        """Create ``<path>.partial``, locked for as long as this process keeps it open (until the
+        rename is done) and a forked writing process keeps its copy (``destination.create_partial``)."""
+        return destination.create_partial(self.partial, force=self._force, create=_open_exclusive,
+                                          refuse=lambda m: self._error(m))
+
+    def _ours(self) -> bool:
+        """Whether the partial file is still the one this writer holds open and locked."""
+        return not self._file.closed and destination.is_ours(self.partial, self._file.fileno())
+
+    def _remove_partial(self) -> None:
+        """Remove the partial file while it is still locked and ours (never another run's), then
+        close it."""
+        self._stop_worker(discard=True)
+        if self._ours():
+            with suppress(OSError):
+                self.partial.unlink()
+        self._close_quietly()
 
     def _require(self, state: str, action: str) -> None:
         if self._state != state:
@@ -375,15 +370,14 @@ class LogWriter:
             ) from None
         except OSError as exc:
             self._state = "failed"
-            self._close_quietly()
             reason = exc.strerror or str(exc)
             if exc.errno in _DISK_FULL:
-                with suppress(OSError):
-                    self.partial.unlink()
+                self._remove_partial()
                 raise self._error(
                     f"disk full or file too large while {doing} ({reason}); the partial log was removed; "
                     "free some space or choose another place (-o), then run again"
                 ) from exc
+            self._close_quietly()
             raise self._error(
                 f"cannot write the log while {doing} ({reason}); what was written so far is in "
                 f"{self.partial}; fix the cause and run again"
@@ -475,7 +469,8 @@ class LogWriter:
         self._mcap.finish()
         self._file.flush()
         os.fsync(self._file.fileno())
-        self._file.close()
+        if os.getpid() != self._pid:  # a writing process; here the file stays open, locked, until renamed
+            self._file.close()
 
     def _sync_written(self) -> None:
         """In a writing process, between calls: fdatasync the file once ``SYNC_BYTES`` more have
@@ -537,7 +532,18 @@ class LogWriter:
         self._last_flush = time.monotonic()
 
     def _publish(self) -> None:
+        """Rename the finished partial file to the log's path, if it is still ours."""
+        if not self._ours():
+            raise self._error(
+                f"{self.partial} was removed or replaced by something other than pbmsim while this run wrote "
+                "it; this run's log is lost; run again"
+            )
         where = f"the complete log is kept at {self.partial}"
+        if self._force and not destination.replaceable(self.path):
+            raise self._error(
+                f"is no longer a regular file (it was replaced while this run was writing); --force replaces "
+                f"regular files only; {where}"
+            )
         try:
             if self._force:
                 os.replace(self.partial, self.path)
@@ -549,7 +555,8 @@ class LogWriter:
                 "or run again with --force"
             ) from None
         except OSError as exc:
-            raise self._error(f"cannot rename the log ({exc.strerror}); {where}") from exc
+            kept = where if self._ours() else "the log could not be kept"
+            raise self._error(f"cannot rename the log ({exc.strerror}); {kept}") from exc
         with suppress(OSError):  # make the rename itself durable
             fd = os.open(self.path.parent, os.O_RDONLY)
             try:
@@ -558,13 +565,14 @@ class LogWriter:
                 os.close(fd)
 
     def _link_without_overwriting(self) -> None:
-        # A hard link fails if the target exists, atomically; os.replace would overwrite it.
+        # A hard link fails if the target exists (even a dangling symbolic link), atomically;
+        # os.replace would overwrite it.
         try:
-            os.link(self.partial, self.path)
+            os.link(self.partial, self.path, follow_symlinks=False)
         except FileExistsError:
             raise
         except OSError:  # a filesystem without hard links: check, then rename
-            if self.path.exists():
+            if os.path.lexists(self.path):
                 raise FileExistsError(str(self.path)) from None
             os.replace(self.partial, self.path)
         else:

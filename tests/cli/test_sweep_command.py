@@ -185,9 +185,11 @@ def test_ctrl_c_stops_a_pool_sweep_with_every_started_log_finished_as_interrupte
         except ProcessLookupError:
             pass
     assert process.returncode == 130 and "sweep interrupted" in stderr and "Traceback" not in stderr
-    logs = sorted(out.iterdir())
+    logs = sorted(out.glob("*.mcap"))
     assert [p.name for p in logs] == ["swing-0_forces.spring.ks=100.mcap", "swing-1_forces.spring.ks=200.mcap"]
     assert all(read_log(p).status == "interrupted" for p in logs)
+    assert sorted(p.name for p in out.iterdir()) == ["sweep.csv", *[p.name for p in logs]]
+    assert rows(out) == []  # no run finished: the header alone
 
 
 def test_with_a_reference_each_row_has_its_final_position_error(scene, tmp_path):
