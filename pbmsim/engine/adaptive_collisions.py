@@ -40,7 +40,7 @@ class AdaptiveCollidingStepper(CollidingStepper):
     def step(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
         end = t + h
         t_now, y_now = t, y
-        for _ in range(MAX_SUBSTEPS):
+        for count in range(1, MAX_SUBSTEPS + 1):
             y_end = self.solver.step(t_now, y_now, h if t_now == t else exact_step(t_now, end))
             event = self._first_event(t_now, end)
             if event is None:
@@ -51,6 +51,7 @@ class AdaptiveCollidingStepper(CollidingStepper):
             t_now, y_now = t_hit, y_hit
             if t_now >= end:
                 return y_now
+            self._check_rate(t, h, t_now, count, set())
         raise self._too_many(t, set())
 
     def _first_event(self, t: float, end: float):

@@ -42,6 +42,13 @@ MERGE_WINDOW = 1.0 / 64.0
 #: Bound on sub-steps in one step: merged crossings take at most 64 per step and a re-landing
 #: rests, so only a particle bouncing between walls that face each other comes near it.
 MAX_SUBSTEPS = 1_000
+#: Sub-steps of one step after which their rate is judged: a step whose first PREDICT_AFTER
+#: sub-steps advanced so little that, at that rate, it would need PREDICTED_MARGIN times
+#: MAX_SUBSTEPS is stopped then (a particle racing between facing walls bounces at a steady rate),
+#: not after MAX_SUBSTEPS of them. Merged crossings need at most 64 sub-steps, so ordinary steps
+#: never reach it.
+PREDICT_AFTER = 100
+PREDICTED_MARGIN = 2
 
 
 def first_crossing(d0, d1, r0, r1, h) -> np.ndarray:
@@ -130,7 +137,7 @@ class CollidingStepper:
         end = t + h
         t_now, y_now = t, y
         landed: set = set()  # (wall, particle) pairs that bounced within this step
-        for _ in range(MAX_SUBSTEPS):
+        for count in range(1, MAX_SUBSTEPS + 1):
             span = h if t_now == t else exact_step(t_now, end)
             y_end, pending = self._contact_step(t_now, y_now, span)
             hits = self._crossings(t_now, y_now, y_end, span)
@@ -151,15 +158,31 @@ class CollidingStepper:
             t_now, y_now = t_hit, y_end
             if end - t_now <= 1e-12 * h:
                 return y_now
+            self._check_rate(t, h, t_now, count, landed)
         raise self._too_many(t, landed)
 
-    def _too_many(self, t: float, landed: set):
+    def _check_rate(self, t: float, h: float, t_now: float, count: int, landed: set) -> None:
+        """Stop a step of h [s] from t whose ``count`` sub-steps so far (reaching ``t_now``)
+        predict more than PREDICTED_MARGIN × MAX_SUBSTEPS of them (see PREDICT_AFTER)."""
+        if count < PREDICT_AFTER:
+            return
+        done = t_now - t
+        if done * PREDICTED_MARGIN * MAX_SUBSTEPS < count * h:
+            raise self._too_many(t, landed, predicted=(count, done, h))
+
+    def _too_many(self, t: float, landed: set, predicted: tuple | None = None):
         from pbmsim.errors import SimulationFailure
 
         names = sorted({f"'{self._name(i)}' on '{self.walls.names[w]}'" for w, i in landed})
         who = f" (bouncing: {', '.join(names[:5])}{' …' if len(names) > 5 else ''})" if names else ""
+        rate = ""
+        if predicted is not None:
+            count, done, h = predicted
+            need = f"about {count * h / done:,.0f}" if done > 0 else "endless"
+            rate = (f" would be needed: the first {count} advanced {done:.3g} s of the step of {h:.3g} s, "
+                    f"so at that rate it needs {need} sub-steps")
         return SimulationFailure(
-            reason=f"more than {MAX_SUBSTEPS} collision sub-steps within one step from t = {t:.9g} s{who}; "
+            reason=f"more than {MAX_SUBSTEPS} collision sub-steps within one step from t = {t:.9g} s{rate}{who}; "
             "a particle keeps hitting walls it cannot rest on (a corner of walls facing each other, or a "
             "speed too large for dt): try a smaller dt or a larger rest_speed",
             time=t,

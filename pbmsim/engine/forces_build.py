@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from pbmsim.engine.forces import fields as F
-from pbmsim.engine.forces.base import vector_dot
+from pbmsim.engine.forces.base import unit_vector, vector_dot
 from pbmsim.errors import Position, Problem, shown
 from pbmsim.limits import how_to_raise
 from pbmsim.scene import spec as S
@@ -132,11 +132,12 @@ def _field(b, force, path, index, n, mass):
             if b.d == 2:
                 b.problem(path + ("axis",), "'axis' is not allowed in 2-D: a 2-D vortex always turns about +z; remove it")
             else:
-                axis = vec("axis")
-                if not np.any(axis):
-                    b.problem(path + ("axis",), "the vortex axis is zero; give a direction such as [0, 0, 1]")
+                given = vec("axis")
+                axis = unit_vector(given) if np.all(np.isfinite(given)) else None
+                if axis is None:
+                    if np.all(np.isfinite(given)):  # NaN: a wrong length, reported already
+                        b.problem(path + ("axis",), "the vortex axis is zero; give a direction such as [0, 0, 1]")
                     return None
-                axis = axis / np.sqrt(vector_dot(axis, axis))
         law = F.vortex(vec("center"), axis, force.strength, force.falloff, force.core)
     elif isinstance(force, S.WindFieldSpec):
         law = F.wind(vec("amplitude"), force.omega, force.phase)

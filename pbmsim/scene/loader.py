@@ -217,9 +217,13 @@ def _scalar_plain(text: str) -> Any:
     if _INT.match(text):
         # Every number of a scene ends up a float64: refuse one beyond its range here, before a
         # decimal literal of thousands of digits even reaches int() (which refuses those itself).
-        if len(text.lstrip("+-0")) > _MAX_DIGITS:
+        # Leading zeros do not count (nor reach int(), whose own bound counts them).
+        prefixed = text.startswith(("0o", "0x"))
+        digits = (text[2:] if prefixed else text.lstrip("+-")).lstrip("0")
+        if len(digits) > _MAX_DIGITS:
             raise _OutOfRange(text)
-        value = int(text, 0) if text.startswith(("0o", "0x")) else int(text)
+        value = int(digits or "0", {"0o": 8, "0x": 16}.get(text[:2], 10))
+        value = -value if text.startswith("-") else value
         if abs(value) > _FLOAT_MAX:
             raise _OutOfRange(text)
         return value
@@ -340,6 +344,8 @@ class _Walker:
 #: Text up to a syntax error that libyaml found which PyYAML parses again for its wording
 #: (PyYAML's parser is ~20 times slower: past this, libyaml's own wording is kept).
 _REPARSE_CHARS = 64 * 1024
+#: The nesting of [ ] and { } past which the YAML reader stops with its own error.
+_FLOW_DEPTH = 1000
 
 
 def _compose_with(loader_class, text: str, limits: Limits) -> yaml.Node | None:
@@ -399,6 +405,12 @@ def load_text(text: str, file: str, *, limits: Limits | None = None) -> LoadedDo
             context = lines(exc.context_mark)
             what += f" ({exc.context} at line {context.line}, column {context.col})"
         at = text[mark.index] if mark is not None and 0 <= mark.index < len(text) else ""
+        if "nesting depth" in (exc.problem or ""):  # the YAML reader's own bound on [ ] and { }
+            deepest = min(limits.yaml_depth, _FLOW_DEPTH)
+            raise SceneError.at(where, (
+                f"the YAML is nested more than {deepest} levels deep here; a scene needs about 6: flatten it"
+                + (f", or {how_to_raise('yaml_depth')}" if deepest < _FLOW_DEPTH else
+                   f" (in [ ] and {{ }}, YAML is read at most {_FLOW_DEPTH} levels deep)"))) from None
         if at in ("[", "]") and "flow" in (exc.context or ""):  # `[rope[0]]`: an unquoted selector
             what += " (inside [ ], a selector such as rope[0] must be quoted: ['rope[0]', 'rope[-1]'], or write a block list)"
         raise SceneError.at(where, f"YAML syntax error: {what}; fix the YAML at this place") from None

@@ -9,8 +9,10 @@ segments that are really there, and word the message for a person ("did you mean
 from __future__ import annotations
 
 import difflib
+import heapq
 import types
 import typing
+from collections import Counter
 from typing import Any, Literal, Union
 
 from pydantic import BaseModel, ValidationError
@@ -23,6 +25,55 @@ def did_you_mean(word: str, choices: typing.Iterable[str]) -> str:
     """`` (did you mean 'x'?)`` or an empty string."""
     match = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=0.6)
     return f" (did you mean '{match[0]}'?)" if match else ""
+
+
+class Suggestions:
+    """"did you mean" over one fixed set of words, for many messages: each costs about the same
+    whatever the number of words, and after ``budget`` of them the rest get none.
+
+    Up to ``SHORTLIST`` words are compared with each query as ``did_you_mean`` does. Among more,
+    only the ``SHORTLIST`` sharing the most character pairs with the query are (an index of the
+    pairs is built at the first query, once), and only the rarer pairs' words are counted."""
+
+    SHORTLIST = 32
+    #: Index entries one query may visit (its rarest pairs first).
+    VISITS = 20_000
+
+    def __init__(self, words: typing.Iterable[str], budget: int):
+        self.words = list(dict.fromkeys(words))
+        self.budget = budget
+        self._pairs: dict[str, list[int]] | None = None
+
+    def __call__(self, word: str) -> str:
+        """`` (did you mean 'x'?)``, or an empty string (also once the budget is spent)."""
+        if self.budget <= 0:
+            return ""
+        self.budget -= 1
+        if len(self.words) <= self.SHORTLIST:
+            return did_you_mean(word, self.words)
+        return did_you_mean(word, self._shortlist(str(word)))
+
+    def _shortlist(self, word: str) -> list[str]:
+        if self._pairs is None:
+            self._pairs = {}
+            for k, w in enumerate(self.words):
+                for pair in _pairs(w):
+                    self._pairs.setdefault(pair, []).append(k)
+        postings = sorted((self._pairs.get(pair, []) for pair in _pairs(word)), key=len)
+        counts: Counter = Counter()
+        visits = 0
+        for posting in postings:
+            if visits + len(posting) > self.VISITS and counts:
+                break
+            counts.update(posting[: self.VISITS])
+            visits += len(posting)
+        best = heapq.nlargest(self.SHORTLIST, counts.items(), key=lambda item: (item[1], -item[0]))
+        return [self.words[k] for k, _ in best]
+
+
+def _pairs(word: str) -> set[str]:
+    padded = f"^{word}$"
+    return {padded[i : i + 2] for i in range(len(padded) - 1)}
 
 
 def _unwrap(annotation: Any) -> Any:

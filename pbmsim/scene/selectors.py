@@ -13,12 +13,12 @@ Grammar (``NAME`` is a particle or a group made by a generator)::
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from pbmsim.errors import shown
-from pbmsim.scene.messages import did_you_mean
+from pbmsim.scene.messages import Suggestions
 
 _SELECTOR = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_\-]*)\s*(?:\[([^\[\]]*)\])?\s*$")
 _INDEX = re.compile(r"^-?\d+$")
@@ -43,34 +43,53 @@ class Group:
 
 @dataclass(frozen=True)
 class Names:
-    """The particle names of a scene and its groups, to resolve selectors against."""
+    """The particle names of a scene and its groups, to resolve selectors against.
+
+    ``suggestions`` is made at the first unknown name: "did you mean" for the names a selector may
+    give, indexed once per scene, for at most the limit ``problems`` of messages."""
 
     index: dict[str, int]
     groups: dict[str, Group]
+    suggestions: list = field(default_factory=list, compare=False, repr=False)
 
     @property
     def count(self) -> int:
         return len(self.index)
 
+    def did_you_mean(self, name: str) -> str:
+        if not self.suggestions:
+            from pbmsim.limits import current
 
-def _axis(part: str, length: int, text: str) -> list[int]:
+            # Members (`rope[3]`) are not offered: their group is, and they are most of the names.
+            known = list(self.groups) + [n for n in self.index if "[" not in n]
+            self.suggestions.append(Suggestions(known, current().problems))
+        return self.suggestions[0](name)
+
+
+def _axis(part: str, length: int, text: str) -> range:
+    """The members one index of a selector picks, as a range: a slice costs what it picks, not
+    the group's size."""
     part = part.strip()
     quoted = shown(text, 60)  # selectors are user text: one line in a message, and not too long
     if part == "*":
-        return list(range(length))
+        return range(length)
     if _INDEX.match(part):
         i = int(part)
         if not -length <= i < length:
             raise SelectorError(f"index {shown(i)} in '{quoted}' is out of range: valid are 0 … {length - 1} (or -{length} … -1)")
-        return [i % length]
+        return range(i % length, i % length + 1)
     match = _SLICE.match(part)
     if match:
         lo, hi = (int(g) if g is not None else None for g in match.groups())
-        picked = list(range(length))[slice(lo, hi)]
+        picked = range(length)[slice(lo, hi)]
         if not picked:
             raise SelectorError(f"the slice '{shown(part)}' in '{quoted}' selects no particle")
         return picked
     raise SelectorError(f"'{shown(part)}' in '{quoted}' is not an index: write an integer, a slice i:j or *")
+
+
+def _members(picked: range) -> np.ndarray:
+    return np.arange(picked.start, picked.stop, picked.step, dtype=np.int64)
 
 
 def resolve(text: str, names: Names) -> np.ndarray:
@@ -96,14 +115,15 @@ def resolve(text: str, names: Names) -> np.ndarray:
                 f"(shape {'x'.join(map(str, group.shape))}); write {form.replace('NAME', label)}"
             )
         axes = [_axis(p, n, text) for p, n in zip(parts, group.shape)]
-        flat = np.ravel_multi_index(np.ix_(*axes), group.shape).ravel()
+        if len(axes) == 1:
+            return group.start + _members(axes[0])
+        flat = np.ravel_multi_index(np.ix_(*map(_members, axes)), group.shape).ravel()
         return group.start + flat.astype(np.int64)
     if name in names.index:
         if inside is not None:
             raise SelectorError(f"'{label}' is a single particle, not a group; write '{label}' without [ ]")
         return np.array([names.index[name]], dtype=np.int64)
-    known = list(names.groups) + [n for n in names.index if "[" not in n]
-    raise SelectorError(f"unknown particle or group '{label}'{did_you_mean(name, known)}")
+    raise SelectorError(f"unknown particle or group '{label}'{names.did_you_mean(name)}")
 
 
 def resolve_one(text: str, names: Names) -> int:

@@ -12,7 +12,9 @@ from __future__ import annotations
 
 from typing import Annotated, Literal, Union
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field
+import sys
+
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
 
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
@@ -56,6 +58,18 @@ def _whole_number(value):
 WholeNumber = BeforeValidator(_whole_number)
 
 
+#: The smallest relative tolerance the adaptive methods can meet: 100 float64 round-offs (scipy's
+#: solvers raise a smaller one to it, with a warning).
+RTOL_FLOOR = 100 * sys.float_info.epsilon
+
+
+def _meetable_rtol(value: float) -> float:
+    if value < RTOL_FLOOR:
+        raise ValueError(f"must be at least {RTOL_FLOOR:.5g}, the smallest tolerance float64 arithmetic can meet "
+                         "(100 round-offs)")
+    return value
+
+
 class Spec(BaseModel):
     model_config = ConfigDict(extra="forbid", strict=True)
 
@@ -84,7 +98,11 @@ class SolverSpec(Spec):
     dt: Positive | None = Field(
         None, description="Step size [s] of a fixed-step method (required for them). The last step before a frame or event is shortened to land on it."
     )
-    rtol: Positive = Field(1e-6, description="Relative tolerance of an adaptive method.")
+    rtol: Annotated[Positive, AfterValidator(_meetable_rtol)] = Field(
+        1e-6,
+        description=f"Relative tolerance of an adaptive method; at least {RTOL_FLOOR:.5g} (100 float64 round-offs).",
+        json_schema_extra={"minimum": RTOL_FLOOR},
+    )
     atol: Positive = Field(1e-9, description="Absolute tolerance of an adaptive method [m, m/s].")
     max_step: Positive | None = Field(None, description="Largest internal step of an adaptive method [s].")
     backend: Literal["auto", "numpy", "compiled"] = Field(

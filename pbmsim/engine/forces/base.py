@@ -71,3 +71,17 @@ def vector_dot(a: np.ndarray, b: np.ndarray) -> float:
     for k in range(1, len(a)):
         total += float(a[k]) * float(b[k])
     return total
+
+
+def unit_vector(a: np.ndarray) -> np.ndarray | None:
+    """``a`` / |a|, or None when ``a`` is zero (or not finite). A vector of components beyond
+    1e±150 is first scaled by its largest one, so that |a|² neither overflows (1e200: the result
+    would be zero) nor underflows (1e-200: a division by zero); others are divided directly,
+    which keeps the bits of existing scenes."""
+    a = np.asarray(a, dtype=np.float64)
+    largest = float(np.max(np.abs(a))) if len(a) else 0.0
+    if not (0.0 < largest < np.inf):
+        return None
+    if not 1e-150 < largest < 1e150:
+        a = a / largest
+    return a / np.sqrt(vector_dot(a, a))
