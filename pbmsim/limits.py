@@ -124,6 +124,11 @@ def env_name(limit: str) -> str:
     return ENV_PREFIX + limit.upper()
 
 
+def count_text(count: int) -> str:
+    """A count for a message about a limit: 12,345,678, or about 1e+40 for the absurd ones."""
+    return f"{count:,}" if count < 10**15 else f"about 1e+{len(str(count)) - 1}"
+
+
 def how_to_raise(limit: str) -> str:
     """The end of a message about a limit that was exceeded."""
     return f"raise it with --limit {limit}=N or {env_name(limit)}=N"

@@ -450,16 +450,24 @@ def _stop_workers(pool, futures, grace: float = STOP_GRACE) -> None:
 
 
 _stop = None  # in a pool worker: set when the sweep is interrupted
+_interrupted = False  # in a pool worker: a Ctrl-C reached it (it then starts no more runs)
+
+
+def _note_interrupt(signum, frame):
+    """Between runs, Ctrl-C only marks the worker: a run already queued to it must not start
+    (it would be a fresh log, interrupted at once) before the sweep's stop reaches it."""
+    global _interrupted
+    _interrupted = True
 
 
 def _start_worker(stop) -> None:
-    """A pool worker ignores Ctrl-C between runs (no traceback from an idle worker) and is
+    """A pool worker only notes a Ctrl-C between runs (no traceback from an idle worker) and is
     interrupted, like Ctrl-C, when the sweep stops."""
     import threading
 
     global _stop
     _stop = stop
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, _note_interrupt)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
     def watch() -> None:
@@ -472,7 +480,8 @@ def _start_worker(stop) -> None:
 def _interrupt_once(signum, frame):
     # Ctrl-C reaches a worker directly and again through the sweep's stop: only the first may
     # interrupt, or the second would cut short the finishing of the interrupted log.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, _note_interrupt)
+    _note_interrupt(signum, frame)
     raise KeyboardInterrupt
 
 
@@ -480,11 +489,11 @@ def _pool_task(task: Task) -> Row:
     signal.signal(signal.SIGINT, _interrupt_once)  # first, so a stop now is not missed
     signal.signal(signal.SIGTERM, _terminate)  # during a run, SIGTERM finishes its log too
     try:
-        if _stop is not None and _stop.is_set():
+        if _interrupted or (_stop is not None and _stop.is_set()):
             return Row(task=task, method=task.method or "?", status="interrupted", reason="not started: the sweep was stopped")
         return run_task(task)
     finally:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGINT, _note_interrupt)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)  # an idle worker just ends, without a traceback
 
 

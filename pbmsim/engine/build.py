@@ -17,7 +17,7 @@ from pbmsim.engine.forces.base import vector_dot
 from pbmsim.engine.step_count import scene_steps_problem
 
 from pbmsim.errors import Position, Problem, SceneError, shown
-from pbmsim.limits import how_to_raise
+from pbmsim.limits import count_text, how_to_raise
 from pbmsim.scene.load import Scene
 from pbmsim.scene.selectors import Group, Names, SelectorError, resolve, resolve_one
 from pbmsim.scene import spec as S
@@ -25,11 +25,6 @@ from pbmsim.scene import spec as S
 if TYPE_CHECKING:  # imported lazily at run time: building must not pay for what it does not use
     from pbmsim.engine.system import ParticleSystem
     from pbmsim.engine.timeline import Timeline
-
-
-def count_text(count: int) -> str:
-    """A count for a message: 12,345,678, or about 1e+40 for the absurd ones."""
-    return f"{count:,}" if count < 10**15 else f"about 1e+{len(str(count)) - 1}"
 
 
 def generator_size(g) -> int:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from pbmsim.limits import how_to_raise
+from pbmsim.limits import count_text, how_to_raise
 
 #: Steps from which the grid time t0 + k·dt may stop growing with k.
 GRID_STEPS = 4_503_599_627_370_496.0  # 2**52
@@ -33,8 +33,6 @@ def steps_problem(duration: float, dt: float, interval: float, limits, *, events
                   what: str = "'solver.dt'") -> str | None:
     """What is wrong with a fixed-step run that takes more steps than the limit ``steps`` (or
     so many that its time stops advancing), else None; ``what`` names the step to make longer."""
-    from pbmsim.engine.build import count_text
-
     steps = fixed_steps(duration, dt, interval, events=events)
     if steps <= limits.steps and steps < GRID_STEPS:
         return None

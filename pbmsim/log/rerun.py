@@ -75,7 +75,7 @@ def _positive(log: Log, key: str, unit: str) -> float:
 def _limits_problem(log: Log, duration: float, interval: float, dt: float | None) -> LogError | None:
     """The frames (duration / interval) and fixed solver steps (duration / dt) of the re-run
     against the limits in force; the run lays every frame time out before its first step."""
-    from pbmsim.engine.build import count_text
+    from pbmsim.limits import count_text
     from pbmsim.limits import current, how_to_raise
 
     limits = current()

@@ -80,14 +80,16 @@ def every_command_refuses(path: Path, good: Path, tmp_path: Path) -> None:
 
 
 def peak_of_reading(path: Path) -> tuple[str, int]:
-    """(the error, peak resident MiB) of read_log in a fresh process."""
+    """(the error, peak resident MiB) of read_log in a fresh process. The peak is VmHWM, which
+    starts afresh at exec: ru_maxrss would also count the forking test process's own peak."""
     script = (
-        "import resource, sys\n"
+        "import sys\n"
         "from pbmsim.errors import LogError\n"
         "from pbmsim.log import read_log\n"
         "try:\n    read_log(sys.argv[1]); print('read')\n"
         "except LogError as e:\n    print(e)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss // 1024)\n"
+        "hwm = next(line for line in open('/proc/self/status') if line.startswith('VmHWM:'))\n"
+        "print(int(hwm.split()[1]) // 1024)\n"
     )
     done = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True, timeout=120,
                           env={**os.environ, "PYTHONPATH": str(REPO)})
