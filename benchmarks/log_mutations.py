@@ -224,7 +224,7 @@ def run_case(path: Path, original: Path, family: str, *, seconds: float = 5.0, v
     from pbmsim.errors import UserError
     from pbmsim.log import read_log
     from pbmsim.log.arrays import read_log as read_arrays
-    from pbmsim.log.diff import compare
+    from pbmsim.tools.diff import compare
 
     runner = CliRunner()
     out = Outcome(family, -1, 0.0)
@@ -278,7 +278,7 @@ def run_case(path: Path, original: Path, family: str, *, seconds: float = 5.0, v
 
 
 def _plot(path: Path) -> None:
-    from pbmsim import plot as draw
+    from pbmsim.tools import plot as draw
     from pbmsim.log.arrays import read_log as read_arrays
 
     data = read_arrays(path)

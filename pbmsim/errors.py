@@ -7,6 +7,8 @@ traceback. Internal bugs are ordinary exceptions and are allowed to show a trace
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 
 
@@ -42,38 +44,19 @@ class Problem:
 class UserError(Exception):
     """Base of every error caused by user input; the CLI prints it and exits with ``exit_code``.
 
-    ``problems`` are sorted by position and capped at ``limit`` (the limit ``problems`` in force
-    when not given): the rest are counted in a last line '… and N more problems', which is kept,
-    and summed, when the problems of several errors are gathered into one."""
+    ``problems`` are sorted by position, a last line that counts problems not shown (``more`` > 0,
+    see :func:`pbmsim.limits.capped`) kept last."""
 
     exit_code = 2
 
-    def __init__(self, problems: list[Problem], *, limit: int | None = None):
-        if limit is None and len(problems) > 1:  # one problem needs no cap (nor the limits, whose
-            from pbmsim.limits import current  # own errors are made here: limits imports this module)
-
-            limit = current().problems
-        limit = limit or 1
-        shown_ = sorted((p for p in problems if not p.more), key=lambda p: (p.position, p.message))
-        hidden = sum(p.more for p in problems) + max(len(shown_) - limit, 0)
-        self.problems = shown_[:limit]
-        if hidden:
-            first_file = next((p.position.file for p in problems if p.more), shown_[-1].position.file if shown_ else "")
-            self.problems.append(more_problems(first_file, hidden, limit))
+    def __init__(self, problems: list[Problem]):
+        listed = sorted((p for p in problems if not p.more), key=lambda p: (p.position, p.message))
+        self.problems = listed + [p for p in problems if p.more]
         super().__init__("\n".join(str(p) for p in self.problems))
 
     @classmethod
     def at(cls, position: Position, message: str) -> "UserError":
         return cls([Problem(position, message)])
-
-
-def more_problems(file: str, count: int, limit: int) -> Problem:
-    """The last line of a list of problems capped at ``limit``: how many more there are."""
-    from pbmsim.limits import how_to_raise
-
-    return Problem(Position(file), (
-        f"… and {count:,} more problem{'s' if count != 1 else ''} not shown (the limit problems is {limit:,}); "
-        f"fix these first, or {how_to_raise('problems')}"), more=count)
 
 
 class SceneError(UserError):
@@ -107,6 +90,12 @@ class Terminated(BaseException):
     (marked interrupted) before the process exits with 143."""
 
     exit_code = 143
+
+
+def did_you_mean(word: str, choices: Iterable[str]) -> str:
+    """`` (did you mean 'x'?)`` or an empty string."""
+    match = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=0.6)
+    return f" (did you mean '{match[0]}'?)" if match else ""
 
 
 def one_line(text: str) -> str:

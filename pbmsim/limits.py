@@ -21,7 +21,7 @@ import re
 from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 
-from pbmsim.errors import CommandError, Position
+from pbmsim.errors import CommandError, Position, Problem
 
 ENV_PREFIX = "PBMSIM_MAX_"
 
@@ -110,7 +110,7 @@ class Limits:
             if not equals or not name:
                 raise CommandError.at(where, f"'{option}' is not NAME=VALUE; write e.g. --limit particles=5000000")
             if name not in names:
-                from pbmsim.scene.messages import did_you_mean
+                from pbmsim.errors import did_you_mean
 
                 raise CommandError.at(
                     where, f"unknown limit '{name}'{did_you_mean(name, names)}; limits: {', '.join(names)}"
@@ -122,6 +122,21 @@ class Limits:
 def env_name(limit: str) -> str:
     """The environment variable of a limit: ``particles`` → ``PBMSIM_MAX_PARTICLES``."""
     return ENV_PREFIX + limit.upper()
+
+
+def capped(problems: list[Problem], limit: int | None = None) -> list[Problem]:
+    """``problems`` sorted by position and cut to ``limit`` (the limit ``problems`` in force when
+    not given), the rest counted in a last line '… and N more problems'. Counting lines already
+    among ``problems`` (from errors gathered into one) are summed into that one line."""
+    limit = current().problems if limit is None else limit
+    listed = sorted((p for p in problems if not p.more), key=lambda p: (p.position, p.message))
+    hidden = sum(p.more for p in problems) + max(len(listed) - limit, 0)
+    if not hidden:
+        return listed
+    first_file = next((p.position.file for p in problems if p.more), listed[-1].position.file if listed else "")
+    return listed[:limit] + [Problem(Position(first_file), (
+        f"… and {hidden:,} more problem{'s' if hidden != 1 else ''} not shown (the limit problems is {limit:,}); "
+        f"fix these first, or {how_to_raise('problems')}"), more=hidden)]
 
 
 def count_text(count: int) -> str:

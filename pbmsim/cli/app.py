@@ -41,7 +41,7 @@ def check_backend_option(backend: str | None) -> None:
 
     if backend is not None and backend not in BACKENDS:
         from pbmsim.errors import CommandError, Position
-        from pbmsim.scene.messages import did_you_mean
+        from pbmsim.errors import did_you_mean
 
         raise CommandError.at(
             Position("--backend"),

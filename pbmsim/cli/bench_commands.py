@@ -37,11 +37,11 @@ def bench(
 
     Example: pbmsim bench -p kepler -s rk4 -s verlet --csv kepler.csv --plot kepler.png
     """
-    from pbmsim.bench.problems import PROBLEMS, scene_problem
-    from pbmsim.bench.report import csv_text, environment, text_report
-    from pbmsim.bench.sweep import sweep
+    from pbmsim.tools.bench.problems import PROBLEMS, scene_problem
+    from pbmsim.tools.bench.report import csv_text, environment, text_report
+    from pbmsim.tools.bench.sweep import sweep
     from pbmsim.log.destination import same_file
-    from pbmsim.scene.messages import did_you_mean
+    from pbmsim.errors import did_you_mean
     from pbmsim.solvers import SOLVERS
 
     problem_names, solver_names = list(problem or []), list(solver or [])
@@ -55,7 +55,7 @@ def bench(
         if mistakes:
             raise CommandError(mistakes)
         if plot is not None:
-            from pbmsim.bench.plot import PlotUnavailable, check_available
+            from pbmsim.tools.bench.plot import PlotUnavailable, check_available
 
             try:
                 check_available()
@@ -86,8 +86,8 @@ def bench(
         if csv is not None:
             write_output(csv, csv_text(rows).encode("utf-8"), force=force, what="CSV")
         if plot is not None:
-            from pbmsim.bench.plot import figure
-            from pbmsim.plot import png_bytes
+            from pbmsim.tools.bench.plot import figure
+            from pbmsim.tools.plot import png_bytes
 
             fig = figure(rows, footer=f"{env.get('date', '')}; {env.get('machine', '')}")
             write_output(plot, png_bytes(fig), force=force, what="PNG")

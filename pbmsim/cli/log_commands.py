@@ -21,7 +21,7 @@ import typer
 from pbmsim.cli.app import app, check_backend_option, fail
 from pbmsim.cli.limit_option import limit_option, limits_from
 from pbmsim.errors import CommandError, Position, UserError
-from pbmsim.limits import using
+from pbmsim.limits import capped, using
 
 
 class Format(str, Enum):
@@ -45,7 +45,7 @@ def replay(
 
     Example: pbmsim replay cloth.mcap --at 0.5 --particle 'cloth[9,9]'
     """
-    from pbmsim.log import replay as show
+    from pbmsim.tools import replay as show
     from pbmsim.log.reader import read_log
 
     try:
@@ -54,8 +54,10 @@ def replay(
                 raise CommandError.at(Position("--verify"), "--verify re-runs the whole log; use it without --at and --particle")
             opened = read_log(log)
             if verify:
-                result = show.verify(opened)
-                _echo(show.format_verification(result), nl=False)
+                from pbmsim.tools.verify import format_verification, verify
+
+                result = verify(opened)
+                _echo(format_verification(result), nl=False)
                 if not result.ok:
                     raise typer.Exit(1)
                 return
@@ -91,7 +93,8 @@ def diff_logs(
 
     Example: pbmsim diff run.mcap scenes/golden/hanging_cloth.mcap --atol 1e-12
     """
-    from pbmsim.log.diff import compare, format_json, format_text
+    from pbmsim.tools.diff import compare
+    from pbmsim.tools.diff_report import format_json, format_text
     from pbmsim.log.reader import read_log
 
     try:
@@ -133,7 +136,7 @@ def check(
 
     Example: pbmsim check scenes/hanging_cloth.yaml --golden scenes/golden
     """
-    from pbmsim.log.golden import check_scene, default_scenes, format_check, golden_path, summary_line
+    from pbmsim.tools.golden import check_scene, default_scenes, format_check, golden_path, summary_line
 
     try:
         paths = list(scenes) if scenes else default_scenes(Path("."))
@@ -156,7 +159,7 @@ def check(
         _echo(format_check(result), nl=False)
     _echo(summary_line(results, update=update))
     if problems:
-        _fail(UserError(problems))
+        _fail(UserError(capped(problems, limits.problems)))
     if not all(r.ok for r in results):
         raise typer.Exit(1)
 

@@ -35,7 +35,7 @@ def new(
 
     Example: pbmsim new flag --template cloth && pbmsim run flag.yaml
     """
-    from pbmsim.scene.messages import did_you_mean
+    from pbmsim.errors import did_you_mean
 
     path = output if output is not None else Path(f"{name}.yaml")
     try:

@@ -37,9 +37,9 @@ def plot(
 
     Example: pbmsim plot cloth.mcap --quantity trajectory -p 'cloth[9,9]'
     """
-    from pbmsim import plot as draw
-    from pbmsim.bench.plot import PlotUnavailable, check_available
-    from pbmsim.scene.messages import did_you_mean
+    from pbmsim.tools import plot as draw
+    from pbmsim.tools.bench.plot import PlotUnavailable, check_available
+    from pbmsim.errors import did_you_mean
 
     try:
         with using(limits_from(limit)):
@@ -61,7 +61,7 @@ def plot(
                 typer.echo(draw.MISSING, err=True)
                 raise typer.Exit(2)
             if bench:
-                from pbmsim.bench.plot import figure
+                from pbmsim.tools.bench.plot import figure
 
                 fig = figure(draw.bench_rows(source), title=f"work-precision: {source.name}")
             else:

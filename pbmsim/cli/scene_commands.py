@@ -13,7 +13,7 @@ import typer
 from pbmsim.cli.app import app, check_backend_option, fail
 from pbmsim.errors import CommandError, Position, SimulationFailure, Terminated, UserError
 from pbmsim.cli.limit_option import limit_option, limits_from
-from pbmsim.limits import using
+from pbmsim.limits import capped, using
 
 @app.command()
 def run(
@@ -47,7 +47,7 @@ def run(
 
     try:
         if solver is not None and solver not in SOLVERS:
-            from pbmsim.scene.messages import did_you_mean
+            from pbmsim.errors import did_you_mean
 
             raise CommandError.at(
                 Position("--solver"),
@@ -138,7 +138,7 @@ def validate(
         except UserError as error:
             problems.extend(error.problems)
     if problems:
-        fail(UserError(problems))
+        fail(UserError(capped(problems, limits.problems)))
     typer.echo(f"{len(scenes)} scene{'s' if len(scenes) != 1 else ''} valid")
 
 

@@ -43,8 +43,8 @@ def sweep(
     Example: pbmsim sweep scenes/spring_pendulum.yaml -o pendulum
     --set solver.dt=0.01,0.005 --set forces.spring.ks=500,1000 -j 2
     """
-    from pbmsim import sweep as S
-    from pbmsim import sweep_cluster
+    from pbmsim.tools import sweep as runs
+    from pbmsim.tools import sweep_cluster, sweep_plan, sweep_summary
     from pbmsim.log.destination import check_target
 
     solvers = [s.strip() for s in solver.split(",")] if solver else []
@@ -55,7 +55,7 @@ def sweep(
         if problem:
             raise CommandError.at(Position("--scheduler"), problem)
         if scheduler != "pool":
-            _need_dask(S.CLUSTER_MISSING)
+            _need_dask(sweep_cluster.CLUSTER_MISSING)
         limits = limits_from(limit)
         out_dir = output
         if out_dir is None:
@@ -71,22 +71,22 @@ def sweep(
 
             with using(limits):
                 read_log(reference)  # unreadable: say so before running anything
-        plan = S.prepare(scene, list(set_ or []), solvers, out_dir, force=force, limits=limits)
-        existing = S.existing_outputs(plan, out_dir)
+        plan = sweep_plan.prepare(scene, list(set_ or []), solvers, out_dir, force=force, limits=limits)
+        existing = sweep_plan.existing_outputs(plan, out_dir)
         if existing and not force:
             others = f" and {len(existing) - 1} more" if len(existing) > 1 else ""
             raise CommandError.at(Position(str(existing[0])), f"already exists{others}; pass --force to overwrite, or choose another -o")
-        csv_path = out_dir / S.CSV_NAME
+        csv_path = out_dir / sweep_plan.CSV_NAME
         # Replaced with --force only if a regular file (and never the scene, should it be named so).
         if out_dir.is_dir():
             check_target(csv_path, force=True, refuse=lambda p, m: CommandError.at(Position(str(p)), m),
-                         what="summary", example=S.CSV_NAME, inputs=[(scene, "the scene file")])
+                         what="summary", example=sweep_plan.CSV_NAME, inputs=[(scene, "the scene file")])
         if scheduler.startswith("tcp://"):
             sweep_cluster.check_scheduler(scheduler)  # before any file is made: is it one at all?
         created = not out_dir.exists()
         out_dir.mkdir(exist_ok=True)
-        summary = S.SummaryCsv(csv_path, plan.keys, compared=reference is not None, force=force,
-                               reference=S.Reference(reference) if reference is not None else None)
+        summary = sweep_summary.SummaryCsv(csv_path, plan.keys, compared=reference is not None, force=force,
+                               reference=sweep_summary.Reference(reference) if reference is not None else None)
     except UserError as error:
         fail(error)
     total = plan.total
@@ -98,7 +98,7 @@ def sweep(
             typer.echo(f"run {row.task.index + 1}/{total} {row.status}: {Path(row.task.log).name} ({detail})")
 
     try:
-        rows = S.execute(plan.tasks(), jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, on_row=show, total=total)
+        rows = runs.execute(plan.tasks(), jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, on_row=show, total=total)
     except (KeyboardInterrupt, Terminated) as stop:
         summary.close()
         typer.echo(f"{scene}: sweep interrupted; the logs so far are kept in {out_dir} (cut short ones marked interrupted); "

@@ -17,7 +17,7 @@ from pbmsim.engine.forces.base import vector_dot
 from pbmsim.engine.step_count import scene_steps_problem
 
 from pbmsim.errors import Position, Problem, SceneError, shown
-from pbmsim.limits import count_text, how_to_raise
+from pbmsim.limits import capped, count_text, how_to_raise
 from pbmsim.scene.load import Scene
 from pbmsim.scene.selectors import Group, Names, SelectorError, resolve, resolve_one
 from pbmsim.scene import spec as S
@@ -305,7 +305,7 @@ def _build(scene: Scene) -> BuiltScene:
         world = World(builder=b, names=names, x0=x, mass=mass, fixed=fixed.copy())
         timeline = Timeline.checked(world)
     if b.problems:
-        raise SceneError(list(dict.fromkeys(b.problems)))  # one message per mistake, however reached
+        raise SceneError(capped(list(dict.fromkeys(b.problems)), b.limits.problems))  # one message per mistake
     system = ParticleSystem(names=b.names, x=x, v=v, mass=mass, fixed=fixed, forces=forces, walls=walls)
     return BuiltScene(scene=scene, system=system, names=names, spring_count=spring_count, timeline=timeline)
 

@@ -29,7 +29,7 @@ from pydantic import ValidationError
 
 from pbmsim.errors import shown
 from pbmsim.scene import spec as S
-from pbmsim.scene.messages import did_you_mean
+from pbmsim.errors import did_you_mean
 from pbmsim.scene.selectors import Names, SelectorError, resolve, resolve_one
 
 

@@ -62,7 +62,7 @@ class LogData:
         """(x [m], v [m/s]) of one particle over every frame, shape (frames, d) each; NaN
         before it exists. ValueError (naming the particles the log has) for an unknown name."""
         if name not in self.names:
-            from pbmsim.scene.messages import did_you_mean
+            from pbmsim.errors import did_you_mean
 
             listing = ", ".join(self.names[:12]) + (", …" if len(self.names) > 12 else "")
             raise ValueError(f"no particle '{name}' in the log{did_you_mean(name, self.names)}; it has: {listing}")

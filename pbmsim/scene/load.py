@@ -9,7 +9,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from pbmsim.errors import Position, SceneError
-from pbmsim.limits import Limits, current, how_to_raise
+from pbmsim.limits import Limits, capped, current, how_to_raise
 from pbmsim.scene.loader import LoadedDocument, check_scene_size, decode_scene_text, load_text, read_scene_bytes
 from pbmsim.scene.messages import problems_from_validation
 from pbmsim.scene.spec import SceneSpec
@@ -54,7 +54,7 @@ def parse_scene(source: bytes, file: str, *, path: Path | None = None, limits: L
     try:
         spec = SceneSpec.model_validate(document.data)
     except ValidationError as exc:
-        raise SceneError(problems_from_validation(exc, document, SceneSpec)) from None
+        raise SceneError(capped(problems_from_validation(exc, document, SceneSpec), limits.problems)) from None
     return Scene(path=path or Path(file), source=source, document=document, spec=spec, limits=limits)
 
 

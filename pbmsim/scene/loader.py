@@ -28,7 +28,7 @@ from typing import Any
 import yaml
 
 from pbmsim.errors import Position, Problem, SceneError, shown
-from pbmsim.limits import Limits, current, how_to_raise
+from pbmsim.limits import Limits, capped, current, how_to_raise
 
 Path_ = tuple  # a path into the data: keys (str) and list indices (int)
 
@@ -441,7 +441,7 @@ def load_text(text: str, file: str, *, limits: Limits | None = None) -> LoadedDo
     except RecursionError:
         raise SceneError.at(Position(file, 1, 1), "the YAML is nested too deeply; flatten it") from None
     if walker.problems:
-        raise SceneError(walker.problems)
+        raise SceneError(capped(walker.problems, limits.problems))
     return doc
 
 

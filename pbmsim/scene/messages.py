@@ -8,7 +8,6 @@ segments that are really there, and word the message for a person ("did you mean
 
 from __future__ import annotations
 
-import difflib
 import heapq
 import types
 import typing
@@ -17,14 +16,8 @@ from typing import Any, Literal, Union
 
 from pydantic import BaseModel, ValidationError
 
-from pbmsim.errors import Problem, shown
+from pbmsim.errors import Problem, did_you_mean, shown
 from pbmsim.scene.loader import LoadedDocument
-
-
-def did_you_mean(word: str, choices: typing.Iterable[str]) -> str:
-    """`` (did you mean 'x'?)`` or an empty string."""
-    match = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=0.6)
-    return f" (did you mean '{match[0]}'?)" if match else ""
 
 
 class Suggestions:

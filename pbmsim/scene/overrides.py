@@ -89,7 +89,7 @@ def resolve(data: Any, key: str) -> tuple:
                 if last:
                     path.append(segment)  # a key the file does not give: validation judges it
                     return tuple(path)
-                from pbmsim.scene.messages import did_you_mean
+                from pbmsim.errors import did_you_mean
 
                 raise CommandError.at(where, f"{here} has no '{shown(segment)}'{did_you_mean(segment, list(node))}; "
                                              f"it has: {', '.join(map(str, node))}")

@@ -121,7 +121,7 @@ def test_diff_of_a_log_with_itself_is_equal_and_exits_0():
 
 def test_diff_exits_1_and_names_the_first_divergence(tmp_path, monkeypatch):
     from pbmsim.engine.build import build
-    from pbmsim.log.golden import run_to_log
+    from pbmsim.tools.golden import run_to_log
     from pbmsim.scene.load import load_scene
 
     nudge_gravity(monkeypatch)

@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import pbmsim.bench.plot as bench_plot
+import pbmsim.tools.bench.plot as bench_plot
 from helpers import SWING
-from pbmsim.bench.report import csv_text
-from pbmsim.bench.sweep import Row
+from pbmsim.tools.bench.report import csv_text
+from pbmsim.tools.bench.sweep import Row
 from pbmsim.cli import app
 
 REPO = Path(__file__).resolve().parents[2]

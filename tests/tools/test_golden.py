@@ -15,8 +15,8 @@ from helpers import nudge_gravity
 from pbmsim import fingerprint
 from pbmsim.errors import LogError
 from pbmsim.log import read_log
-from pbmsim.log.golden import check_scene, default_scenes, format_check, golden_path, summary_line
-from pbmsim.log.replay import verify
+from pbmsim.tools.golden import check_scene, default_scenes, format_check, golden_path, summary_line
+from pbmsim.tools.verify import verify
 
 REPO = Path(__file__).resolve().parents[2]
 SCENES = default_scenes(REPO)

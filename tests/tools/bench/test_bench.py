@@ -13,10 +13,10 @@ from typer.testing import CliRunner
 
 import pbmsim
 import pbmsim.cli.bench_commands  # noqa: F401  (registers `bench` on the app)
-from pbmsim.bench import problems as P
-from pbmsim.bench.report import (CSV_COLUMNS, cost_summary, cost_to_reach, costs_table, csv_text, front_rows,
+from pbmsim.tools.bench import problems as P
+from pbmsim.tools.bench.report import (CSV_COLUMNS, cost_summary, cost_to_reach, costs_table, csv_text, front_rows,
                                  pareto_front, points_table, text_report)
-from pbmsim.bench.sweep import COLUMNS, Row, observed_order, sweep_one
+from pbmsim.tools.bench.sweep import COLUMNS, Row, observed_order, sweep_one
 from pbmsim.cli.app import app
 
 SMOOTH_CLOSED_FORMS = ["damped_oscillator", "drag_projectile", "kepler", "sinusoidal_wind"]
@@ -140,7 +140,7 @@ def test_blowups_become_rows_with_their_work_never_missing_points():
 
 
 def test_an_adaptive_solver_is_skipped_with_a_note_while_simulate_takes_no_rtol(monkeypatch):
-    from pbmsim.bench import sweep as S
+    from pbmsim.tools.bench import sweep as S
     from pbmsim.solvers import SOLVERS
 
     class FakeAdaptive:

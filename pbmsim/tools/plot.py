@@ -35,7 +35,7 @@ def default_output(source: Path, quantity: str | None) -> Path:
 
 
 def _figure():
-    from pbmsim.bench.plot import load_matplotlib
+    from pbmsim.tools.bench.plot import load_matplotlib
 
     figure, canvas, _ = load_matplotlib()
     fig = figure(figsize=_SIZE, dpi=100, layout="constrained")
@@ -44,8 +44,8 @@ def _figure():
 
 
 def _text(value: object, limit: int = 80) -> str:
-    """Text from a log as matplotlib draws it literally (see ``pbmsim.bench.plot.literal``)."""
-    from pbmsim.bench.plot import literal
+    """Text from a log as matplotlib draws it literally (see ``pbmsim.tools.bench.plot.literal``)."""
+    from pbmsim.tools.bench.plot import literal
 
     return literal(value, limit)
 
@@ -153,7 +153,7 @@ def log_figure(data, quantity: str, *, particles: list[str] = (), axes: str = "x
 
 def bench_rows(path: Path) -> list:
     """The rows of a ``pbmsim bench --csv`` file, typed as the sweep wrote them."""
-    from pbmsim.bench.sweep import Row
+    from pbmsim.tools.bench.sweep import Row
 
     hints = typing.get_type_hints(Row)
     try:

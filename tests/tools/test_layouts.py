@@ -18,10 +18,12 @@ from pbmsim.cli import app
 from pbmsim.engine.build import build
 from pbmsim.errors import CommandError, LogError
 from pbmsim.log import LogWriter, read_log
-from pbmsim.log.diff import compare, format_text, to_json
+from pbmsim.tools.diff import compare
+from pbmsim.tools.diff_report import format_text, to_json
 from pbmsim.log.frames import layouts_of, particles_of
-from pbmsim.log.golden import run_to_log
-from pbmsim.log.replay import _FrameChecker, _Stop, format_summary, frames_at, state_at, trajectory, verify
+from pbmsim.tools.golden import run_to_log
+from pbmsim.tools.replay import format_summary, frames_at, state_at, trajectory
+from pbmsim.tools.verify import FrameChecker, RunStopped, verify
 
 BASE = ["a", "b"]
 #: Layout 1 adds c at a frame time, layout 2 a group of two between frames.
@@ -332,11 +334,11 @@ def test_verify_re_runs_a_scene_that_creates_particles_and_finds_every_frame_and
 
 def test_verify_names_the_frame_whose_layout_the_re_run_does_not_reach(grown):
     log = read_log(grown)
-    checker = _FrameChecker(log, layouts_of(log), stop_after_last=False)
+    checker = FrameChecker(log, layouts_of(log), stop_after_last=False)
     for frame in log.frames[:2]:
         checker.frame(frame.t, frame.step, np.concatenate([frame.x, frame.v]), None)
     third = log.frames[2]
-    with pytest.raises(_Stop):  # the checker stops the run
+    with pytest.raises(RunStopped):  # the checker stops the run
         checker.frame(third.t, third.step, np.concatenate([third.x, third.v]), None)
     assert checker.compared == 2
     assert checker.mismatch == "frame 2 at t = 0.2 s: the re-run writes it in layout 0, the log in layout 1"
@@ -344,7 +346,7 @@ def test_verify_names_the_frame_whose_layout_the_re_run_does_not_reach(grown):
 
 def test_verify_counts_the_re_runs_layout_events_and_checks_their_particles(grown):
     log = read_log(grown)
-    checker = _FrameChecker(log, layouts_of(log), stop_after_last=False)
+    checker = FrameChecker(log, layouts_of(log), stop_after_last=False)
     for frame in log.frames[:2]:
         checker.frame(frame.t, frame.step, np.concatenate([frame.x, frame.v]), None)
     checker.event(0.2, {"t": 0.2, "kind": "create", "particles": ["c"], "rows": [2]})
@@ -352,6 +354,6 @@ def test_verify_counts_the_re_runs_layout_events_and_checks_their_particles(grow
     third = log.frames[2]
     checker.frame(third.t, third.step, np.concatenate([third.x, third.v]), None, layout=1)
     assert (checker.compared, checker.mismatch) == (3, None)
-    with pytest.raises(_Stop):
+    with pytest.raises(RunStopped):
         checker.event(0.25, {"t": 0.25, "kind": "layout", "layout": 2, "particle_names": ["a", "b", "c", "x", "y"]})
     assert checker.mismatch == "the re-run's layout 2 at t = 0.25 s has other particles than the log's: row 3 is 'x', in the log 'g[0]'"

@@ -12,7 +12,7 @@ both logs have but from different times, make the particle sets differ.
 
 Frame times must be finite and increase in each log, or nothing is compared (a LogError): a
 frame at t = NaN matches no time, and matching by time would skip every frame after it. The
-reports are in :mod:`pbmsim.log.diff_report`.
+reports are in :mod:`pbmsim.tools.diff_report`.
 """
 
 from __future__ import annotations
@@ -39,8 +39,6 @@ from pbmsim.log.frames import (
 )
 from pbmsim.log.reader import Log
 from pbmsim.log.untrusted import plain, short
-# The reports (pbmsim.log.diff_report) were written here first and are imported from here still.
-from pbmsim.log.diff_report import format_json, format_lines, format_text, to_json, tolerance_text  # noqa: F401
 
 QUANTITIES = {"x": "position", "v": "velocity"}
 

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 from pbmsim.errors import LogError, Position
 from pbmsim.log.frames import LAYOUT_EVENT, Layouts, bits, component, first_flagged, format_time, format_value, layouts_of, rows
-from pbmsim.log.provenance import platform_notes, version_notes
+from pbmsim.tools.provenance import platform_notes, version_notes
 from pbmsim.log.reader import Log
 from pbmsim.log.untrusted import plain, short
 
@@ -125,12 +125,12 @@ def run_settings(log: Log, *, diagnostics: bool, max_step: float | None):
 # -- comparing frames --------------------------------------------------------------------------------
 
 
-class _Stop(Exception):
+class RunStopped(Exception):
     """Ends the re-run early: at the first difference, or after the last frame of an
     incomplete log."""
 
 
-class _FrameChecker:
+class FrameChecker:
     """A run sink that compares each re-run frame with the logged one, bit for bit: time, layout
     id, size and every value. The re-run's layout ids are counted from its layout events, in
     order, as the log writes them."""
@@ -167,17 +167,17 @@ class _FrameChecker:
                 row = next(i for i, (a, b) in enumerate(zip(names, logged)) if a != b)
                 what = f"row {row} is '{plain(names[row])}', in the log '{plain(logged[row])}'"
             self.mismatch = f"the re-run's layout {self.layout} at t = {format_time(t)} s has other particles than the log's: {what}"
-            raise _Stop
+            raise RunStopped
 
     def frame(self, t, step, y, diagnostics, *, layout: int | None = None):
         k = self.compared
         if k >= len(self.log.frames):
             self.mismatch = f"the re-run writes a frame at t = {format_time(t)} s after the log's last frame"
-            raise _Stop
+            raise RunStopped
         logged = self.log.frames[k]
         self.mismatch = self._placement(k, t, logged, layout)
         if self.mismatch is not None:
-            raise _Stop
+            raise RunStopped
         half = y.size // 2
         dim = self.logged.dim
         x, v = y[:half].reshape(-1, dim), y[half:].reshape(-1, dim)
@@ -187,7 +187,7 @@ class _FrameChecker:
                 f"frame {k} at t = {format_time(t)} s: the re-run has {x.shape[0]} particles, "
                 f"the log {lx.shape[0]}"
             )
-            raise _Stop
+            raise RunStopped
         hit = first_flagged(bits(x) != bits(lx), bits(v) != bits(lv))
         if hit is not None:
             row, q, c = hit
@@ -198,11 +198,11 @@ class _FrameChecker:
             )
             if not (self.atol or self.rtol) or not (self._within(x, lx) and self._within(v, lv)):
                 self.mismatch = what
-                raise _Stop
+                raise RunStopped
             self.bits_differ = self.bits_differ or what
         self.compared += 1
         if self.stop_after_last and self.compared == len(self.log.frames):
-            raise _Stop
+            raise RunStopped
 
     def _placement(self, k: int, t: float, logged, layout: int | None) -> str | None:
         """How frame ``k`` of the re-run stands elsewhere than the logged one (time, layout)."""
@@ -254,11 +254,11 @@ def verify(log: Log) -> Verification:
     if incomplete and not log.frames:
         return result  # nothing was logged, so nothing can differ
     check = scene.spec.check
-    checker = _FrameChecker(log, layouts, stop_after_last=incomplete, atol=check.atol, rtol=check.rtol)
+    checker = FrameChecker(log, layouts, stop_after_last=incomplete, atol=check.atol, rtol=check.rtol)
     ended = ""
     try:
         run(built, settings, sinks=[checker])
-    except _Stop:
+    except RunStopped:
         pass
     except SimulationFailure as failure:
         ended = f"the re-run failed: {failure.reason}"
@@ -281,7 +281,7 @@ def verify(log: Log) -> Verification:
 def format_verification(v: Verification) -> str:
     """``verified N frames bit-identical`` (with a note for an incomplete log), or the first
     difference."""
-    from pbmsim.log.replay import status_text
+    from pbmsim.tools.replay import status_text
 
     lines = []
     if v.ok:

@@ -12,8 +12,8 @@ import pytest
 from typer.testing import CliRunner
 
 import pbmsim.cli.bench_commands  # noqa: F401  (registers `bench` on the app)
-from pbmsim.bench.plot import MISSING, figure, write_plot
-from pbmsim.bench.sweep import Row
+from pbmsim.tools.bench.plot import MISSING, figure, write_plot
+from pbmsim.tools.bench.sweep import Row
 from pbmsim.cli.app import app
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -88,7 +88,7 @@ def test_without_matplotlib_the_plot_is_one_message_and_exit_2_before_any_sweep(
         raise AssertionError("the sweep ran although the plot cannot be drawn")
 
     monkeypatch.setattr(builtins, "__import__", no_matplotlib)
-    monkeypatch.setattr("pbmsim.bench.sweep.sweep", no_sweep)
+    monkeypatch.setattr("pbmsim.tools.bench.sweep.sweep", no_sweep)
     out = tmp_path / "wp.png"
     result = bench("--quick", "-p", "damped_oscillator", "-s", "rk4", "--plot", out)
     assert result.exit_code == 2

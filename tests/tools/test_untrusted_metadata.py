@@ -19,9 +19,9 @@ from helpers import SWING
 from pbmsim.cli import app
 from pbmsim.errors import LogError
 from pbmsim.log import LogWriter, read_log
-from pbmsim.log.diff import compare
+from pbmsim.tools.diff import compare
 from pbmsim.log.reader import Log, StateFrame
-from pbmsim.log.replay import format_summary
+from pbmsim.tools.replay import format_summary
 
 ADAPTIVE_SWING = SWING.replace("solver: {method: verlet, dt: 0.001}", "solver: {method: rk45, rtol: 1.0e-6, atol: 1.0e-9}")
 

@@ -16,17 +16,9 @@ from helpers import nudge_gravity, scene_text
 from pbmsim.engine.build import build
 from pbmsim.errors import CommandError
 from pbmsim.log import LogWriter, read_log
-from pbmsim.log.golden import run_to_log
-from pbmsim.log.replay import (
-    format_summary,
-    format_verification,
-    frames_at,
-    particle_row,
-    state_at,
-    trajectory,
-    truncation_note,
-    verify,
-)
+from pbmsim.tools.golden import run_to_log
+from pbmsim.tools.replay import format_summary, frames_at, particle_row, state_at, trajectory, truncation_note
+from pbmsim.tools.verify import format_verification, verify
 from pbmsim.log.frames import particles_of
 from pbmsim.log.run_log import LogSink, run_metadata
 from pbmsim.runner import RunSettings, run

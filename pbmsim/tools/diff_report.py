@@ -1,4 +1,4 @@
-"""The reports of a comparison of two logs (:mod:`pbmsim.log.diff`): the text of ``pbmsim diff``
+"""The reports of a comparison of two logs (:mod:`pbmsim.tools.diff`): the text of ``pbmsim diff``
 and ``pbmsim check``, and the same content as JSON. Particle names and paths in them come from
 the logs and are escaped (:mod:`pbmsim.log.untrusted`); JSON escapes on its own."""
 
@@ -10,7 +10,7 @@ from pbmsim.log.frames import format_time, format_value, pretty_json, time_range
 from pbmsim.log.untrusted import plain
 
 if TYPE_CHECKING:
-    from pbmsim.log.diff import Comparison, Location, SetDifference, Side
+    from pbmsim.tools.diff import Comparison, Location, SetDifference, Side
 
 _UNITS = {"position": "m", "velocity": "m/s"}
 

@@ -1,5 +1,5 @@
 """What ``pbmsim replay`` shows of a log: a summary, the state at frame times, and one particle's
-trajectory (as a table, CSV or JSON). :func:`verify` (in :mod:`pbmsim.log.rerun`) re-runs the
+trajectory (as a table, CSV or JSON). :func:`verify` (in :mod:`pbmsim.tools.verify`) re-runs the
 attached scene and checks that every logged frame comes out bit-identical.
 
 A log whose scene creates particles mid-run has several particle layouts (see
@@ -29,7 +29,6 @@ from pbmsim.log.frames import (
     time_range,
 )
 from pbmsim.log.reader import Log, StateFrame
-from pbmsim.log.rerun import Verification, _FrameChecker, _Stop, format_verification, verify  # noqa: F401 (their home was here)
 from pbmsim.log.untrusted import plain, short
 
 
@@ -164,7 +163,7 @@ def _no_frame_at(log: Log, frame_times: list[float], t: float) -> str:
 def particle_row(particles: Particles | Layouts, name: str) -> int:
     """The row of particle ``name`` (the same in every layout that has it); CommandError (at
     --particle) with a did-you-mean if no layout has it."""
-    from pbmsim.scene.messages import did_you_mean
+    from pbmsim.errors import did_you_mean
 
     table = particles.last if isinstance(particles, Layouts) else particles
     row = table.index(name)

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pbmsim.errors import LogError, Position, SimulationFailure
-from pbmsim.log.diff import Comparison, compare, format_lines, tolerance_text
+from pbmsim.tools.diff import Comparison, compare
+from pbmsim.tools.diff_report import format_lines, tolerance_text
 from pbmsim.log.frames import time_range
-from pbmsim.log.provenance import platform_notes
+from pbmsim.tools.provenance import platform_notes
 from pbmsim.log.reader import Log, read_log
 from pbmsim.log.untrusted import plain
 

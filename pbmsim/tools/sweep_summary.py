@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 from pbmsim.errors import CommandError, Position
 
 if TYPE_CHECKING:
-    from pbmsim.sweep import Row
+    from pbmsim.tools.sweep_plan import Row
 
 #: Columns after the parameters.
 MEASURES = ["status", "reason", "frames", "steps", "nfev", "t_end", "wall_seconds",

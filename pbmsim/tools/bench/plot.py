@@ -18,8 +18,8 @@ import math
 from pathlib import Path
 from typing import Iterable
 
-from pbmsim.bench.report import pareto_front
-from pbmsim.bench.sweep import Row
+from pbmsim.tools.bench.report import pareto_front
+from pbmsim.tools.bench.sweep import Row
 
 #: The one message when matplotlib is missing.
 MISSING = '--plot needs matplotlib: pip install "pbmsim[plot]"'

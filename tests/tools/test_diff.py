@@ -12,7 +12,8 @@ import pytest
 
 from pbmsim.errors import LogError
 from pbmsim.log import LogWriter, read_log
-from pbmsim.log.diff import compare, format_json, format_text, to_json
+from pbmsim.tools.diff import compare
+from pbmsim.tools.diff_report import format_json, format_text, to_json
 
 NAN_PAYLOAD = struct.unpack("<d", struct.pack("<Q", 0x7FF8_0000_0BAD_F00D))[0]
 

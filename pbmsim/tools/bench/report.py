@@ -49,7 +49,7 @@ import sys
 from dataclasses import astuple
 from typing import Iterable, TextIO
 
-from pbmsim.bench.sweep import COLUMNS, Row
+from pbmsim.tools.bench.sweep import COLUMNS, Row
 from pbmsim.fingerprint import cpu_model
 
 TARGETS = (1e-3, 1e-6)

@@ -43,7 +43,7 @@ from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from pbmsim.bench.problems import Problem
+from pbmsim.tools.bench.problems import Problem
 
 #: rtol values of the adaptive sweep (atol = rtol·ATOL_FACTOR).
 ADAPTIVE_RTOLS = tuple(10.0**-p for p in range(3, 12))
