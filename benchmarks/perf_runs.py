@@ -23,7 +23,7 @@ import numpy as np
 import pbmsim
 from pbmsim.engine import compiled
 from pbmsim.engine.build import build
-from pbmsim.runner import RunSettings, run
+from pbmsim.run.loop import RunSettings, run
 
 HERE = Path(__file__).resolve().parent
 SCENES = HERE / "scenes"
@@ -68,7 +68,7 @@ def interleaved_best(runs: dict[str, object], rounds: int) -> dict[str, float]:
 
 
 def run_loop(text: str, backend: str, steps: int, *, diagnostics: bool = False):
-    """One run of ``pbmsim.runner.run`` over ``steps`` steps, landing on the scene's frame times,
+    """One run of ``pbmsim.run.loop.run`` over ``steps`` steps, landing on the scene's frame times,
     no log, and (unless ``diagnostics``) no energy bookkeeping per frame, as the C loop has none."""
     built = build(pbmsim.loads(text))
     settings = RunSettings.from_scene(built, backend=backend)

@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pbmsim  # noqa: E402
 from pbmsim.engine.build import build  # noqa: E402
-from pbmsim.runner import RunSettings, run  # noqa: E402
+from pbmsim.run.loop import RunSettings, run  # noqa: E402
 
 import doc_tables  # noqa: E402
 from perf_runs import (SCENES, CReference, best_of, built_cloth, cloth_text, derivatives,  # noqa: E402
@@ -95,7 +95,7 @@ def cloth_table(folder: Path, quick: bool) -> list[str]:
         c = None
         lines += [f"(no C reference: {exc})", ""]
     rounds = 3 if quick else 7
-    lines += ["Run loop: `pbmsim.runner.run` landing on the scene's frame times, without diagnostics or log "
+    lines += ["Run loop: `pbmsim.run.loop.run` landing on the scene's frame times, without diagnostics or log "
               "(the C, warp and Python-object loops have neither); derivative: one `acceleration` call. "
               f"Best of {rounds} rounds, each timing every column once in turn.", "",
               "| N×N | springs | C -O3 | compiled (numba) | ×C | warp CPU | numpy | ×C | Python objects (seed) "
@@ -141,7 +141,7 @@ def startup(folder: Path, quick: bool) -> list[str]:
     command = [sys.executable, "-m", "pbmsim", "run", str(scene), "-o", str(out), "--force", "-q", "--duration", "0.1"]
     wall = best_of(lambda: subprocess.run(command, check=True), 5)
     imports = subprocess.run(
-        [sys.executable, "-c", "import sys, pbmsim.cli, pbmsim.runner; "
+        [sys.executable, "-c", "import sys, pbmsim.cli, pbmsim.run.loop; "
          "print(','.join(m for m in ('scipy', 'scipy.sparse', 'matplotlib', 'numba') if m in sys.modules))"],
         capture_output=True, text=True, check=True).stdout.strip()
     return ["### Start-up", "", "| measurement | value |", "|---|---|",

@@ -22,7 +22,7 @@ import zstandard
 
 import pbmsim
 from pbmsim.engine.build import build
-from pbmsim.runner import RunSettings, run
+from pbmsim.run.loop import RunSettings, run
 
 sys.path.insert(0, os.path.dirname(__file__))
 from performance import cloth_text  # noqa: E402

@@ -17,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from pbmsim.engine.build import BuiltScene, build, frames_problem
+from pbmsim.engine.build import BuiltScene, build
+from pbmsim.engine.time_grid import frames_problem
 from pbmsim.limits import Limits, current, using
 from pbmsim.log.arrays import LogData, stack_frames
-from pbmsim.runner import Recorder, RunResult, RunSettings, run
+from pbmsim.run.loop import Recorder, RunResult, RunSettings, run
 from pbmsim.scene.load import Scene, load_scene, parse_scene
 
 
@@ -132,7 +133,7 @@ def _run_logged(built: BuiltScene, settings: RunSettings, recorder: Recorder, pa
     """Run with ``recorder`` and an MCAP log at ``path``, finished however the run ends."""
     import math
 
-    from pbmsim.log.run_log import record_run
+    from pbmsim.run.log_sink import record_run
     from pbmsim.log.writer import LogWriter
 
     writer = LogWriter(path, force=force, flush_seconds=math.inf)

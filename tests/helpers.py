@@ -64,7 +64,7 @@ def adaptive_text(body: str, method: str, *, rtol: float = 1e-10, atol: float = 
 
 def run_recorded(text: str):
     """Run a complete scene text; return the Recorder (frames, diagnostics, events)."""
-    from pbmsim.runner import Recorder, RunSettings, run
+    from pbmsim.run.loop import Recorder, RunSettings, run
 
     built = build(pbmsim.loads(text))
     recorder = Recorder()

@@ -38,10 +38,11 @@ def run(
 
     Example: pbmsim run scenes/hanging_cloth.yaml -o cloth.mcap --solver rk4 --dt 0.001 --viz
     """
-    from pbmsim.engine.build import build, frames_problem
-    from pbmsim.log.run_log import default_command, frame_bytes_estimate, record_run
+    from pbmsim.engine.build import build
+    from pbmsim.engine.time_grid import frames_problem
+    from pbmsim.run.log_sink import default_command, record_run
     from pbmsim.log.writer import LogWriter
-    from pbmsim.runner import RunSettings
+    from pbmsim.run.loop import RunSettings
     from pbmsim.scene.load import load_scene
     from pbmsim.solvers import SOLVERS
 
@@ -72,8 +73,6 @@ def run(
     except UserError as error:
         fail(error)
     try:
-        # Before the scene is built: a writing process forked now shares none of its pages.
-        writer.prepare(frame_bytes_estimate(loaded.spec))
         built = build(loaded)
         settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol,
                                           backend=backend)

@@ -13,8 +13,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pbmsim.engine.forces.base import vector_dot
-from pbmsim.engine.step_count import scene_steps_problem
+from pbmsim.engine.walls_build import build_walls
+from pbmsim.engine.time_grid import frames_problem, scene_steps_problem
 
 from pbmsim.errors import Position, Problem, SceneError, shown
 from pbmsim.limits import capped, count_text, how_to_raise
@@ -290,7 +290,7 @@ def _build(scene: Scene) -> BuiltScene:
     fixed = np.concatenate(b.fixed)
     b.apply_pins(names, fixed)
     forces, spring_count = build_forces(b, names, x, mass, fixed)
-    walls = _walls(b, names, x, fixed)
+    walls = build_walls(b, names, x, fixed)
     _check_solver(b)
     too_many = frames_problem(scene.spec.duration, scene.spec.output.interval, b.limits)
     if too_many:
@@ -308,80 +308,6 @@ def _build(scene: Scene) -> BuiltScene:
         raise SceneError(capped(list(dict.fromkeys(b.problems)), b.limits.problems))  # one message per mistake
     system = ParticleSystem(names=b.names, x=x, v=v, mass=mass, fixed=fixed, forces=forces, walls=walls)
     return BuiltScene(scene=scene, system=system, names=names, spring_count=spring_count, timeline=timeline)
-
-
-def _walls(b: _Builder, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs=None, sides=True):
-    """The scene's walls (or ``specs``) as one ``WallSet``, or None; particles must start on the
-    free side (checked when ``sides``)."""
-    scene = b.scene
-    specs = scene.spec.walls if specs is None else specs
-    if not specs:
-        return None
-    from pbmsim.engine.walls import WallSet
-
-    points, normals, applies, wall_labels = [], [], [], []
-    wall_names: dict[str, tuple] = {}
-    for i, wall in enumerate(specs):
-        if wall.name is not None:
-            if wall.name in wall_names:
-                first = b.at(*wall_names[wall.name])
-                b.problem(("walls", i, "name"), f"the wall name '{wall.name}' is already used (line {first.line}); names must be unique")
-            wall_names[wall.name] = ("walls", i, "name")
-        normal = b.vector(wall.normal, ("walls", i, "normal"))
-        if normal is not None and not np.any(normal):
-            b.problem(("walls", i, "normal"), f"the wall normal is zero; give a direction such as {[0, 1, 0][: b.d]}")
-        mask = np.zeros(len(x), bool)
-        mask[b.select(wall.applies_to, ("walls", i, "applies_to"), names)] = True
-        mask &= ~fixed  # a nail is never moved by a wall
-        points.append(b.vector(wall.point, ("walls", i, "point")))
-        # Scale by the largest component first, so 1e-200 or 1e200 normalize without under/overflow.
-        largest = float(np.max(np.abs(normal))) if normal is not None and np.all(np.isfinite(normal)) else 0.0
-        scaled = normal / largest if largest > 0 else np.full(b.d, np.nan)
-        normals.append(scaled / np.sqrt(vector_dot(scaled, scaled)))
-        applies.append(mask)
-        wall_labels.append(wall.name or f"walls[{i}]")
-    if b.problems:
-        return None
-    point, normal = np.array(points), np.array(normals)
-    corners = np.concatenate([x, point]) if len(x) else point
-    extent = corners.max(axis=0) - corners.min(axis=0)
-    size = float(np.sqrt(vector_dot(extent, extent)))
-    size = size if 0.0 < size < np.inf else 1.0  # an extent that overflows keeps a finite tolerance
-    epsilon = np.array([w.epsilon if w.epsilon is not None else 1e-9 * size for w in specs])
-    walls = WallSet(
-        names=wall_labels,
-        point=point,
-        normal=normal,
-        restitution=np.array([w.restitution for w in specs]),
-        mu_kinetic=np.array([w.friction for w in specs]),
-        mu_static=np.array([w.friction if w.static_friction is None else w.static_friction for w in specs]),
-        epsilon=epsilon,
-        rest_speed=np.array([np.nan if w.rest_speed is None else w.rest_speed for w in specs]),
-        applies=np.array(applies),
-        contact=np.zeros((len(specs), len(x)), bool),
-    )
-    if not sides:
-        return walls
-    d = walls.distances(x)
-    for w, i in zip(*np.nonzero(walls.applies & (d < -epsilon[:, None]))):
-        b.problem(
-            ("walls", int(w)),
-            f"particle '{b.names[i]}' starts behind wall '{wall_labels[w]}' ({d[w, i]:.6g} m); "
-            "move it to the free side or flip the normal",
-        )
-    return walls
-
-
-def frames_problem(duration: float, interval: float, limits) -> str | None:
-    """What is wrong with a run of ``duration`` [s] with a frame every ``interval`` [s] when it
-    writes more frames than the limit ``frames`` (the run loop lays every frame time out before
-    the first step), else None."""
-    frames = duration / interval
-    if frames <= limits.frames:
-        return None
-    return (f"the run would write {count_text(int(min(frames, 1e300)))} frames ({duration:g} s, one every "
-            f"{interval:g} s); the limit is {limits.frames:,}: make 'output.interval' longer or the duration "
-            f"shorter, or {how_to_raise('frames')}")
 
 
 def _check_solver(b: _Builder) -> None:

@@ -75,7 +75,7 @@ def step_taken(settings, timeline=None) -> float:
     """The largest step [s] the run loop takes under ``settings`` (a ``RunSettings`` of a fixed-
     step method): solver.dt, unless frames and ``timeline``'s times all come closer together (the
     loop lands on each, so a gap shorter than dt is one step of that gap)."""
-    from pbmsim.runner import frame_times
+    from pbmsim.engine.time_grid import frame_times
 
     times = {float(t) for t in frame_times(settings.duration, settings.interval)}
     times.update(t for t in (timeline.times if timeline is not None else ()) if t <= settings.duration)

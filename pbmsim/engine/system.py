@@ -165,6 +165,14 @@ class ParticleSystem:
             "momentum": [float(p) for p in momentum],
         }
 
+    def jacobians(self):
+        """The forces' Jacobians K = ∂f/∂x [N/m] and D = ∂f/∂v [N·s/m] as sparse matrices on a
+        pattern fixed now (:class:`pbmsim.engine.jacobians.JacobianAssembler`: ``fill(t, x, v)``,
+        ``system_jacobian(t, y)``), for implicit solvers. scipy.sparse is imported only here."""
+        from pbmsim.engine.jacobians import JacobianAssembler
+
+        return JacobianAssembler(self)
+
     def blame(self, t: float, y_last: np.ndarray, y_bad: np.ndarray) -> tuple[int, str]:
         """After a non-finite state ``y_bad``: its first bad particle and the force type to blame.
 

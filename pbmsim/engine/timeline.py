@@ -87,7 +87,7 @@ class World:
     def system(self, x: np.ndarray, v: np.ndarray, previous=None):
         """A ParticleSystem of this world with state (x, v) at ``previous.time`` (the system it
         replaces; time 0 without one); resting contacts carry over."""
-        from pbmsim.engine.build import _walls
+        from pbmsim.engine.walls_build import build_walls
         from pbmsim.engine.forces.mouse import MouseSprings
         from pbmsim.engine.forces_build import build_forces
         from pbmsim.engine.system import ParticleSystem
@@ -104,10 +104,10 @@ class World:
             ))
         entries = [(i, f) for i, f in self.forces if not (f.name and f.name in self.disabled)]
         # Every problem the world can have was reported by the dry run at build time; one left on
-        # the builder now would only make later rebuilds drop the walls (see `_walls`).
+        # the builder now would only make later rebuilds drop the walls (see `build_walls`).
         known = len(b.problems)
         forces, _ = build_forces(b, self.names, self.x0, self.mass, self.fixed, entries=entries, extra=extra)
-        walls = _walls(b, self.names, x, self.fixed, specs=self.walls, sides=False)
+        walls = build_walls(b, self.names, x, self.fixed, specs=self.walls, sides=False)
         del b.problems[known:]
         if walls is not None and previous is not None and previous.walls is not None:
             kept = previous.walls.contact.shape[1]  # layouts only append: old rows keep their place
@@ -226,7 +226,7 @@ class Timeline:
         """Build the entry a `set` changed as the run will (the checks that need the scene: vector
         lengths against dim, selectors, spring ends, expressions, a wall's normal), and report what
         is wrong at the event's values."""
-        from pbmsim.engine.build import _walls
+        from pbmsim.engine.walls_build import build_walls
         from pbmsim.engine.forces_build import build_forces
 
         event = change.event
@@ -236,7 +236,7 @@ class Timeline:
         if forces:
             build_forces(b, world.names, world.x0, world.mass, world.fixed, entries=forces, generated=False)
         elif walls:
-            _walls(b, world.names, world.x0, world.fixed, specs=walls, sides=False)
+            build_walls(b, world.names, world.x0, world.fixed, specs=walls, sides=False)
         found = list(dict.fromkeys(p.message for p in b.problems[known:]))
         del b.problems[known:]
         what = "force" if forces else "wall"
@@ -353,15 +353,15 @@ class _TimelineError(ValueError):
 def _behind_walls(world: World, x: np.ndarray):
     """The world's walls as built, and (wall, row, distance [m]) for every particle behind one
     that stops it, by more than the wall's ε."""
-    from pbmsim.engine.build import _walls
+    from pbmsim.engine.walls_build import build_walls
 
     b = world.builder
-    # `_walls` gives up when the builder holds any problem: hide those it has, and drop the ones
+    # `build_walls` gives up when the builder holds any problem: hide those it has, and drop the ones
     # it finds (a wall in error is reported where the walls are checked). The walls' selectors
     # were counted against the limit `selected` when they were first checked: not again.
     saved, selected, b.problems = b.problems, b.selected, []
     try:
-        walls = _walls(b, world.names, x, world.fixed, specs=world.walls, sides=False)
+        walls = build_walls(b, world.names, x, world.fixed, specs=world.walls, sides=False)
     finally:
         b.problems, b.selected = saved, selected
     if walls is None:
@@ -434,15 +434,13 @@ def _set(world: World, event: S.SetEvent, order: int) -> None:
 
 
 def _revalidated(model, values: dict):
-    from pbmsim.scene.messages import _label, _Walk, _word
+    from pbmsim.scene.messages import first_mistake
 
     data = {**model.model_dump(by_alias=True, exclude_defaults=False), **values}
     try:
         return type(model).model_validate(data)
     except ValidationError as exc:
-        first = exc.errors(include_url=False)[0]
-        loc = tuple(first["loc"])
+        loc, message = first_mistake(exc, type(model), data)
         where = ".".join(shown(p, 64) for p in loc)
-        walk = _Walk(type(model), data, loc)
         key = ("values", loc[0]) if loc and loc[0] in values else "values"
-        raise _TimelineError(f"the new value of '{where}' is not valid: {_word(first, walk, _label(walk))}", key) from None
+        raise _TimelineError(f"the new value of '{where}' is not valid: {message}", key) from None

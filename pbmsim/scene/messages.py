@@ -259,6 +259,14 @@ def _word(error: dict, walk: _Walk, field_label: str) -> str:
     return f"{field_label}: {error['msg']}"
 
 
+def first_mistake(exc: ValidationError, model: type[BaseModel], data: dict) -> tuple[tuple, str]:
+    """The location and the plain-word message of the first error of validating ``data`` as
+    ``model`` (for values that come from no file, such as a timeline's new values)."""
+    first = exc.errors(include_url=False)[0]
+    walk = _Walk(model, data, tuple(first["loc"]))
+    return tuple(first["loc"]), _word(first, walk, _label(walk))
+
+
 def problems_from_validation(
     exc: ValidationError, doc: LoadedDocument, root: type[BaseModel]
 ) -> list[Problem]:

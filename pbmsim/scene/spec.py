@@ -16,6 +16,8 @@ import sys
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field
 
+from pbmsim.solvers import METHOD_NAMES
+
 Finite = Annotated[float, Field(allow_inf_nan=False)]
 Positive = Annotated[float, Field(gt=0, allow_inf_nan=False)]
 NonNegative = Annotated[float, Field(ge=0, allow_inf_nan=False)]
@@ -81,10 +83,7 @@ class Spec(BaseModel):
 class SolverSpec(Spec):
     """How to integrate the equations of motion."""
 
-    method: Literal[
-        "euler", "midpoint", "rk4", "symplectic_euler", "verlet", "implicit_euler",
-        "rk45", "dop853", "radau", "bdf",
-    ] = Field(
+    method: Literal[METHOD_NAMES] = Field(
         "symplectic_euler",
         description=(
             "Fixed-step (need `dt`): `euler` (forward, order 1), `midpoint` (RK2, order 2), `rk4` "

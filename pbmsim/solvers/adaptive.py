@@ -66,13 +66,12 @@ import numpy as np
 
 from pbmsim.errors import SimulationFailure
 from pbmsim.limits import current, how_to_raise
+from pbmsim.solvers import BY_NAME
 
 #: pbmsim name → (module, class) of its ``OdeSolver``.
 ODE_CLASS = {"rk45": ("pbmsim.solvers.portable_rk", "PortableRK45"), "radau": ("scipy.integrate", "Radau"),
              "dop853": ("pbmsim.solvers.portable_rk", "PortableDOP853"), "bdf": ("scipy.integrate", "BDF")}
 IMPLICIT = frozenset({"radau", "bdf"})
-#: Nominal order (BDF: the highest it uses).
-NOMINAL_ORDER = {"rk45": 5, "dop853": 8, "radau": 5, "bdf": 5}
 #: The least rtol an OdeSolver takes without a warning; a smaller --rtol is raised to it, silently.
 RTOL_FLOOR = 100 * float(np.finfo(np.float64).eps)
 #: Two times within this many ulps are the same time (see the module doc, "Continuing").
@@ -104,7 +103,7 @@ class AdaptiveSolver:
             raise ValueError(f"unknown adaptive method {method!r}; one of {sorted(ODE_CLASS)}")
         self.system = system
         self.name = method
-        self.order = NOMINAL_ORDER[method]
+        self.order = BY_NAME[method].order  # nominal (BDF: the highest it uses)
         self.rtol, self.atol, self.max_step = rtol, atol, max_step
         self.jacobian = jacobian
         self.keep_dense = keep_dense

@@ -13,6 +13,9 @@ A fixed-step solver
    which the run loop calls after anything changes the state from outside;
 5. may name, with ``screened(y_new)``, a part of a step's result that is finite only if all of
    it is: the run loop's finiteness screen then reads only that part.
+
+Implicit solvers (implicit Euler, Radau, BDF) also use ``system.jacobians()``: the forces'
+Jacobians ∂f/∂x and ∂f/∂v as sparse matrices (``fill(t, x, v)``, ``system_jacobian(t, y)``).
 """
 
 from __future__ import annotations

@@ -5,8 +5,8 @@ One step from (x₀, v₀) at time t with step h [s] (HARD_CASES §2.1):
     (M − h D − h² K) Δv = h (f₀ + h K v₀),   v⁺ = v₀ + Δv,   x⁺ = x₀ + h v⁺
 
 with f₀ = M a(t + h, x₀, v₀) the force [N] the system's ``acceleration`` gives (walls' contact
-forces included, counted as one evaluation) and K = ∂f/∂x, D = ∂f/∂v from ``JacobianAssembler``
-in its definite form at t + h, so the matrix is symmetric positive definite. This is one Newton
+forces included, counted as one evaluation) and K = ∂f/∂x, D = ∂f/∂v from the system's
+``jacobians()`` in its definite form at t + h, so the matrix is symmetric positive definite. This is one Newton
 step of backward Euler, v⁺ = v₀ + h M⁻¹ f(t + h, x⁺, v⁺), per time step: time-dependent forces
 (a mouse spring's moving target, wind) are taken at the step's end, so a spring dragged at
 constant velocity u settles at the exact lag (−c u/ks with drag c), not one step behind. A- and
@@ -42,10 +42,7 @@ class ImplicitEuler(FixedStepSolver):
 
     def __init__(self, system, *, rtol: float = 1e-10, max_iterations: int | None = None):
         super().__init__(system)
-        # scipy.sparse comes in with the assembler, i.e. only when a scene asks for this solver.
-        from pbmsim.engine.jacobians import JacobianAssembler
-
-        self.jacobians = JacobianAssembler(system)
+        self.jacobians = system.jacobians()  # the contract's extension for implicit solvers
         d = system.space_dim
         free = np.repeat(~system.particle_fixed, d)
         self.rtol = rtol

@@ -65,9 +65,9 @@ def run_to_log(built, path: Path, *, command: list[str], backend: str | None = N
     """Run a built scene with its own settings and write a complete log at ``path``. Chunks end
     by size only (no wall-time flushes), so the container does not depend on machine speed. A
     run that fails (non-finite state) is logged as failed, just as ``pbmsim run`` keeps it."""
-    from pbmsim.log.run_log import record_run
+    from pbmsim.run.log_sink import record_run
     from pbmsim.log.writer import LogWriter
-    from pbmsim.runner import RunSettings
+    from pbmsim.run.loop import RunSettings
 
     writer = LogWriter(path, force=True, flush_seconds=math.inf)
     try:

@@ -36,9 +36,9 @@ class _Energies:
 def run_task(task: Task) -> Row:
     """Run one task and write its log; whatever happens, return its row (in a worker process)."""
     from pbmsim.engine.build import build
-    from pbmsim.log.run_log import record_run
+    from pbmsim.run.log_sink import record_run
     from pbmsim.log.writer import LogWriter
-    from pbmsim.runner import RunSettings
+    from pbmsim.run.loop import RunSettings
     from pbmsim.scene.load import parse_scene
 
     energies = _Energies()

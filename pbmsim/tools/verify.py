@@ -22,7 +22,7 @@ from pbmsim.tools.provenance import platform_notes, version_notes
 from pbmsim.log.reader import Log
 from pbmsim.log.untrusted import plain, short
 
-#: The metadata record whose settings a re-run takes (see pbmsim.log.run_log).
+#: The metadata record whose settings a re-run takes (see pbmsim.run.log_sink).
 RUN = "pbmsim.run"
 #: Settings of logs written before pbmsim recorded them.
 _DEFAULTS = {"rtol": "1e-6", "atol": "1e-9", "backend": "numpy"}
@@ -93,7 +93,7 @@ def run_settings(log: Log, *, diagnostics: bool, max_step: float | None):
     """The RunSettings the log's metadata asks for, every value checked (see the module
     docstring); LogError naming the metadata key otherwise."""
     from pbmsim.engine.compiled import BACKENDS, available as compiled_available, import_problem
-    from pbmsim.runner import RunSettings
+    from pbmsim.run.loop import RunSettings
     from pbmsim.solvers import SOLVERS, is_adaptive
 
     meta = log.run
@@ -235,7 +235,7 @@ def verify(log: Log) -> Verification:
     scene does not load or build; both before anything runs."""
     from pbmsim.engine.build import build
     from pbmsim.errors import SimulationFailure
-    from pbmsim.runner import run
+    from pbmsim.run.loop import run
     from pbmsim.scene.load import parse_scene
 
     layouts = layouts_of(log)

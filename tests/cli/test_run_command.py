@@ -253,8 +253,7 @@ def test_limit_options_and_variables_change_what_validate_and_run_accept(scene: 
     assert not list(scene.parent.glob("*.mcap*"))
 
 
-#: A cloth whose frames (80×80 particles, 614 kB) go to a writing process forked before the
-#: scene is built (``LogWriter.prepare``).
+#: A cloth whose frames (80×80 particles, 614 kB) are written by a forked writing process.
 LARGE_CLOTH = scene_text("""
     defaults: {mass: 0.01, spring: {ks: 200, kd: 0.02}}
     generators:
@@ -265,14 +264,11 @@ LARGE_CLOTH = scene_text("""
     """, name="large", dim=3, duration=0.002, method="symplectic_euler", dt=0.0005, interval=0.001)
 
 
-def test_a_large_scene_logs_through_a_process_forked_before_the_build_with_the_frames_of_a_run(tmp_path: Path):
+def test_a_large_scene_logs_the_same_bytes_twice_with_the_frames_of_an_in_process_run(tmp_path: Path):
     import pbmsim as api
-    from pbmsim.log.run_log import frame_bytes_estimate
-    from pbmsim.log.writer import PROCESS_FRAME_BYTES
 
     scene = tmp_path / "large.yaml"
     scene.write_text(LARGE_CLOTH)
-    assert frame_bytes_estimate(api.loads(LARGE_CLOTH).spec) >= PROCESS_FRAME_BYTES
     env = {"SOURCE_DATE_EPOCH": "0"}
     for folder in ("a", "b"):
         (tmp_path / folder).mkdir()
@@ -286,7 +282,7 @@ def test_a_large_scene_logs_through_a_process_forked_before_the_build_with_the_f
         assert frame.x.tobytes() == x.tobytes() and frame.v.tobytes() == v.tobytes()
 
 
-def test_a_mistake_found_after_the_writing_process_started_leaves_no_log_and_no_process(tmp_path: Path):
+def test_a_mistake_found_after_the_log_was_opened_leaves_no_log_and_no_process(tmp_path: Path):
     scene = tmp_path / "large.yaml"
     scene.write_text(LARGE_CLOTH)
     result = pbmsim("run", scene.name, "--solver", "rk45", "--dt", "0.001", cwd=tmp_path)

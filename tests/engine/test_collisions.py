@@ -12,7 +12,7 @@ from helpers import BOUNCING_BALL, FIXED_STEP_SOLVERS, adaptive_text, scene_text
 import pbmsim
 from pbmsim.engine.build import build
 from pbmsim.errors import SimulationFailure
-from pbmsim.runner import Recorder, RunSettings, run
+from pbmsim.run.loop import Recorder, RunSettings, run
 
 G, KR = 9.81, 0.8
 T_INFINITY = math.sqrt(2 / G) * (1 + KR) / (1 - KR)

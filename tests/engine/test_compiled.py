@@ -15,7 +15,7 @@ from pbmsim.errors import SceneError, SimulationFailure
 from pbmsim.engine import compiled
 from pbmsim.engine.forces import runs
 from pbmsim.engine.build import build
-from pbmsim.runner import RunSettings, run
+from pbmsim.run.loop import RunSettings, run
 from helpers import scene_text
 
 SCENES = sorted((Path(__file__).parents[2] / "scenes").glob("*.yaml"))
@@ -193,7 +193,7 @@ def test_fields_and_mouse_springs_stay_on_numpy_after_the_compiled_forces():
 
 def test_the_log_records_the_backend_that_ran(tmp_path):
     from pbmsim.log.reader import read_log
-    from pbmsim.log.run_log import record_run
+    from pbmsim.run.log_sink import record_run
     from pbmsim.log.writer import LogWriter
 
     text = scene_text(DAMPED_CLOTH_3D, dim=3, method="symplectic_euler", dt=0.002, duration=0.1)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from helpers import build_text
-from pbmsim.runner import Recorder, RunSettings, run
+from pbmsim.run.loop import Recorder, RunSettings, run
 
 MASS, KS, KD = 1.0, 25.0, 4.0
 ORDERS = {"euler": 1, "midpoint": 2, "rk4": 4, "symplectic_euler": 1, "verlet": 2, "implicit_euler": 1}

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 from helpers import SWING, build_text
 from pbmsim.cli import app
 from pbmsim.engine.stability import DAMPING_LIMIT, UNDAMPED_LIMIT, stability_advice, step_taken
-from pbmsim.runner import RunSettings
+from pbmsim.run.loop import RunSettings
 
 OMEGA = math.sqrt(1000.0)  # SWING's bob: ks = 1000 N/m to a nail, m = 1 kg [rad/s]
 

@@ -12,7 +12,7 @@ from helpers import FIXED_STEP_SOLVERS, build_text, scene_text
 import pbmsim
 from pbmsim.engine.build import build
 from pbmsim.errors import SceneError
-from pbmsim.runner import Recorder, RunSettings, run
+from pbmsim.run.loop import Recorder, RunSettings, run
 
 G = 9.81
 
@@ -257,7 +257,7 @@ def test_a_particle_created_mid_run_starts_exactly_at_the_event_time_with_its_st
 
 def test_created_particles_feel_forces_walls_and_springs_and_the_log_records_layouts(tmp_path):
     from pbmsim.log.reader import read_log
-    from pbmsim.log.run_log import record_run
+    from pbmsim.run.log_sink import record_run
     from pbmsim.log.writer import LogWriter
 
     built = build_text(CREATE, duration=3.0, method="rk4", dt=1e-3, interval=0.05)

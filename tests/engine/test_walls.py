@@ -12,7 +12,7 @@ from helpers import BOUNCING_BALL, FIXED_STEP_SOLVERS, build_text, scene_text, s
 import pbmsim
 from pbmsim.engine.build import build
 from pbmsim.errors import SceneError
-from pbmsim.runner import Recorder, RunSettings, run
+from pbmsim.run.loop import Recorder, RunSettings, run
 
 G, KR = 9.81, 0.8
 T0 = math.sqrt(2 / G)

@@ -18,7 +18,7 @@ import scipy.sparse
 
 from helpers import build_text, oscillator_body
 from pbmsim.errors import SimulationFailure
-from pbmsim.runner import frame_times
+from pbmsim.engine.time_grid import frame_times
 from pbmsim.solvers.adaptive import ADAPTIVE_SOLVERS, AdaptiveSolver
 from pbmsim.solvers.portable_rk import PortableDOP853, PortableRK45
 

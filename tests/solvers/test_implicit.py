@@ -12,8 +12,8 @@ from helpers import FIXED_STEP_SOLVERS, build_text, run_recorded, scene_text
 from pbmsim.engine.jacobians import JacobianAssembler
 from pbmsim.engine.stability import stability_advice
 from pbmsim.errors import SimulationFailure
-from pbmsim.runner import Recorder, RunSettings
-from pbmsim.runner import run as run_scene
+from pbmsim.run.loop import Recorder, RunSettings
+from pbmsim.run.loop import run as run_scene
 from pbmsim.solvers import SOLVERS
 from pbmsim.solvers.implicit import ImplicitEuler
 

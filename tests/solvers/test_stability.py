@@ -10,7 +10,7 @@ import pytest
 from helpers import BOUNCING_BALL, adaptive_text, run_recorded, scene_text, simulate_text
 import pbmsim
 from pbmsim.engine.build import build
-from pbmsim.runner import Recorder, RunSettings, run
+from pbmsim.run.loop import Recorder, RunSettings, run
 from pbmsim.solvers import ADAPTIVE
 
 OMEGA = 100.0  # ks = 1e4, m = 1

@@ -7,7 +7,7 @@ import pytest
 import pbmsim
 from pbmsim.engine.build import build
 from pbmsim.errors import SimulationFailure
-from pbmsim.runner import RunSettings, run
+from pbmsim.run.loop import RunSettings, run
 from pbmsim.solvers import symplectic
 
 from helpers import BOUNCING_BALL, scene_text

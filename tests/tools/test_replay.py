@@ -20,8 +20,8 @@ from pbmsim.tools.golden import run_to_log
 from pbmsim.tools.replay import format_summary, frames_at, particle_row, state_at, trajectory, truncation_note
 from pbmsim.tools.verify import format_verification, verify
 from pbmsim.log.frames import particles_of
-from pbmsim.log.run_log import LogSink, run_metadata
-from pbmsim.runner import RunSettings, run
+from pbmsim.run.log_sink import LogSink, run_metadata
+from pbmsim.run.loop import RunSettings, run
 
 CHAIN = """\
 defaults: {mass: 0.1, spring: {ks: 200, kd: 0.1}}

@@ -88,7 +88,7 @@ class Problem:
 
     def grid(self) -> np.ndarray:
         """The output frame times of this problem's scene [s]."""
-        from pbmsim.runner import frame_times
+        from pbmsim.engine.time_grid import frame_times
 
         spec = self.scene().spec
         return frame_times(spec.duration, spec.output.interval)

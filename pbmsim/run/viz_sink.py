@@ -51,7 +51,7 @@ _ENTITY_LISTS = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles"
 @lru_cache(maxsize=None)
 def schema_bytes(name: str) -> bytes:
     """The JSON Schema of a Foxglove type, exactly as published (``foxglove.PointCloud`` …)."""
-    return resources.files("pbmsim.log").joinpath("foxglove_schemas", f"{name}.json").read_bytes()
+    return resources.files("pbmsim.run").joinpath("foxglove_schemas", f"{name}.json").read_bytes()
 
 
 class VizChannels:

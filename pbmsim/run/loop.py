@@ -19,10 +19,9 @@ import numpy as np
 from pbmsim.engine.build import BuiltScene
 from pbmsim.errors import SimulationFailure, Terminated
 from pbmsim.solvers import NOT_BIT_PORTABLE, make_solver
+from pbmsim.engine.time_grid import TIME_SLACK, frame_times
 from pbmsim.solvers.base import grid_step, non_finite
 
-#: Frame times closer than this fraction of the interval to ``duration`` merge with it.
-_TIME_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -91,20 +90,12 @@ class RunSettings:
 
 
 def _check_steps(duration, dt, interval, limits, *, where: str, events: int) -> None:
-    from pbmsim.engine.step_count import steps_problem
+    from pbmsim.engine.time_grid import steps_problem
     from pbmsim.errors import CommandError, Position
 
     problem = steps_problem(duration, dt, interval, limits, events=events, what=where)
     if problem:
         raise CommandError.at(Position(where), problem)
-
-
-def frame_times(duration: float, interval: float) -> np.ndarray:
-    """0, interval, 2·interval, … below ``duration``, then ``duration`` itself [s]."""
-    count = int(np.floor(duration / interval * (1 + _TIME_SLACK)))
-    times = np.arange(count + 1) * interval
-    times = times[times < duration * (1 - _TIME_SLACK)]
-    return np.append(times, duration)
 
 
 class Sink(Protocol):
@@ -304,7 +295,7 @@ def run(
                 # The solver may take all the steps to the target in one call (symplectic Euler;
                 # interrupted, the run then reports the state before the call).
                 try:
-                    taken = run_.advance(t0, k, run_.y, dt, target, _TIME_SLACK)
+                    taken = run_.advance(t0, k, run_.y, dt, target, TIME_SLACK)
                 except SimulationFailure as failure:
                     failure.result = result("failed", failure.reason)
                     raise
@@ -312,7 +303,7 @@ def run(
                     run_.y, t0, k, count, bad = taken
                     t, step = t0 + k * dt, step + count
                     if bad is not None:
-                        raise _non_finite(run_.system, settings, *grid_step(t0, k, dt, target, _TIME_SLACK)[:2],
+                        raise _non_finite(run_.system, settings, *grid_step(t0, k, dt, target, TIME_SLACK)[:2],
                                           run_.y, bad, result)
             while (nxt := _next_step(t, t0, k, dt, target)) is not None:
                 t, h, t0, k = nxt
@@ -349,7 +340,7 @@ def _next_step(t: float, t0: float, k: int, dt: float | None, target: float):
     grid (``grid_step``)."""
     if dt is None:
         return (t, target - t, t0, k) if t < target else None
-    return grid_step(t0, k, dt, target, _TIME_SLACK)
+    return grid_step(t0, k, dt, target, TIME_SLACK)
 
 
 def _fresh(built: BuiltScene) -> BuiltScene:

@@ -1,4 +1,5 @@
-"""How many steps a fixed-step run takes, known before it starts, and the bounds on them.
+"""The times a run lands on: its frame times, how many steps a fixed-step run takes (known before
+it starts), and the bounds on both.
 
 The run loop steps on the grid t0 + k·dt (``pbmsim.solvers.base.grid_step``) and lands on every
 frame and event time: a frame off the grid costs one shortened step more, and an event restarts
@@ -12,7 +13,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from pbmsim.limits import count_text, how_to_raise
+
+#: Frame times closer than this fraction of the interval to ``duration`` merge with it.
+TIME_SLACK = 1e-9
 
 #: Steps from which the grid time t0 + k·dt may stop growing with k.
 GRID_STEPS = 4_503_599_627_370_496.0  # 2**52
@@ -51,3 +57,22 @@ def scene_steps_problem(spec, limits) -> str | None:
         return None
     return steps_problem(spec.duration, dt, spec.output.interval, limits, events=len(spec.events or ()))
 
+
+def frame_times(duration: float, interval: float) -> np.ndarray:
+    """0, interval, 2·interval, … below ``duration``, then ``duration`` itself [s]."""
+    count = int(np.floor(duration / interval * (1 + TIME_SLACK)))
+    times = np.arange(count + 1) * interval
+    times = times[times < duration * (1 - TIME_SLACK)]
+    return np.append(times, duration)
+
+
+def frames_problem(duration: float, interval: float, limits) -> str | None:
+    """What is wrong with a run of ``duration`` [s] with a frame every ``interval`` [s] when it
+    writes more frames than the limit ``frames`` (the run loop lays every frame time out before
+    the first step), else None."""
+    frames = duration / interval
+    if frames <= limits.frames:
+        return None
+    return (f"the run would write {count_text(int(min(frames, 1e300)))} frames ({duration:g} s, one every "
+            f"{interval:g} s); the limit is {limits.frames:,}: make 'output.interval' longer or the duration "
+            f"shorter, or {how_to_raise('frames')}")

@@ -78,7 +78,7 @@ class LogSink:
     def __init__(self, writer: LogWriter, system, *, viz=None):
         self.writer = writer
         self.dim = system.space_dim
-        #: A ``pbmsim.log.viz.VizChannels``, or None for a log without viz channels.
+        #: A ``pbmsim.run.viz_sink.VizChannels``, or None for a log without viz channels.
         self.viz = viz
 
     def event(self, t, event):
@@ -118,12 +118,12 @@ def record_run(built, settings, writer: LogWriter, *, command: list[str], on_pro
                viz: bool | None = None, viz_every: int = 1, sinks=()):
     """Start the log, run, and finish the log however the run ends; return (result, path).
 
-    ``viz`` adds the Foxglove channels of :mod:`pbmsim.log.viz` on every ``viz_every``-th frame
+    ``viz`` adds the Foxglove channels of :mod:`pbmsim.run.viz_sink` on every ``viz_every``-th frame
     (None: as the scene's ``output.viz`` says); ``sinks`` also get every frame and event (e.g. a
     ``Recorder``). A failed run (SimulationFailure) and an interrupted one (KeyboardInterrupt,
     Terminated) are re-raised after their log is finished, marked failed or interrupted;
     anything else removes the partial log."""
-    from pbmsim.runner import RunResult, run
+    from pbmsim.run.loop import RunResult, run
 
     if viz is None:
         viz = bool(getattr(built.scene.spec.output, "viz", False))
@@ -135,7 +135,7 @@ def record_run(built, settings, writer: LogWriter, *, command: list[str], on_pro
         )
         channels = None
         if viz:
-            from pbmsim.log.viz import VizChannels
+            from pbmsim.run.viz_sink import VizChannels
 
             channels = VizChannels(writer, built, every=viz_every)
     except BaseException:

@@ -17,10 +17,10 @@ from mcap.reader import make_reader
 import pbmsim
 from pbmsim.engine.build import build
 from pbmsim.log import read_log
-from pbmsim.log.run_log import record_run
-from pbmsim.log.viz import TOPICS, schema_bytes
+from pbmsim.run.log_sink import record_run
+from pbmsim.run.viz_sink import TOPICS, schema_bytes
 from pbmsim.log.writer import LogWriter
-from pbmsim.runner import RunSettings
+from pbmsim.run.loop import RunSettings
 
 REPO = Path(__file__).resolve().parents[2]
 #: SHA-256 of the schema files of @foxglove/schemas 2.1.0 (folder jsonschema), as published.
@@ -93,7 +93,7 @@ def test_every_viz_message_fits_foxglove_s_published_json_schema(logs, scene):
 def test_the_packaged_schemas_are_the_published_ones_with_their_licence():
     for name in set(TOPICS.values()):
         assert hashlib.sha256(schema_bytes(name)).hexdigest() == PUBLISHED[name]
-    licence = (REPO / "pbmsim" / "log" / "foxglove_schemas" / "LICENSE").read_text()
+    licence = (REPO / "pbmsim" / "run" / "foxglove_schemas" / "LICENSE").read_text()
     assert "MIT License" in licence and "Foxglove Technologies" in licence
 
 
