@@ -12,16 +12,17 @@ variables applied); a scene keeps its limits for building and running it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from pbmsim.engine.build import BuiltScene, build
-from pbmsim.engine.time_grid import frames_problem
-from pbmsim.limits import Limits, current, using
+from pbmsim.limits import Limits, current
 from pbmsim.log.arrays import LogData, stack_frames
-from pbmsim.run.loop import Recorder, RunResult, RunSettings, run
+from pbmsim.run import pipeline
+from pbmsim.run.loop import Recorder, RunResult
 from pbmsim.scene.load import Scene, load_scene, parse_scene
 
 
@@ -90,19 +91,15 @@ def simulate(
     if isinstance(scene, (str, Path)):
         scene = load_scene(scene)
     built = scene if isinstance(scene, BuiltScene) else build(scene)
-    settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol,
-                                      backend=backend)
-    if duration is not None and frames_problem(settings.duration, settings.interval, built.scene.limits):
-        from pbmsim.errors import CommandError, Position
-
-        raise CommandError.at(Position("duration"), frames_problem(settings.duration, settings.interval,
-                                                                   built.scene.limits))
+    overrides = pipeline.Overrides(method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol, backend=backend)
+    settings, _ = pipeline.settings(built, overrides, names=pipeline.KEYWORDS)
     recorder = Recorder()
-    with using(built.scene.limits):  # the adaptive solvers' step guard reads them
-        if log is None:
-            outcome = run(built, settings, sinks=[recorder])
-        else:
-            outcome = _run_logged(built, settings, recorder, Path(log), force=force, viz=viz)
+    writer = None
+    if log is not None:
+        from pbmsim.log.writer import LogWriter
+
+        writer = LogWriter(Path(log), force=force, flush_seconds=math.inf)
+    outcome = pipeline.execute(built, settings, sinks=[recorder], log=writer, command=["pbmsim.simulate"], viz=viz)
     d = built.system.space_dim
     n = max(s.size for s in recorder.states) // (2 * d)
     # Layouts only append, so a frame fills the first rows.
@@ -127,14 +124,3 @@ def read_log(path: str | Path) -> LogData:
     from pbmsim.log.arrays import read_log as read_arrays
 
     return read_arrays(path)
-
-
-def _run_logged(built: BuiltScene, settings: RunSettings, recorder: Recorder, path: Path, *, force: bool, viz) -> RunResult:
-    """Run with ``recorder`` and an MCAP log at ``path``, finished however the run ends."""
-    import math
-
-    from pbmsim.run.log_sink import record_run
-    from pbmsim.log.writer import LogWriter
-
-    writer = LogWriter(path, force=force, flush_seconds=math.inf)
-    return record_run(built, settings, writer, command=["pbmsim.simulate"], viz=viz, sinks=[recorder])[0]

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
 import sys
 from pathlib import Path
 from typing import Optional
@@ -13,7 +12,7 @@ import typer
 from pbmsim.cli.app import app, check_backend_option, fail
 from pbmsim.errors import CommandError, Position, SimulationFailure, Terminated, UserError
 from pbmsim.cli.limit_option import limit_option, limits_from
-from pbmsim.limits import capped, using
+from pbmsim.limits import capped
 
 @app.command()
 def run(
@@ -39,10 +38,9 @@ def run(
     Example: pbmsim run scenes/hanging_cloth.yaml -o cloth.mcap --solver rk4 --dt 0.001 --viz
     """
     from pbmsim.engine.build import build
-    from pbmsim.engine.time_grid import frames_problem
-    from pbmsim.run.log_sink import default_command, record_run
     from pbmsim.log.writer import LogWriter
-    from pbmsim.run.loop import RunSettings
+    from pbmsim.run import pipeline
+    from pbmsim.run.log_sink import default_command
     from pbmsim.scene.load import load_scene
     from pbmsim.solvers import SOLVERS
 
@@ -64,41 +62,25 @@ def run(
         limits = limits_from(limit)
         loaded = load_scene(scene, limits=limits)
         path = output if output is not None else Path.cwd() / f"{loaded.spec.name}.mcap"
-        # Flushing by wall time bounds what a kill loses but makes chunk boundaries timing-
-        # dependent; under SOURCE_DATE_EPOCH (reproducible output) chunks end by size only.
-        reproducible = "SOURCE_DATE_EPOCH" in os.environ
-        flush = math.inf if reproducible else _flush_seconds()
         # The scene compared as a file (device and inode): a hard link or bind mount of it counts.
-        writer = LogWriter(path, force=force, flush_seconds=flush, inputs=[(scene, "the scene file")])
+        writer = LogWriter(path, force=force, flush_seconds=pipeline.flush_seconds(), inputs=[(scene, "the scene file")])
     except UserError as error:
         fail(error)
     try:
         built = build(loaded)
-        settings = RunSettings.from_scene(built, method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol,
-                                          backend=backend)
-        if settings.backend_note:
-            typer.echo(f"{scene}: warning: {settings.backend_note}", err=True)
-        if settings.adaptive and dt is not None:
-            raise CommandError.at(Position("--dt"), f"'{settings.method}' is adaptive: give --rtol/--atol instead of --dt")
-        if duration is not None and frames_problem(settings.duration, settings.interval, limits):
-            raise CommandError.at(Position("--duration"), frames_problem(settings.duration, settings.interval, limits))
-        if not settings.adaptive:
-            from pbmsim.engine.stability import stability_advice, step_taken
-
-            # The step the run takes: frames or events closer than solver.dt shorten it.
-            step = step_taken(settings, built.timeline)
-            advice = stability_advice(built.system, settings.method, step, requested=settings.dt)
-            if advice:
-                typer.echo(f"{scene}: warning: {advice}", err=True)
+        overrides = pipeline.Overrides(method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol, backend=backend)
+        settings, warnings = pipeline.settings(built, overrides, advice=True)
+        for warning in warnings:
+            typer.echo(f"{scene}: warning: {warning}", err=True)
     except BaseException as error:
         writer.abort()  # nothing was written: no partial log left, and no writing process
         if isinstance(error, UserError):
             fail(error)
         raise
     try:
-        with _progress(settings.duration, enabled=not quiet) as on_progress, using(limits):
-            result, final = record_run(built, settings, writer, command=default_command(), on_progress=on_progress,
-                                       viz=viz or None, viz_every=viz_every)
+        with _progress(settings.duration, enabled=not quiet) as on_progress:
+            result = pipeline.execute(built, settings, log=writer, command=default_command(), on_progress=on_progress,
+                                      viz=viz or None, viz_every=viz_every)
     except SimulationFailure as failure:
         typer.echo(f"{scene}: simulation failed: {failure.reason}; the log {path} is kept, marked failed", err=True)
         raise typer.Exit(3)
@@ -109,7 +91,7 @@ def run(
         fail(error)
     if not quiet:
         typer.echo(
-            f"wrote {final}: {result.frames} frames, {result.steps} steps of {settings.method}, "
+            f"wrote {path}: {result.frames} frames, {result.steps} steps of {settings.method}, "
             f"{result.nfev} derivative evaluations, {result.wall_seconds:.3f} s"
         )
 
@@ -165,18 +147,6 @@ def schema(
         fail(error)
 
 
-def _flush_seconds() -> float:
-    """Seconds of wall time between flushes of the log: PBMSIM_FLUSH_SECONDS, default 2."""
-    text = os.environ.get("PBMSIM_FLUSH_SECONDS", "2.0")
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not value >= 0.0:
-        raise CommandError.at(
-            Position("PBMSIM_FLUSH_SECONDS"), f"must be a number of seconds >= 0; got '{text}'"
-        )
-    return value
 
 
 class _progress:

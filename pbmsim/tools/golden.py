@@ -65,15 +65,16 @@ def run_to_log(built, path: Path, *, command: list[str], backend: str | None = N
     """Run a built scene with its own settings and write a complete log at ``path``. Chunks end
     by size only (no wall-time flushes), so the container does not depend on machine speed. A
     run that fails (non-finite state) is logged as failed, just as ``pbmsim run`` keeps it."""
-    from pbmsim.run.log_sink import record_run
     from pbmsim.log.writer import LogWriter
-    from pbmsim.run.loop import RunSettings
+    from pbmsim.run import pipeline
 
+    settings, _ = pipeline.settings(built, pipeline.Overrides(backend=backend))
     writer = LogWriter(path, force=True, flush_seconds=math.inf)
     try:
-        return record_run(built, RunSettings.from_scene(built, backend=backend), writer, command=command)[1]
+        pipeline.execute(built, settings, log=writer, command=command)
     except SimulationFailure:
-        return path
+        pass
+    return path
 
 
 def check_scene(scene: Path, *, golden_dir: Path | None = None, update: bool = False,

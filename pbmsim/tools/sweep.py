@@ -36,9 +36,8 @@ class _Energies:
 def run_task(task: Task) -> Row:
     """Run one task and write its log; whatever happens, return its row (in a worker process)."""
     from pbmsim.engine.build import build
-    from pbmsim.run.log_sink import record_run
     from pbmsim.log.writer import LogWriter
-    from pbmsim.run.loop import RunSettings
+    from pbmsim.run import pipeline
     from pbmsim.scene.load import parse_scene
 
     energies = _Energies()
@@ -47,13 +46,13 @@ def run_task(task: Task) -> Row:
         return Row(task=task, method=method, status="error", reason="; ".join(str(p) for p in task.problems))
     try:
         built = build(parse_scene(task.source, task.scene_file, path=Path(task.scene_file), limits=task.limits))
-        settings = RunSettings.from_scene(built, method=task.method)
+        settings, _ = pipeline.settings(built, pipeline.Overrides(method=task.method))
         method = settings.method
         writer = LogWriter(Path(task.log), force=task.force, flush_seconds=task.flush_seconds)
         changes = " ".join(f"{k}={v}" for k, v in task.params)
         command = ["pbmsim", "sweep", task.scene_file, f"(run {task.index}: {changes or 'no overrides'}"
                    + (f", --solver {task.method}" if task.method else "") + ")"]
-        result, _ = record_run(built, settings, writer, command=command, sinks=[energies])
+        result = pipeline.execute(built, settings, log=writer, command=command, sinks=[energies])
         status, reason = "ok", ""
     except SimulationFailure as failure:
         result, status, reason = failure.result, "failed", failure.reason

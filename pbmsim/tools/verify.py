@@ -235,7 +235,7 @@ def verify(log: Log) -> Verification:
     scene does not load or build; both before anything runs."""
     from pbmsim.engine.build import build
     from pbmsim.errors import SimulationFailure
-    from pbmsim.run.loop import run
+    from pbmsim.run.pipeline import execute
     from pbmsim.scene.load import parse_scene
 
     layouts = layouts_of(log)
@@ -257,7 +257,7 @@ def verify(log: Log) -> Verification:
     checker = FrameChecker(log, layouts, stop_after_last=incomplete, atol=check.atol, rtol=check.rtol)
     ended = ""
     try:
-        run(built, settings, sinks=[checker])
+        execute(built, settings, sinks=[checker])
     except RunStopped:
         pass
     except SimulationFailure as failure:
