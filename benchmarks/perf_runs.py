@@ -183,8 +183,9 @@ def naive_cost(built, h: float, steps: int) -> float:
     return best_of(lambda: [naive.step(h) for _ in range(steps)], 1) / steps
 
 
-#: The benchmark's names for LogWriter's ``writes``.
-LOG_WRITES = {"process (default)": "auto", "thread": "thread", "calling thread": "calling"}
+#: The benchmark's names for where a log is written: by the forked writing process (what
+#: LogWriter does for large frames where it can fork), or on the simulating thread.
+LOG_WRITES = {"process (default)": True, "calling thread": False}
 
 
 def logged_run(folder: Path, n: int, duration: float, writes: str | None = None, compression: str = "lz4",
@@ -192,8 +193,9 @@ def logged_run(folder: Path, n: int, duration: float, writes: str | None = None,
     """(run seconds, seconds in the log sink on the simulating thread, frames, log bytes) of one
     run of the n×n cloth for ``duration`` [s] of simulated time on numpy; ``writes``: None (no
     log) or a key of LOG_WRITES. The log goes to a new file, as ``pbmsim run`` does."""
-    from pbmsim.log import run_log
+    from pbmsim.log import forked
     from pbmsim.log.writer import LogWriter
+    from pbmsim.run import log_sink as run_log
 
     scene = pbmsim.loads(cloth_text(n))
     if writes is None:
@@ -213,13 +215,9 @@ def logged_run(folder: Path, n: int, duration: float, writes: str | None = None,
                 spent[0] += time.perf_counter() - started
         return wrapper
 
-    path = folder / f"logging_{n}_{LOG_WRITES[writes]}_{compression}.mcap"
-    writer = LogWriter(path, flush_seconds=2.0, compression=compression, writes=LOG_WRITES[writes])
-    # As pbmsim run does: the writing process (if any) is forked before the scene is built, and
-    # that fork counts as the run's.
-    started = time.perf_counter()
-    writer.prepare(run_log.frame_bytes_estimate(scene.spec))
-    forked_in = time.perf_counter() - started
+    path = folder / f"logging_{n}_{'process' if LOG_WRITES[writes] else 'calling'}_{compression}.mcap"
+    can_fork, forked.AVAILABLE = forked.AVAILABLE, forked.AVAILABLE and LOG_WRITES[writes]
+    writer = LogWriter(path, flush_seconds=2.0, compression=compression)
     built = build(scene)
     settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
     writer.finish = timed(writer.finish)
@@ -228,12 +226,13 @@ def logged_run(folder: Path, n: int, duration: float, writes: str | None = None,
     try:
         started = time.perf_counter()
         result = run_log.record_run(built, settings, writer, command=["benchmark"])[0]
-        total = time.perf_counter() - started + forked_in
+        total = time.perf_counter() - started
     finally:
         run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
+        forked.AVAILABLE = can_fork
     size = path.stat().st_size
     path.unlink()  # outside the timing: the next run writes a new file, as pbmsim run does
-    return total, spent[0] + forked_in, result.frames, size
+    return total, spent[0], result.frames, size
 
 
 #: The logging tables' cloths: (N, simulated seconds, interleaved rounds).

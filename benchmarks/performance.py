@@ -154,9 +154,9 @@ def startup(folder: Path, quick: bool) -> list[str]:
 
 #: The logging tables' cloths: (N, simulated seconds, interleaved rounds).
 LOGGED_CLOTHS = ((100, 0.5, 11), (316, 0.1, 7))
-#: The logging table's columns: (log writes, compression); at 316×316 the first four only.
-LOG_CASES = [("process (default)", "lz4"), ("thread", "lz4"), ("calling thread", "lz4"),
-             ("process (default)", "zstd"), ("thread", "zstd"), ("process (default)", "none")]
+#: The logging table's columns: (where the log is written, compression); at 316×316 the first four only.
+LOG_CASES = [("process (default)", "lz4"), ("calling thread", "lz4"), ("process (default)", "zstd"),
+             ("calling thread", "none"), ("process (default)", "none")]
 
 
 def logging_best(folder: Path, n: int, duration: float, rounds: int, cases: list) -> dict:
@@ -179,10 +179,9 @@ def logging_best(folder: Path, n: int, duration: float, rounds: int, cases: list
 
 def logging_overhead(folder: Path, quick: bool) -> list[str]:
     """What a log adds to a run's wall time: the same run (diagnostics on, the scene's output
-    interval) without a log, with the default log (``writes="auto"``: a forked writing process
-    for these frames), with a background thread instead, and with every write on the simulating
-    thread, interleaved and best of several (a shared machine varies by more than the logging
-    costs between single runs). The time the simulating thread spends in the log sink is shown
+    interval) without a log, with the default log (a forked writing process for these frames),
+    and with every write on the simulating thread, interleaved and best of several (a shared
+    machine varies by more than the logging costs between single runs). The time the simulating thread spends in the log sink is shown
     too."""
     counts = ", ".join(f"{3 if quick else rounds} rounds at {n}×{n}" for n, _, rounds in LOGGED_CLOTHS)
     lines = ["### Logging overhead (numpy, the scene's output interval: a frame every 20 steps)", "",

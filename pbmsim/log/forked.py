@@ -1,41 +1,25 @@
-"""A forked child process that runs a log's writes in order, while the simulation goes on.
+"""A forked child process that runs a log writer's calls in order while the simulation goes on.
 
-Why a process and not only the thread of :mod:`pbmsim.log.background`: the same LZ4 work costs
-a numpy cloth run about ten times more from a thread of the simulating process than from another
-process (``python benchmarks/thread_interference.py``), although lz4 releases the GIL. So for
-large frames the writes leave the process. The child is a fork of the writer at the moment it
-hands over: it inherits the started mcap writer and the open file, and runs the writer's own
-methods on them, by name, in the order they were sent, so the log's bytes are the same as on the
-calling thread. A frame's arrays are copied once, from the state straight into a ring of
-shared memory that the child reads them from (a 480 kB frame cost the simulating process about
-0.08 ms there, against 0.28 ms to write it into a pipe, timed inside a 100×100 cloth run when
-this was written); small payloads (JSON) and those too large for the ring go through the pipe
-(``os.writev``, the kernel's copy being the only one).
+Chunking, LZ4 and CRCs of a large frame are several passes over its bytes: on the simulating
+thread they cost the run their whole time, and from a second thread much of it again (the mcap
+writer's Python and copies hold the GIL the simulation needs). The child is a fork of the writer
+at the moment it hands over: it inherits the started mcap writer and the open file and runs the
+writer's own methods on them, by name, in the order sent, so the bytes are those the calling
+thread would write. A frame's arrays are copied once, into a ring of shared memory the child
+reads them from; small payloads and those too large for the ring go through the pipe.
 
-Wire format, parent to child: ``<I Q`` (length of the pickled call, length of the raw payload
-that follows in the pipe), the pickled ``(what, name, args, reply, ring)``, then that payload;
-``ring`` is None or the (offset, size, end position) of a payload in the ring. The payload is
-passed as the last argument. Child to parent: ``<I`` and a pickled reply: ``("ok", result)``,
-``("skipped", None)``, ``("failed", what, error)`` (the call that asked for a reply failed),
-``("failure", what, error)`` (a call without a reply failed; sent at once) or ``("freed", end)``
-(the ring up to position ``end`` may be reused). After a failure the child skips calls until
-``resume`` (the parent has reported it by then).
+The child's loop and the wire format are in :mod:`pbmsim.log.forked_child`. Wire format, parent
+to child: ``<I Q`` (lengths of the pickled call and of the raw payload that
+follows it in the pipe), the pickled ``(what, name, args, reply, ring)``, the payload; ``ring``
+is None or the payload's (offset, size, end position) in the ring. Child to parent: ``<I`` and a
+pickled ``("ok", result)``, ``("skipped", None)``, ``("failed", what, error)`` (of a call that
+wants a reply), ``("failure", what, error)`` (of one that does not) or ``("freed", end)`` (the
+ring up to ``end`` may be reused). After a failure the child skips calls until ``resume``.
 
-Signals: the child ignores SIGINT and SIGTERM, which a terminal or ``kill -- -pgid`` sends to the
-whole process group: the parent catches them and finishes the log through the child. If the
-parent dies, the child reads end-of-file and closes the log as a killed run leaves it (the frames
-it received are kept).
-
-Costs the simulation is spared: calls submitted with ``hold`` (a frame's state, diagnostics and
-viz) go in one write, which wakes the child once; the replies are taken with one read, at most
-every ``_POLL_EVERY``; when no call is waiting the child runs ``on_idle`` (the log writer syncs
-what it has written to disk there, so that the last fsync is short); and the parent does not
-wait for a stopped child to exit (tearing down its copy of a 100×100 cloth's process took about
-3 ms): it is reaped when the next worker starts or stops.
-
-Only on Linux (``AVAILABLE``): fork is what makes the hand-over cheap (2–3 ms for a 100×100
-cloth's process, against 60–80 ms for a fresh interpreter importing mcap, both measured when
-this was written), and elsewhere forking a process with threads of system libraries is not safe.
+The child ignores SIGINT and SIGTERM (a terminal sends them to the whole process group): the
+parent answers them by finishing the log through it. If the parent dies, the child reads
+end-of-file and closes the log as a killed run leaves it, with every frame it received. Linux
+only (``AVAILABLE``): elsewhere forking a process with threads of system libraries is not safe.
 """
 
 from __future__ import annotations
@@ -46,13 +30,14 @@ import os
 import pickle
 import select
 import signal
-import struct
 import sys
 import time
 import warnings
 import weakref
 from contextlib import suppress
 from typing import Any, Sequence
+
+from pbmsim.log.forked_child import CALL, PING, REPLY, RESUME, SHIELDED, STOP, child_main
 
 try:
     import fcntl
@@ -62,10 +47,6 @@ except ImportError:  # not POSIX: no forked writer (AVAILABLE is False)
 #: Whether logs can be written by a forked process on this platform.
 AVAILABLE = sys.platform.startswith("linux") and hasattr(os, "fork")
 
-_CALL = struct.Struct("<IQ")
-#: Names of the calls the child answers itself (not methods of the target).
-_STOP, _PING, _RESUME = "", ".", "!"
-_REPLY = struct.Struct("<I")
 _F_SETPIPE_SZ = getattr(fcntl, "F_SETPIPE_SZ", 1031)  # Linux's value; the name is Python >= 3.10
 #: Smallest ring of shared memory [bytes]; LogWriter makes it two frames when that is more.
 RING_MIN = 1 << 20
@@ -73,17 +54,13 @@ RING_MIN = 1 << 20
 #: diagnostics) ride in the pipe with their call, which spares the child's "freed" reply.
 _RING_FROM = 1 << 12
 #: Seconds between looks at the child's replies between frames: how late a failed write may be
-#: reported (with the thread, the next message reports it).
+#: reported.
 _POLL_EVERY = 0.02
 #: Seconds between checks that the child is still there while waiting on it.
 _POLL = 0.1
-#: Signals the parent handles by finishing the log, which the child must therefore survive.
-_SHIELDED = {signal.SIGINT, signal.SIGTERM}
 #: The pipe ends of every live worker, closed in each new child so that a child never holds
 #: another child's pipe open (which would hide the parent's death from it).
 _LIVE: "weakref.WeakSet[ForkedWorker]" = weakref.WeakSet()
-#: Children told to stop that may not have exited yet (reaped by ``_reap_exited``).
-_EXITING: set[int] = set()
 
 
 class WorkerGone(RuntimeError):
@@ -94,12 +71,10 @@ class ForkedWorker:
     """Runs methods of ``target`` (as it is at this moment, copied by fork) in a child process.
 
     :meth:`submit` sends a call and returns at once; :meth:`call` waits for its result and raises
-    its exception. A failed :meth:`submit` is kept in ``failure`` (taken in by :meth:`poll`, which
-    the owner calls before each submit, and by :meth:`call`); the owner reports it and calls
-    :meth:`resume`. ``on_eof`` names the method the child runs when the parent goes away without
-    :meth:`stop`; ``on_idle``, one it runs whenever no call is waiting (its failure is reported
-    as a failed :meth:`submit` would be). Raises OSError if the process cannot be made (nothing
-    is left open then).
+    its exception. A failed :meth:`submit` is kept in ``failure`` (taken in by :meth:`poll` and
+    :meth:`call`); the owner reports it and calls :meth:`resume`. ``on_eof`` names the method the
+    child runs when the parent goes away without :meth:`stop`; ``on_idle``, one it runs whenever
+    no call is waiting. Raises OSError if no process can be made (nothing is left open then).
     """
 
     def __init__(self, target: Any, *, on_eof: str, on_idle: str | None = None, ring_bytes: int = RING_MIN):
@@ -107,7 +82,6 @@ class ForkedWorker:
         self.failure: tuple[str, BaseException] | None = None
         self._unsent: list[memoryview] = []  # held calls, or the rest of one a signal interrupted
         self._replies = bytearray()  # bytes from the child not yet taken as replies
-        _reap_exited()
         # The ring: payloads are placed at increasing positions (offset = position % size), each
         # in one piece; the child reports how far it has read ("freed").
         self._ring = mmap.mmap(-1, ring_bytes)  # shared with the child: anonymous, MAP_SHARED
@@ -115,7 +89,7 @@ class ForkedWorker:
         self._polled = -math.inf  # when poll() last looked at the replies [s, monotonic]
         from_parent, to_child = os.pipe()  # (read end, write end)
         from_child, to_parent = os.pipe()
-        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)  # no Ctrl-C before SIG_IGN
+        old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, SHIELDED)  # no Ctrl-C before SIG_IGN
         try:
             try:
                 pid = self._fork(target, (on_eof, on_idle), from_parent, to_parent, to_child, from_child)
@@ -132,7 +106,7 @@ class ForkedWorker:
         self._to_child, self._from_child = to_child, from_child
         os.set_blocking(to_child, False)  # so a full pipe can be waited on interruptibly
         os.set_blocking(from_child, False)  # so a look at the replies is one read
-        with suppress(OSError):  # room for two 100×100 frames: fewer wake-ups of either side
+        with suppress(OSError):  # room for whole frames: fewer wake-ups of either side
             fcntl.fcntl(to_child, _F_SETPIPE_SZ, 1 << 20)
         _LIVE.add(self)
 
@@ -144,7 +118,8 @@ class ForkedWorker:
             warnings.simplefilter("ignore", DeprecationWarning)
             pid = os.fork()
         if pid == 0:  # the child: never returns
-            _child(target, hooks, from_parent, to_parent, (to_child, from_child), self._ring)
+            inherited = [to_child, from_child, *(fd for w in _LIVE for fd in (w._to_child, w._from_child))]
+            child_main(target, hooks, from_parent, to_parent, inherited, self._ring)
         return pid
 
     # -- sending --------------------------------------------------------------------------------
@@ -153,8 +128,7 @@ class ForkedWorker:
         """Run ``target.name(*args, joined payload)`` after everything sent before. ``payload``:
         buffers (bytes, contiguous arrays), copied once, into the ring or the pipe. With
         ``hold`` the call may wait here until :meth:`flush` or the next call that is not held,
-        so that several reach the child in one write (each write that wakes the child cost the
-        sender 15–35 µs on this project's test machine)."""
+        so that several reach the child in one write, which wakes it once."""
         self._send(what, name, args, payload, reply=False, hold=hold)
 
     def flush(self) -> None:
@@ -175,17 +149,16 @@ class ForkedWorker:
 
     def wait(self) -> None:
         """Return when every call sent so far has run (or been skipped)."""
-        self.call("waiting for the log's writes", _PING)
+        self.call("waiting for the log's writes", PING)
 
     def resume(self) -> None:
         """After the owner has reported ``failure``: run the calls sent from now on."""
         self.failure = None
-        self._send("resuming", _RESUME, (), (), reply=False)
+        self._send("resuming", RESUME, (), (), reply=False)
 
     def poll(self) -> None:
         """Take in the failures the child has reported so far (into ``failure``), at most every
-        ``_POLL_EVERY`` seconds: each look is a read between two signal-mask calls, 5–12 µs
-        each inside a cloth run on this project's test machine."""
+        ``_POLL_EVERY`` seconds (each look is a read between two signal-mask calls)."""
         now = time.monotonic()
         if now - self._polled < _POLL_EVERY:
             return
@@ -195,21 +168,17 @@ class ForkedWorker:
             pass
 
     def stop(self, *, discard: bool = False) -> None:
-        """End the child: after the calls already sent, or at once with ``discard``. Returns
-        once the child has answered; it exits on its own and is reaped later."""
+        """End the child: after the calls already sent, or at once with ``discard``; it is reaped."""
         if self.pid is None:
             return
         if discard:
             self._kill()
             return
         try:
-            self.call("stopping the log's writer", _STOP)
+            self.call("stopping the log's writer", STOP)
         except WorkerGone:
             return  # reaped
-        if not self._reap(block=False):
-            _EXITING.add(self.pid)
-            self._release()
-        _reap_exited()
+        self._reap(block=True)
 
     # -- internals ------------------------------------------------------------------------------
 
@@ -224,7 +193,7 @@ class ForkedWorker:
         held = hold and not reply
         if held and size < _RING_FROM:  # a small view of an array is copied: cheaper than a write
             views = [v if v.readonly else memoryview(bytes(v)) for v in views]
-        self._unsent += [memoryview(_CALL.pack(len(head), size) + head), *(v for v in views if v.nbytes)]
+        self._unsent += [memoryview(CALL.pack(len(head), size) + head), *(v for v in views if v.nbytes)]
         if held and all(v.readonly for v in views):  # only what cannot change waits (a large array: sent now)
             return
         try:
@@ -259,7 +228,7 @@ class ForkedWorker:
         two cannot lose track of what was sent (the stream would be corrupt); it arrives in the
         interruptible wait instead, and the rest goes first next time."""
         while self._unsent:
-            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)
+            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, SHIELDED)
             try:
                 try:
                     sent = os.writev(self._to_child, self._unsent[:64])  # IOV_MAX is 1024 on Linux
@@ -299,7 +268,7 @@ class ForkedWorker:
             if block and not select.select([self._from_child], [], [], _POLL)[0]:
                 self._check_alive()
                 continue
-            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, _SHIELDED)  # no byte read is lost
+            old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, SHIELDED)  # no byte read is lost
             try:
                 try:
                     data = os.read(self._from_child, 1 << 16)
@@ -319,12 +288,12 @@ class ForkedWorker:
     def _take_reply(self):
         """The next whole reply in ``_replies``, or None; "freed" and "failure" are noted."""
         buffered = self._replies
-        if len(buffered) < _REPLY.size:
+        if len(buffered) < REPLY.size:
             return None
-        end = _REPLY.size + _REPLY.unpack_from(buffered)[0]
+        end = REPLY.size + REPLY.unpack_from(buffered)[0]
         if len(buffered) < end:
             return None
-        reply = pickle.loads(buffered[_REPLY.size:end])
+        reply = pickle.loads(buffered[REPLY.size:end])
         del buffered[:end]
         if reply[0] == "freed":
             self._freed = reply[1]
@@ -377,121 +346,3 @@ class ForkedWorker:
     def __del__(self) -> None:  # a forgotten worker must not leave a child behind
         if getattr(self, "pid", None) is not None:
             self._kill()
-
-
-def _reap_exited() -> None:
-    """Collect the stopped children that have exited since (without waiting for the others)."""
-    for pid in list(_EXITING):
-        try:
-            done = os.waitpid(pid, os.WNOHANG)[0] != 0
-        except ChildProcessError:  # reaped elsewhere (a SIGCHLD handler of the program)
-            done = True
-        if done:
-            _EXITING.discard(pid)
-
-
-def _read_exactly(fd: int, n: int) -> bytearray | None:
-    """``n`` bytes from ``fd``, or None at end-of-file."""
-    buffer = bytearray(n)
-    view, got = memoryview(buffer), 0
-    while got < n:
-        read = os.readv(fd, [view[got:]])
-        if read == 0:
-            return None
-        got += read
-    return buffer
-
-
-def _child(target: Any, hooks: tuple[str, str | None], from_parent: int, to_parent: int,
-           parent_ends: tuple[int, int], ring: mmap.mmap) -> None:
-    """The child's whole life: run calls until told to stop or the parent is gone; never returns."""
-    code = 0
-    try:
-        for sig in _SHIELDED:
-            signal.signal(sig, signal.SIG_IGN)
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, _SHIELDED)
-        for fd in parent_ends:
-            os.close(fd)
-        for other in list(_LIVE):
-            for fd in (other._to_child, other._from_child):
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        _serve(target, hooks, from_parent, to_parent, memoryview(ring))
-    except BaseException as exc:  # nothing may escape into the parent's copy of the program
-        # A bug here, not a user's mistake: one line, and the parent reports the lost writer.
-        with suppress(Exception):
-            os.write(2, f"pbmsim: the log's writing process failed: {type(exc).__name__}: {exc}\n".encode())
-        code = 1
-    finally:
-        os._exit(code)
-
-
-def _serve(target: Any, hooks: tuple[str, str | None], from_parent: int, to_parent: int, ring: memoryview) -> None:
-    on_eof, on_idle = hooks
-    failed = False
-
-    def reply(*message: Any) -> None:
-        try:
-            body = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-        except Exception:  # an exception that does not pickle: send its text instead
-            kind, what, error, *rest = message
-            body = pickle.dumps((kind, what, RuntimeError(f"{type(error).__name__}: {error}"), *rest))
-        try:
-            os.write(to_parent, _REPLY.pack(len(body)) + body)
-        except BrokenPipeError:  # the parent is gone: write what it sent, then close the log
-            pass
-
-    while True:
-        if on_idle is not None and not failed and not select.select([from_parent], [], [], 0)[0]:
-            try:
-                getattr(target, on_idle)()
-            except BaseException as exc:
-                reply("failure", "writing the log to disk", exc)
-                failed = True
-        head = _read_exactly(from_parent, _CALL.size)
-        if head is None:  # the parent is gone: keep what was written, as a killed run would
-            getattr(target, on_eof)()
-            return
-        call_size, payload_size = _CALL.unpack(head)
-        what, name, args, wants_reply, in_ring = pickle.loads(_read_exactly(from_parent, call_size))
-        payload = _read_exactly(from_parent, payload_size) if payload_size else None
-        if in_ring is not None:
-            offset, size, end = in_ring
-            payload = ring[offset:offset + size]  # mcap copies it into its chunk before it is freed
-        try:
-            failed = _run(target, what, name, args, wants_reply, payload, failed, reply)
-        finally:
-            if in_ring is not None:
-                reply("freed", end)
-        if failed is None:  # told to stop
-            return
-
-
-def _run(target: Any, what: str, name: str, args: tuple, wants_reply: bool, payload, failed: bool,
-         reply) -> bool | None:
-    """Answer one call; whether the child is failed (skipping calls) afterwards, None to stop."""
-    if name == _RESUME:
-        return False
-    if name == _STOP:
-        reply("ok", None)
-        return None
-    if name == _PING:
-        reply("skipped" if failed else "ok", None)
-        return failed
-    if failed:
-        if wants_reply:
-            reply("skipped", None)
-        return True
-    try:
-        result = getattr(target, name)(*args, *(() if payload is None else (payload,)))
-    except BaseException as exc:
-        if wants_reply:
-            reply("failed", what, exc)
-            return False
-        reply("failure", what, exc)
-        return True
-    if wants_reply:
-        reply("ok", result)
-    return False

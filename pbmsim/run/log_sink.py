@@ -95,19 +95,6 @@ class LogSink:
                 self.viz.frame(t, x, v)
 
 
-def frame_bytes_estimate(spec) -> int:
-    """How large a state frame of the scene ``spec`` is [bytes], known before the scene is built
-    (what ``LogWriter.prepare`` needs): the message of the particles it lists and its generators
-    make (a timeline's created particles are left out, so later frames may be larger)."""
-    from pbmsim.log.cdr import encoded_size
-
-    particles = len(spec.particles)
-    for generator in spec.generators:
-        if generator.type == "chain":
-            particles += generator.n
-        elif generator.type == "grid":
-            particles += generator.nx * generator.ny
-    return encoded_size(particles * spec.dim, particles * spec.dim)
 
 
 def default_command() -> list[str]:

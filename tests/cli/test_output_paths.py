@@ -46,20 +46,21 @@ def one_message(result) -> str:
     return result.stderr
 
 
-def started(path: Path, **kwargs) -> LogWriter:
+def started(path: Path, particles: int = 2, **kwargs) -> LogWriter:
     writer = LogWriter(path, flush_seconds=1e-9, **kwargs)
     writer.start(run=RUN, scene_name="s.yaml", scene_bytes=SWING.encode())
     for i in range(5):
-        writer.write_state(i * 0.1, i, 0, np.zeros((2, 2)), np.ones((2, 2)))
+        writer.write_state(i * 0.1, i, 0, np.zeros((particles, 2)), np.ones((particles, 2)))
     return writer
 
 
 class TestTwoRunsOnOneLog:
-    @pytest.mark.parametrize("writes", ["thread", "process"])
+    # Small frames are written on the calling thread, large ones by a forked process.
+    @pytest.mark.parametrize("particles", [2, 20_000], ids=["calling-thread", "process"])
     def test_a_second_forced_run_is_refused_while_the_first_writes_and_the_first_keeps_every_frame(
-            self, tmp_path, writes):
+            self, tmp_path, particles):
         path = tmp_path / "run.mcap"
-        first = started(path, force=True, writes=writes)
+        first = started(path, particles, force=True)
         with pytest.raises(LogError, match="another pbmsim run is writing this log now"):
             LogWriter(path, force=True)
         assert first.finish({"status": "ok"}) == path
