@@ -35,6 +35,22 @@ def _fill(prefix: str, unit: str, suffix: str, size: int) -> str:
     return prefix + unit * ((size - len(prefix) - len(suffix)) // len(unit)) + suffix
 
 
+STIFF = textwrap.dedent("""\
+    version: 1
+    name: stiff
+    dim: 2
+    duration: 1.0
+    solver: {method: rk45}
+    output: {interval: 0.1}
+    particles:
+      - {name: a, x: [0, 0], fixed: true}
+      - {name: b, x: [1, 0.1]}
+    forces:
+      - {type: gravity}
+      - {type: spring, a: a, b: b, kd: 1e12}
+    """)
+
+
 def cases(folder: Path) -> list[tuple[str, str, str, Path]]:
     """(case, input, limit it hits, path) of every hostile input, written into ``folder``."""
     under = L.file_bytes - 64  # just under the byte limit
@@ -63,6 +79,18 @@ def cases(folder: Path) -> list[tuple[str, str, str, Path]]:
          _fill(ONE + "description: '", "x", "'\n", under))
     text("comments", f"{under:,} bytes of comments", "(an empty scene)", _fill("", "#" * 79 + "\n", "", under))
     text("binary garbage", f"{under:,} random bytes", "(not UTF-8)", os.urandom(under))
+    _size_cases(text, under)
+    fifo = folder / "fifo.yaml"
+    if hasattr(os, "mkfifo"):
+        os.mkfifo(fifo)
+        made.append(("FIFO", "a named pipe nobody writes to", "(not a regular file)", fifo))
+    made.append(("directory", "a directory given as the scene", "(not a regular file)", folder))
+    return made
+
+
+def _size_cases(text, under: int) -> None:
+    """The cases past the limits on what a scene makes: particles, springs, events, selections,
+    expressions, frames and adaptive steps."""
     text("huge chain", "a chain of 10^12 particles", "particles", ONE + (
         "generators:\n  - {type: chain, name: r, n: 1000000000000, start: [0, 0], end: [1, 0]}\n"))
     text("huge grid springs", "a 1400 × 1400 grid (11.7 million springs)", "springs", ONE.replace(
@@ -78,26 +106,7 @@ def cases(folder: Path) -> list[tuple[str, str, str, Path]]:
         "forces:\n  - {type: field, kind: expression, fx: '" + "x+" * (under // 4) + "x'}\n"))
     text("many frames", "duration 1e9 s with a frame every 1e-6 s", "frames",
          ONE.replace("duration: 1.0", "duration: 1.0e9").replace("interval: 0.1", "interval: 1.0e-6"))
-    text("stiff scene (run)", "rk45 on a spring with kd = 1e12", "adaptive_steps", textwrap.dedent("""\
-        version: 1
-        name: stiff
-        dim: 2
-        duration: 1.0
-        solver: {method: rk45}
-        output: {interval: 0.1}
-        particles:
-          - {name: a, x: [0, 0], fixed: true}
-          - {name: b, x: [1, 0.1]}
-        forces:
-          - {type: gravity}
-          - {type: spring, a: a, b: b, kd: 1e12}
-        """))
-    fifo = folder / "fifo.yaml"
-    if hasattr(os, "mkfifo"):
-        os.mkfifo(fifo)
-        made.append(("FIFO", "a named pipe nobody writes to", "(not a regular file)", fifo))
-    made.append(("directory", "a directory given as the scene", "(not a regular file)", folder))
-    return made
+    text("stiff scene (run)", "rk45 on a spring with kd = 1e12", "adaptive_steps", STIFF)
 
 
 CHILD = """
@@ -105,7 +114,7 @@ import json, resource, sys, time
 import pbmsim
 from pbmsim.engine.build import build
 from pbmsim.errors import SimulationFailure, UserError
-import pbmsim.engine.system, pbmsim.engine.forces_build, pbmsim.engine.timeline, pbmsim.engine.walls  # noqa
+import pbmsim.engine.system, pbmsim.engine.forces.build, pbmsim.engine.timeline, pbmsim.engine.walls  # noqa
 path, run = sys.argv[1], sys.argv[2] == "run"
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 started = time.perf_counter()

@@ -7,7 +7,7 @@ The command line wins over the environment, which wins over the defaults. docs/l
 them with the time it takes to refuse input at each.
 
 The defaults are chosen so that input past any of them is refused well within a second, in tens
-of MiB, on a small machine: composing a YAML node costs about 6 µs and 550 bytes, so
+of MiB, on a small machine: composing a YAML node costs time and memory whatever it holds, so
 ``yaml_nodes`` bounds that (``benchmarks/hostile_input.py`` measures every limit).
 """
 

@@ -18,7 +18,7 @@ from pbmsim.engine.time_grid import frames_problem, scene_steps_problem
 
 from pbmsim.errors import Position, Problem, SceneError, shown
 from pbmsim.limits import capped, count_text, how_to_raise
-from pbmsim.scene.load import Scene
+from pbmsim.scene.scene_file import Scene
 from pbmsim.scene.selectors import Group, Names, SelectorError, resolve, resolve_one
 from pbmsim.scene import spec as S
 
@@ -276,7 +276,7 @@ def build(scene: Scene) -> BuiltScene:
 
 
 def _build(scene: Scene) -> BuiltScene:
-    from pbmsim.engine.forces_build import build_forces
+    from pbmsim.engine.forces.build import build_forces
     from pbmsim.engine.system import ParticleSystem
 
     b = _Builder(scene)

@@ -146,8 +146,8 @@ class JacobianAssembler:
     def _scatter_map(self, a: np.ndarray, b: np.ndarray):
         """The sparse assembly matrix S (nnz × m·d²) with data += S @ J.ravel() adding per-spring
         blocks J (m, d, d): +J into blocks aa and bb, −J into ab and ba; blocks in a nail's row
-        or column are left out. One CSR product was measured 4× faster than gathering the blocks
-        and scattering them with bincount (it reads J once, in the pattern's own order)."""
+        or column are left out. One CSR product costs less than gathering the blocks and
+        scattering them with bincount: it reads J once, in the pattern's own order."""
         d2 = self.space_dim**2
         own = np.arange(d2)
         sources, targets, signs = [], [], []

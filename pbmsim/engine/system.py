@@ -42,8 +42,9 @@ class ParticleSystem:
         self.particle_mass = np.asarray(mass, np.float64)
         self.particle_fixed = np.asarray(fixed, bool)
         self.particle_inv_mass = np.where(self.particle_fixed, 0.0, 1.0 / self.particle_mass)
-        # Per component (n·d, flat): f/m as one 1-D multiply, 2–3× faster than broadcasting an
-        # (n, 1) column over (n, d) rows of 3 (the same products, so the same bits). On a large
+        # Per component (n·d, flat): f/m as one 1-D multiply, cheaper than broadcasting an
+        # (n, 1) column over (n, d) rows of 3, whose loop runs row by row (the same products, so
+        # the same bits). On a large
         # scene whose free particles all have one mass (a generated cloth) it is one float: the
         # multiply then reads no second array the size of the state (the nails are zeroed after).
         free_inv = self.particle_inv_mass[~self.particle_fixed]
@@ -53,8 +54,8 @@ class ParticleSystem:
         self._free_mass = np.where(self.particle_fixed, 0.0, self.particle_mass)
         fixed_rows = np.flatnonzero(self.particle_fixed)
         # The nailed particles' entries of the flat acceleration: a slice when they are one run,
-        # else their component indices (1-D: 0.3 µs per assignment against 1.6 for a fancy
-        # assignment of rows of a reshaped view, which shows on small scenes); None: no nails.
+        # else their component indices (a 1-D assignment costs less than a fancy assignment of
+        # rows of a reshaped view, which shows on small scenes); None: no nails.
         self._fixed_entries = None
         if fixed_rows.size:
             run = fixed_rows[-1] - fixed_rows[0] + 1 == fixed_rows.size

@@ -12,9 +12,8 @@ from pbmsim.solvers.base import FixedStepSolver, grid_step, non_finite
 
 
 #: Entries of x and v updated together (256 kB per array): the kick and the drift of one block
-#: stay in cache between their passes. On the 316×316 cloth this took 0.1–0.2 ms off a 10–12 ms
-#: step (interleaved single steps, best and median, a throwaway timing); whole run loops at
-#: 256×256 showed no difference beyond the machine's noise. A smaller state is one block.
+#: stay in cache between their passes, instead of each pass reading the whole state from memory.
+#: A smaller state is one block.
 BLOCK = 1 << 15
 
 

@@ -13,7 +13,7 @@ import pytest
 import pbmsim
 from pbmsim.errors import SceneError, SimulationFailure
 from pbmsim.engine import compiled
-from pbmsim.engine.forces import runs
+from pbmsim.engine.forces import offset_runs
 from pbmsim.engine.build import build
 from pbmsim.run.loop import RunSettings, run
 from helpers import scene_text
@@ -87,9 +87,9 @@ def test_a_cloth_blowing_up_on_offset_runs_stops_at_the_same_step_and_state_on_b
 
 
 def _layouts(monkeypatch, layout: str) -> None:
-    """``chunks``: no offset runs (runs.py), so a generated cloth takes the gathered chunks."""
+    """``chunks``: no offset runs (offset_runs.py), so a generated cloth takes the gathered chunks."""
     if layout == "chunks":
-        monkeypatch.setattr(runs, "MIN_RUN", 10**9)
+        monkeypatch.setattr(offset_runs, "MIN_RUN", 10**9)
 
 
 @pytest.mark.parametrize("layout", ["runs", "chunks"])

@@ -8,8 +8,9 @@ Optional (``pip install "pbmsim[fast]"``); numba is imported only when a run use
 * ``compiled`` — numba kernels; asked for without numba installed, the run falls back to numpy
   and says so;
 * ``auto`` (the default) — compiled when numba is installed and the run is large enough to repay
-  numba's start-up (about 0.3 s to import, plus about 1 s per kernel the first time on a machine),
-  that is when (particles + springs) × steps exceeds ``AUTO_WORK``; numpy otherwise.
+  numba's start-up (its import, plus compiling each kernel the first time on a machine, before
+  its cache holds the machine code), that is when (particles + springs) × steps exceeds
+  ``AUTO_WORK``; numpy otherwise.
 
 The compiled kernels reproduce the numpy path's arithmetic operation by operation, so both give
 bit-identical logs (see ``kernels``); only the force types listed in ``COMPILED_KINDS`` are
@@ -26,13 +27,14 @@ import numpy as np
 
 BACKENDS = ("auto", "numpy", "compiled")
 COMPILED_KINDS = ("gravity", "drag", "spring")
-#: (particles + springs) × steps above which ``auto`` compiles: 3·10⁷ is about 1 s on the numpy
-#: path (≈ 30 ns per spring-step), three times numba's start-up from its cache.
+#: (particles + springs) × steps above which ``auto`` compiles: work enough that the numpy path
+#: would spend several times numba's start-up from its cache on it.
 AUTO_WORK = 3e7
 #: [s] of work per call of the step kernel: the compiled loop returns to Python this often, so a
 #: signal is honoured within about that time (the numpy path returns after every step).
 CALL_SECONDS = 0.1
-#: (particles + springs) × steps of the first call, before any rate is measured (≈ 10 ms).
+#: (particles + springs) × steps of the first call, before any rate is known: small, so that the
+#: first call, too, returns well within ``CALL_SECONDS``.
 FIRST_CALL_WORK = 1e6
 #: Bounds on how the steps per call change: growth per call, and the most (the kernel counts in int64).
 GROWTH = 4
@@ -108,7 +110,7 @@ class CompiledForces:
                 self.drag = np.ascontiguousarray(force.k[:, 0], np.float64)
             else:
                 self.springs = force.evaluation_order()  # runs' slots, then chunks: the numpy path's order
-                self.damped, self.eps2 = force._damped, force.length_epsilon**2
+                self.damped, self.eps2 = force.law_damped, force.length_epsilon**2
             compiled += 1
         #: The force objects still evaluated by numpy, after the compiled ones.
         self.rest = list(system.forces[compiled:])

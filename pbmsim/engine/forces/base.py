@@ -29,8 +29,8 @@ class Force(Protocol):
 def scatter_add(f: np.ndarray, index: np.ndarray, values: np.ndarray) -> None:
     """f[index[k]] += values[k] for repeated indices, per component.
 
-    1-D ``np.bincount`` per component was measured fastest among numpy scatters (2-D
-    ``np.add.at`` is several times slower)."""
+    1-D ``np.bincount`` per component: it sums in one compiled pass, where ``np.add.at`` on 2-D
+    values handles its elements one by one."""
     n = f.shape[0]
     for k in range(f.shape[1]):
         f[:, k] += np.bincount(index, weights=values[:, k], minlength=n)

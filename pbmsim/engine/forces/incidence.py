@@ -14,26 +14,24 @@ Two ways to add in that order:
 * **CSR matvec** (scipy's ``csr_matvecs`` kernel, f += A·source with A the chunk's 0/1 incidence
   matrix, one row per particle the chunk touches, one entry per spring end; each entry adds a
   whole row of d components): one compiled pass, each particle's entries in spring order.
-  Measured 4.7× faster than the ``np.add.at`` path below on an 8k-spring chunk of a cloth (3.3
-  against 15.6 ns per spring) and 3.8× on a 9-spring chain (0.8 against 3.0 µs per call). Its
-  cost also grows with the particles the chunk spans, so it is used when those are not
-  many more than its entries — any mesh numbered in order; springs between particles far apart
-  in numbering use:
+  Cheaper than the ``np.add.at`` path below on a cloth's large chunks and on a short chain
+  alike, since ``np.add.at`` handles its elements one by one. Its cost also grows with the
+  particles the chunk spans, so it is used when those are not many more than its entries — any
+  mesh numbered in order; springs between particles far apart in numbering use:
 * **1-D ``np.add.at``** of the same values in the same order.
 
 A's entries are all 1 (so one shared array of ones serves every chunk, instead of 8 bytes of ±1
 per entry), which is why the first ends get −F: multiplying by 1 is exact, and x + (−F) is x − F
 exactly, so A·source adds what ``np.add.at`` adds. An entry per spring end rather than per
 component (scipy's ``csr_matvec`` on d times as many entries) reads 24 bytes of index and ones
-per spring instead of 72: a large cloth's evaluation is limited by memory traffic, and with the
-forces in dead gather rows and spring.py's other byte cuts it went from 25.1 to 22.9 ns per
-spring at 100×100 and from 29.6 to 25.0 at 316×316 (A/B in one process).
+per spring instead of 72: a large cloth's evaluation is limited by memory traffic, so every
+byte not read is time saved (so are the forces in dead gather rows, and spring.py's other byte
+cuts).
 
 A law of one chunk (a small scene, all in cache) is ``signed`` instead: its entries are −1 for
 the first ends and +1 for the second, both reading +F, so the law need not form −F. Its entries
-array is then no larger than the shared ones, and the pass that negated +F is gone: 85.6–86.8
-against 87.2–89.2 µs per evaluation of the 32×32 cloth (best of 9, three A/B pairs of
-processes). Exact too: (−1)·F is −F.
+array is then no larger than the shared ones, and the pass that negated +F is gone. Exact too:
+(−1)·F is −F.
 """
 
 from __future__ import annotations
@@ -104,7 +102,7 @@ class ChunkScatter:
             self._matvecs(*self._shape, self._indptr, self._indices, self._ones, self._source, f_flat[self._rows])
         else:
             # The values in the entries' order ((k, 2, d): −F then +F per spring), copied into a
-            # contiguous buffer: np.add.at is 6× slower on a strided or multi-dimensional operand.
+            # contiguous buffer: np.add.at is much slower on a strided or multi-dimensional operand.
             if self.minus_f is None:
                 np.negative(self.plus_f, self._values[:, 0])
             else:
@@ -125,8 +123,9 @@ def _csr_matvecs():
     ``np.add.at`` adds the same values in the same order).
 
     The extension module is loaded from its file: importing it by name runs ``scipy.sparse``'s
-    ``__init__``, 150–200 ms measured, more than a small scene's whole run; loading the file alone
-    takes under a millisecond. It has no Python-level dependency on the rest of scipy.sparse."""
+    ``__init__``, which imports far more than this one kernel (more work than a small scene's
+    whole run); loading the file alone does not. It has no Python-level dependency on the rest of
+    scipy.sparse."""
     name = "scipy.sparse._sparsetools"
     try:
         matvecs = None

@@ -14,21 +14,22 @@ Two cases need care (HARD_CASES S9): the direction n is undefined when l = 0.
 
 Speed (issue 7, see docs/performance.md): springs that a generator laid out in families of one
 index offset (a grid's rows, columns and diagonals, a chain) are *offset runs*, evaluated on
-slices of the state with no gather and no scatter (``runs.py``); the rest, and every spring of
-a scene without long runs, go in gathered chunks. The law's per-spring arithmetic is one
+slices of the state with no gather and no scatter (``offset_runs.py``); the rest, and every
+spring of a scene without long runs, go in gathered chunks. The law's per-spring arithmetic is one
 function for both (``spring_law.scale_into``).
 
 The chunked springs are evaluated in chunks of ``CHUNK`` springs into buffers allocated once,
-so every temporary stays in the L2 cache and no array is allocated per evaluation (re-mapping
-large temporaries each step cost 20–40 % in page faults). Each chunk gathers both ends with one ``np.take`` of rows and adds both ends' forces
-with one compiled CSR matvec (``incidence.py``) — the fewest calls per spring, which is also
-what keeps a 10-particle chain cheap. With more than ``FEW`` damped springs, positions and
+so every temporary stays in the L2 cache and no array is allocated per evaluation (large
+temporaries allocated anew at every step are mapped anew, page by page). Each chunk gathers both
+ends with one ``np.take`` of rows and adds both ends' forces with one compiled CSR matvec
+(``incidence.py``) — the fewest calls per spring, which is also what keeps a 10-particle chain
+cheap. With more than ``FEW`` damped springs, positions and
 velocities are first copied side by side so that one gathered item brings both (see
 ``_prepare_interleaved``). On a large scene the law is limited by memory traffic, not
 arithmetic, so each chunk's bytes are kept few: the forces are written into gathered rows that
 are dead by then, a parameter shared by a whole chunk is one float, and operations write into
 one of their inputs where the algebra allows. On a small scene the cost is per call instead:
-ufuncs get their output positionally (``out=`` costs about 45 ns a call more) and reductions
+ufuncs get their output positionally (the keyword ``out=`` costs more per call) and reductions
 are called as ``np.add.reduce`` and ``np.minimum.reduce`` (``a.min()`` goes through a Python
 wrapper). Every path performs the same floating-point operations, and adds them into each
 particle's accumulator in the order of ``evaluation_order``, which is the compiled backend's
@@ -41,13 +42,13 @@ import numpy as np
 
 from pbmsim.engine.forces.base import row_dot, scatter_add
 from pbmsim.engine.forces.incidence import ChunkScatter, shared_buffers
-from pbmsim.engine.forces.runs import OffsetRuns, find_runs
+from pbmsim.engine.forces.offset_runs import OffsetRuns, find_runs
 from pbmsim.engine.forces.spring_law import (
     BROADCAST_MAX, FEW, columns, dot_columns, one_float_or_array, scale_into, sum_columns,
 )
 
-#: Springs per chunk: 8k springs keep what a chunk touches (about 1.3 MB) within one core's 2 MiB L2;
-#: 4k–16k measured alike on the 100×100 and 316×316 cloths, 2k slower (per-call overhead).
+#: Springs per chunk: 8k springs keep what a chunk touches (about 1.3 MB) within one core's 2 MiB
+#: L2, and are enough springs per call that the calls' own overhead stays small.
 CHUNK = 8192
 
 
@@ -78,13 +79,14 @@ class Springs:
         self.count = len(a)
         # ks·r once, so the law needs one multiply less per spring: f_a = −(ks − ks·r/l + kd (dv·dx)/l²) dx.
         self._ks_rest = self.spring_ks * self.spring_rest
-        self._damped = bool(np.any(self.spring_kd > 0))
-        # The springs in offset runs (a generated mesh's families, ``runs.py``) go on slices of the
-        # state; the rest in gathered chunks. Runs first, then chunks: the compiled backend adds
+        #: Whether any of the law's springs (r > 0) is damped: only then are velocities read.
+        self.law_damped = bool(np.any(self.spring_kd > 0))
+        # The springs in offset runs (a generated mesh's families, ``offset_runs.py``) go on slices
+        # of the state; the rest in gathered chunks. Runs first, then chunks: the compiled backend adds
         # in that order too (``evaluation_order``).
         runs, rest = find_runs(self.spring_a, self.spring_b)
         parameters = (self.spring_ks, self.spring_kd, self._ks_rest)
-        self._runs = OffsetRuns(runs, *parameters, damped=self._damped) if runs else None
+        self._runs = OffsetRuns(runs, *parameters, damped=self.law_damped) if runs else None
         everything = len(rest) == len(self.spring_a)
         #: The chunked springs' (a, b, ks, kd, ks·r): those in no offset run.
         self._chunked = tuple(arr if everything else arr[rest] for arr in (self.spring_a, self.spring_b, *parameters))
@@ -92,8 +94,9 @@ class Springs:
 
     def evaluation_order(self) -> tuple[np.ndarray, ...]:
         """The law's springs as (a, b, ks, kd, ks·r) in the order ``add_forces`` adds their
-        forces, with the fillers of offset runs as springs of ks = kd = 0 (``runs.py``): a loop
-        that adds spring by spring in this order gives this path's bits (the compiled backend)."""
+        forces, with the fillers of offset runs as springs of ks = kd = 0 (``offset_runs.py``): a
+        loop that adds spring by spring in this order gives this path's bits (the compiled
+        backend)."""
         if self._runs is None:
             return self._chunked
         return tuple(np.concatenate(pair) for pair in zip(self._runs.evaluation_order(), self._chunked))
@@ -119,7 +122,7 @@ class Springs:
         m = len(chunk_a)
         size = min(CHUNK, m)
         row = np.dtype((np.void, 8 * d))
-        interleaved = self._damped and m > FEW
+        interleaved = self.law_damped and m > FEW
         # Per chunk of k: the gathered rows, 4·d·k floats — [x_a; x_b; v_a; v_b] rows of d, or
         # with ``interleaved`` [x_a v_a; x_b v_b] rows of 2d. The forces go into rows that are
         # dead by then (see incidence.py for why): the x_b and v_b rows (where dx·dx and dv·dx
@@ -157,8 +160,8 @@ class Springs:
     def _prepare_interleaved(self, n: int, d: int, chunks: list[tuple], gathered: np.ndarray) -> None:
         """For many damped springs: each particle's x and v side by side in one (n, 2d) array,
         so one gathered item of 16·d bytes brings an end's position and velocity (half the
-        items of the split layout's take: 2–3 ns per spring less, measured on the 100×100 and
-        316×316 cloths, for a copy of the state per evaluation). The gathered rows are
+        items of the split layout's take, at the price of a copy of the state per evaluation).
+        The gathered rows are
         [x_a v_a] for the chunk's first ends, then [x_b v_b]; dx and dv are taken in place in
         the first half and read as columns (1-D strided ufuncs are the fast ones here)."""
         both_rows = np.dtype((np.void, 16 * d))
@@ -186,16 +189,16 @@ class Springs:
         if self._chunks is None or self._shape != x.shape:
             self._prepare(*x.shape)
         f_flat = f.reshape(-1)
-        damped = self._damped
+        damped = self.law_damped
         if self._interleaved is not None:
             self._add_law_interleaved(x, v, f_flat, eps2)
             return
         # Rows viewed as one opaque d·8-byte item each, taken with mode="clip" (the indices were
-        # checked at build time, and the default bounds check costs more than the copy): measured
-        # 2× faster than np.take of float rows along axis 0.
+        # checked at build time, and the default bounds check costs more than the copy): copying
+        # whole items is a cheaper gather than np.take of float rows along axis 0.
         if damped and state is not None and state.flags.c_contiguous and state.size == 2 * x.size:
             # x and v are the two halves of the state: one take gets both ends' positions and
-            # velocities (a µs less per call on a small scene).
+            # velocities (a call fewer per chunk, which counts on a small scene).
             state_rows, x_rows, v_rows = state.view(self._row), None, None
         else:
             state_rows, x_rows = None, _rows(x, self._row)
@@ -246,7 +249,8 @@ class Springs:
 
     def potential_energy(self, t, x) -> float:
         """Σ ½ ks (l − r)² [J] (for r = 0: ½ ks l²), summed chunk by chunk so that no temporary
-        is the size of all springs (on the 316×316 cloth they were the run's peak memory)."""
+        is the size of all springs (on a large cloth such temporaries would be the run's peak
+        memory)."""
         energy = 0.0
         for start in range(0, len(self.spring_a), CHUNK):
             s = slice(start, start + CHUNK)
@@ -273,8 +277,8 @@ def _scale_and_add(ks, kd, ks_rest, damped, eps2, dx, dx_columns, inv_length2, d
     ``ks_rest`` are per-spring arrays or one float for the chunk."""
     scale = scale_into(ks, kd, ks_rest, damped, eps2, inv_length2, dv_dx, inv_length)
     if dx is None or len(scale) > BROADCAST_MAX:
-        # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of d and
-        # runs 3× slower than on 1-D columns.
+        # Per column: a ufunc on a (k, d) array that is not contiguous loops over rows of d, which
+        # is slower than one loop over each 1-D column.
         for column, out in zip(dx_columns, plus_columns):
             np.multiply(column, scale, out)
     else:  # but on a few springs, one call is cheaper than d

@@ -1,5 +1,6 @@
 """The damped-spring law's per-spring arithmetic on one block of springs, shared by the two ways
-the numpy path lays springs out: gathered chunks (``spring.py``) and offset runs (``runs.py``).
+the numpy path lays springs out: gathered chunks (``spring.py``) and offset runs
+(``offset_runs.py``).
 
 Both call ``scale_into`` on 1-D columns of l² and dv·dx, so every layout, and the compiled
 backend, performs the same operations in the same order and gives the same bits.
@@ -14,8 +15,8 @@ import numpy as np
 #: (``one_float_or_array``).
 FEW = 2048
 #: Up to this many springs, the forces scale·dx are one (k, d)·(k, 1) product (per-call overhead
-#: dominates); above, d products of 1-D columns (a ufunc's loop over rows of 3 dominates): the
-#: two cost the same at 100–300 springs, and at 1000 the product took 3.7 µs against 2.3.
+#: dominates); above, d products of 1-D columns (a ufunc's loop over rows of 3 dominates). The
+#: bound lies where the two cost about the same.
 BROADCAST_MAX = 128
 
 
@@ -38,13 +39,13 @@ def scale_into(ks, kd, ks_rest, damped: bool, eps2: float, inv_length2: np.ndarr
     On entry ``inv_length2`` holds l² = dx·dx [m²] and ``dv_dx`` holds dv·dx [m²/s]; both are
     overwritten (with l⁻² and kd (dv·dx) l⁻²). ``ks``, ``kd``, ``ks_rest`` are per-spring arrays
     or one float for the block. A spring whose l² is at most ``eps2`` gets scale 0 (coincident
-    ends: no direction, no force), and so do the entries ``zero_at`` (fillers, ``runs.py``)."""
+    ends: no direction, no force), and so do the entries ``zero_at`` (fillers,
+    ``offset_runs.py``)."""
     coincident = inv_length2 <= eps2 if np.minimum.reduce(inv_length2) <= eps2 else None
     np.divide(1.0, inv_length2, inv_length2)
     np.sqrt(inv_length2, inv_length)
     # Formed in l⁻¹'s buffer: an operation whose output is one of its inputs skips a cache-line
-    # fetch (measured 0.3 against 0.5 ns per element on an 8k chunk), and one buffer less stays
-    # in cache.
+    # fetch for the output, and one buffer less stays in cache.
     scale = np.multiply(ks_rest, inv_length, inv_length)
     np.subtract(ks, scale, scale)
     if damped:
@@ -70,7 +71,8 @@ def dot_columns(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...], *, out: np
 
 
 def columns(a: np.ndarray) -> tuple[np.ndarray, ...]:
-    """The columns of an (m, d) array as d views, made once (a view costs ~0.1 µs per call)."""
+    """The columns of an (m, d) array as d views, made once (so that no evaluation pays for
+    making views)."""
     return tuple(a[:, c] for c in range(a.shape[1]))
 
 

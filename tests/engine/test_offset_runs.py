@@ -1,6 +1,6 @@
-"""Offset runs (pbmsim/engine/forces/runs.py): a mesh's spring families found from the springs'
-ends alone, evaluated on slices of the state with the forces of a plain loop over the springs,
-and with the compiled backend's bits."""
+"""Offset runs (pbmsim/engine/forces/offset_runs.py): a mesh's spring families found from the
+springs' ends alone, evaluated on slices of the state with the forces of a plain loop over the
+springs, and with the compiled backend's bits."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ import pytest
 
 import pbmsim
 from pbmsim.engine.build import build
-from pbmsim.engine.forces import runs
-from pbmsim.engine.forces.runs import BLOCK, MAX_HOLE, MIN_RUN, find_runs
+from pbmsim.engine.forces import offset_runs
+from pbmsim.engine.forces.offset_runs import BLOCK, MAX_HOLE, MIN_RUN, find_runs
 from pbmsim.engine.forces.spring import Springs
 from pbmsim.engine.forces.spring_law import BROADCAST_MAX
 from helpers import grid_spring_ends, scene_text
@@ -187,7 +187,7 @@ def test_a_cloth_of_several_blocks_is_added_in_the_compiled_loops_order_to_the_b
     state = np.concatenate([x.ravel(), v.ravel()])
     f_numpy = _forces(springs, x, v, state=state)
     f_loop = np.zeros_like(x)
-    kernels.add_springs(x, v, f_loop, *order, springs._damped, springs.length_epsilon**2)
+    kernels.add_springs(x, v, f_loop, *order, springs.law_damped, springs.length_epsilon**2)
     assert np.array_equal(f_numpy, f_loop)
 
 
@@ -215,7 +215,7 @@ def test_a_scene_forced_off_runs_gives_the_same_states_to_round_off(monkeypatch)
           - {type: gravity}
         """, dim=3, method="symplectic_euler", dt=0.002, duration=0.2)
     with_runs = pbmsim.simulate(pbmsim.loads(text), backend="numpy")
-    monkeypatch.setattr(runs, "MIN_RUN", 10**9)
+    monkeypatch.setattr(offset_runs, "MIN_RUN", 10**9)
     chunked = build(pbmsim.loads(text))
     assert next(force for force in chunked.system.forces if force.kind == "spring")._runs is None
     without = pbmsim.simulate(chunked, backend="numpy")

@@ -8,9 +8,8 @@ such a run the first ends' positions are one slice of the state, x[p0 : p1], and
 ends' the same slice shifted by o, so dx and dv are one subtraction of two slices each, and the
 forces are added by one in-place addition into f[p0 + o : p1 + o] and one subtraction from
 f[p0 : p1]. The chunked layout (``spring.py``) instead gathers both ends' rows and adds the
-forces through a sparse matvec: on the 100×100 and 316×316 cloths, runs took the spring
-evaluation from 22–33 to 15–21 ns per spring, and from 22 to 18 at 32×32 (A/B of one
-evaluation against the chunks, alternating processes; docs/performance.md).
+forces through a sparse matvec; a run spares both the gather and the scatter, so it reads and
+writes fewer bytes per spring (docs/performance.md).
 
 A run may have holes (the missing spring at the end of each grid row): its slots cover every p
 from its first to its last end, and a slot without a spring is a *filler* whose scale is 0 —
@@ -38,7 +37,7 @@ from pbmsim.engine.forces.spring_law import BROADCAST_MAX, columns, one_float_or
 #: scalars: 8·(3d + 3) bytes per slot) within one core's L2 together with the rows they read.
 BLOCK = 8192
 #: A run needs at least this many springs: each costs three numpy calls per evaluation of its
-#: own (about 1.5 µs), which a few springs are cheaper without.
+#: own, which a few springs are cheaper without (in a gathered chunk they share its calls).
 MIN_RUN = 128
 #: A run may have at most this many fillers per spring (work spent on nothing), and a hole of
 #: at most ``MAX_HOLE`` slots; a larger hole ends the run.
