@@ -17,7 +17,7 @@ from typing import Any, Literal, Union
 from pydantic import BaseModel, ValidationError
 
 from pbmsim.errors import Problem, did_you_mean, shown
-from pbmsim.scene.loader import LoadedDocument
+from pbmsim.scene.document import LoadedDocument
 
 
 class Suggestions:

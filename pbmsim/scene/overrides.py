@@ -26,7 +26,8 @@ from typing import Any
 import yaml
 
 from pbmsim.errors import CommandError, Position, Problem, SceneError, shown
-from pbmsim.scene.loader import LoadedDocument, load_text
+from pbmsim.scene.document import LoadedDocument
+from pbmsim.scene.yaml_data import load_text
 
 #: The keys that identify a list entry, in the order they are tried.
 _ENTRY_KEYS = ("name", "type", "kind")

@@ -10,7 +10,7 @@ import pbmsim
 from helpers import SWING
 from pbmsim.errors import CommandError, SceneError
 from pbmsim.scene import overrides as O
-from pbmsim.scene.loader import load_text
+from pbmsim.scene.yaml_data import load_text
 
 DATA = load_text(SWING.replace("  - {type: gravity}\n", "  - {type: gravity}\n  - {type: drag, k: 0.1, name: air}\n"), "s.yaml").data
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from pbmsim.engine.build import build
-from pbmsim.scene.load import load_scene
+from pbmsim.scene.scene_file import load_scene
 from pbmsim.scene.schema import schema_text
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -1,4 +1,4 @@
-"""The YAML loader: plain data with positions, YAML 1.2 scalars, hostile input refused."""
+"""Reading a scene: data with positions, YAML 1.2 scalars, hostile input and files refused."""
 
 from __future__ import annotations
 
@@ -13,7 +13,8 @@ import pbmsim
 from pbmsim.engine.build import build
 from pbmsim.errors import SceneError
 from pbmsim.limits import DEFAULT_LIMITS
-from pbmsim.scene.loader import load_text, read_scene_bytes
+from pbmsim.scene.source_text import read_scene_bytes
+from pbmsim.scene.yaml_data import load_text
 
 ONE = ("version: 1\nname: t\ndim: 2\nduration: 1.0\nsolver: {method: rk4, dt: 0.01}\n"
        "output: {interval: 0.1}\nparticles:\n  - {name: a, x: [0, 0]}\n")

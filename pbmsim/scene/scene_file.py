@@ -1,4 +1,4 @@
-"""Load a scene file: bytes → YAML with positions → validated ``SceneSpec``."""
+"""A scene file to a validated ``Scene``: bytes → YAML with positions → ``SceneSpec``."""
 
 from __future__ import annotations
 
@@ -10,9 +10,11 @@ from pydantic import ValidationError
 
 from pbmsim.errors import Position, SceneError
 from pbmsim.limits import Limits, capped, current, how_to_raise
-from pbmsim.scene.loader import LoadedDocument, check_scene_size, decode_scene_text, load_text, read_scene_bytes
+from pbmsim.scene.document import LoadedDocument
+from pbmsim.scene.source_text import check_scene_size, decode_scene_text, read_scene_bytes
 from pbmsim.scene.messages import problems_from_validation
 from pbmsim.scene.spec import SceneSpec
+from pbmsim.scene.yaml_data import load_text
 
 
 @dataclass(frozen=True)
