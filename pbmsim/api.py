@@ -23,7 +23,7 @@ from pbmsim.limits import Limits, current
 from pbmsim.log.arrays import LogData, stack_frames
 from pbmsim.run import pipeline
 from pbmsim.run.loop import Recorder, RunResult
-from pbmsim.scene.load import Scene, load_scene, parse_scene
+from pbmsim.scene.scene_file import Scene, load_scene, parse_scene
 
 
 @dataclass
@@ -55,14 +55,14 @@ def loads(text: str, *, file: str = "<scene>", limits: Limits | None = None) -> 
     """Validate a scene given as YAML text (``file`` names it in error messages)."""
     limits = current() if limits is None else limits
     if len(text) > limits.file_bytes:  # no encoding can make it shorter: refuse before copying it
-        from pbmsim.scene.loader import check_scene_size
+        from pbmsim.scene.source_text import check_scene_size
 
         check_scene_size(text, file, limits)
     try:
         source = text.encode("utf-8")
     except UnicodeEncodeError as exc:  # a lone surrogate: no file could hold it
         from pbmsim.errors import SceneError
-        from pbmsim.scene.loader import position_at
+        from pbmsim.scene.document import position_at
 
         raise SceneError.at(position_at(file, text, exc.start), "the text holds a lone surrogate character, which is not valid Unicode; remove it") from None
     return parse_scene(source, file, limits=limits)

@@ -134,3 +134,19 @@ class GivenAccelerations:
 
     def acceleration(self, t, y, out=None):
         return np.copyto(out, self.a) if out is not None else self.a.copy()
+
+
+def drive(solver, y0, times):
+    """Step from times[0] through every later time, like the run loop; states at every time."""
+    t, y = float(times[0]), y0
+    states = [y0.copy()]
+    for target in times[1:]:
+        target = float(target)
+        y = solver.step(t, y, target - t)
+        assert solver.t == min(t + (target - t), solver.t_bound)
+        t = target
+        states.append(y.copy())
+    return np.array(states)
+
+
+# --- S2: the damped oscillator ------------------------------------------------------------------

@@ -37,46 +37,14 @@ def bench(
 
     Example: pbmsim bench -p kepler -s rk4 -s verlet --csv kepler.csv --plot kepler.png
     """
-    from pbmsim.tools.bench.problems import PROBLEMS, scene_problem
     from pbmsim.tools.bench.report import csv_text, environment, text_report
     from pbmsim.tools.bench.sweep import sweep
-    from pbmsim.log.destination import same_file
-    from pbmsim.errors import did_you_mean
-    from pbmsim.solvers import SOLVERS
 
-    problem_names, solver_names = list(problem or []), list(solver or [])
     try:
-        mistakes = [
-            Problem(Position(flag), f"unknown {kind} '{name}'{did_you_mean(name, known)}; choose one of: {', '.join(known)}")
-            for flag, kind, names, known in (("--problem", "problem", problem_names, PROBLEMS),
-                                             ("--solver", "solver", solver_names, SOLVERS))
-            for name in names if name not in known
-        ]
-        if mistakes:
-            raise CommandError(mistakes)
-        if plot is not None:
-            from pbmsim.tools.bench.plot import PlotUnavailable, check_available
-
-            try:
-                check_available()
-            except PlotUnavailable as missing:
-                typer.echo(str(missing), err=True)
-                raise typer.Exit(2)
-            if plot.suffix.lower() != ".png":
-                raise CommandError.at(Position(str(plot)), "--plot writes a PNG; give a file name ending in .png")
-        if csv is not None and plot is not None and (csv.resolve() == plot.resolve() or same_file(csv, plot)):
-            raise CommandError.at(Position(str(csv)), "--csv and --plot name the same file")
-        inputs = [(scene, "the scene file")] if scene is not None else []
-        if csv is not None:
-            check_output(csv, force=force, what="CSV", example="bench.csv", inputs=inputs)
-        if plot is not None:
-            check_output(plot, force=force, what="PNG", example="bench.png", inputs=inputs)
-        chosen = [PROBLEMS[name] for name in dict.fromkeys(problem_names)]
-        if scene is not None:
-            chosen.append(_scene_problem(scene, scene_problem))
-        elif not chosen:
-            chosen = list(PROBLEMS.values())
-        solvers = list(dict.fromkeys(solver_names)) or list(SOLVERS)
+        problem_names, solver_names = list(problem or []), list(solver or [])
+        _check_names(problem_names, solver_names)
+        _check_outputs(scene, csv, plot, force=force)
+        chosen, solvers = _choices(scene, problem_names, solver_names)
     except UserError as error:
         fail(error)
     env = environment()
@@ -96,10 +64,62 @@ def bench(
     typer.echo(text_report(rows, env, problems=chosen, markdown=markdown), nl=False)
 
 
+def _check_names(problem_names: list[str], solver_names: list[str]) -> None:
+    """CommandError listing every unknown problem and solver name."""
+    from pbmsim.errors import did_you_mean
+    from pbmsim.solvers import SOLVERS
+    from pbmsim.tools.bench.problems import PROBLEMS
+
+    mistakes = [
+        Problem(Position(flag), f"unknown {kind} '{name}'{did_you_mean(name, known)}; choose one of: {', '.join(known)}")
+        for flag, kind, names, known in (("--problem", "problem", problem_names, PROBLEMS),
+                                         ("--solver", "solver", solver_names, SOLVERS))
+        for name in names if name not in known
+    ]
+    if mistakes:
+        raise CommandError(mistakes)
+
+
+def _choices(scene: Path | None, problem_names: list[str], solver_names: list[str]):
+    """The problems (the named ones, the scene, or all) and the solvers (the named ones, or all)."""
+    from pbmsim.solvers import SOLVERS
+    from pbmsim.tools.bench.problems import PROBLEMS, scene_problem
+
+    chosen = [PROBLEMS[name] for name in dict.fromkeys(problem_names)]
+    if scene is not None:
+        chosen.append(_scene_problem(scene, scene_problem))
+    elif not chosen:
+        chosen = list(PROBLEMS.values())
+    return chosen, list(dict.fromkeys(solver_names)) or list(SOLVERS)
+
+
+def _check_outputs(scene: Path | None, csv: Path | None, plot: Path | None, *, force: bool) -> None:
+    """The --csv and --plot files, checked before anything runs (matplotlib must be there for a plot)."""
+    from pbmsim.log.destination import same_file
+
+    if plot is not None:
+        from pbmsim.tools.bench.plot import PlotUnavailable, check_available
+
+        try:
+            check_available()
+        except PlotUnavailable as missing:
+            typer.echo(str(missing), err=True)
+            raise typer.Exit(2)
+        if plot.suffix.lower() != ".png":
+            raise CommandError.at(Position(str(plot)), "--plot writes a PNG; give a file name ending in .png")
+    if csv is not None and plot is not None and (csv.resolve() == plot.resolve() or same_file(csv, plot)):
+        raise CommandError.at(Position(str(csv)), "--csv and --plot name the same file")
+    inputs = [(scene, "the scene file")] if scene is not None else []
+    if csv is not None:
+        check_output(csv, force=force, what="CSV", example="bench.csv", inputs=inputs)
+    if plot is not None:
+        check_output(plot, force=force, what="PNG", example="bench.png", inputs=inputs)
+
+
 def _scene_problem(path: Path, make):
     """A user scene as a problem; scenes the smooth reference cannot follow are refused."""
     from pbmsim.engine.build import build
-    from pbmsim.scene.load import load_scene
+    from pbmsim.scene.scene_file import load_scene
 
     scene = load_scene(path)
     build(scene)  # report scene mistakes now, before any sweep

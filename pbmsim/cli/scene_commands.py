@@ -40,23 +40,10 @@ def run(
     from pbmsim.engine.build import build
     from pbmsim.log.writer import LogWriter
     from pbmsim.run import pipeline
-    from pbmsim.run.log_sink import default_command
-    from pbmsim.scene.load import load_scene
-    from pbmsim.solvers import SOLVERS
+    from pbmsim.scene.scene_file import load_scene
 
     try:
-        if solver is not None and solver not in SOLVERS:
-            from pbmsim.errors import did_you_mean
-
-            raise CommandError.at(
-                Position("--solver"),
-                f"unknown solver '{solver}'{did_you_mean(solver, SOLVERS)}; choose one of: {', '.join(SOLVERS)}",
-            )
-        check_backend_option(backend)
-        for flag, value in (("--dt", dt), ("--duration", duration), ("--rtol", rtol), ("--atol", atol)):
-            if value is not None and not (math.isfinite(value) and value > 0):
-                unit = " of seconds" if flag in ("--dt", "--duration") else ""
-                raise CommandError.at(Position(flag), f"{flag} must be a positive number{unit}; got {value}")
+        _check_run_options(solver, backend, {"--dt": dt, "--duration": duration, "--rtol": rtol, "--atol": atol})
         if viz_every < 1:
             raise CommandError.at(Position("--viz-every"), f"must be a whole number >= 1 (1 draws every frame); got {viz_every}")
         limits = limits_from(limit)
@@ -77,6 +64,21 @@ def run(
         if isinstance(error, UserError):
             fail(error)
         raise
+    result = _execute(built, settings, writer, quiet=quiet, viz=viz, viz_every=viz_every, scene=scene)
+    if not quiet:
+        typer.echo(
+            f"wrote {writer.path}: {result.frames} frames, {result.steps} steps of {settings.method}, "
+            f"{result.nfev} derivative evaluations, {result.wall_seconds:.3f} s"
+        )
+
+
+def _execute(built, settings, writer, *, quiet: bool, viz: bool, viz_every: int, scene: Path):
+    """The run into its log, with a progress bar; a failed run exits 3, a stopped one 130/143,
+    each with one line saying the log is kept."""
+    from pbmsim.run import pipeline
+    from pbmsim.run.log_sink import default_command
+
+    path = writer.path
     try:
         with _progress(settings.duration, enabled=not quiet) as on_progress:
             result = pipeline.execute(built, settings, log=writer, command=default_command(), on_progress=on_progress,
@@ -89,11 +91,26 @@ def run(
         raise typer.Exit(143 if isinstance(stop, Terminated) else 130)
     except UserError as error:
         fail(error)
-    if not quiet:
-        typer.echo(
-            f"wrote {path}: {result.frames} frames, {result.steps} steps of {settings.method}, "
-            f"{result.nfev} derivative evaluations, {result.wall_seconds:.3f} s"
+    return result
+
+
+def _check_run_options(solver: str | None, backend: str | None, values: dict[str, float | None]) -> None:
+    """Refuse an unknown --solver or --backend, and a --dt, --duration, --rtol or --atol that is
+    not a positive finite number."""
+    from pbmsim.solvers import SOLVERS
+
+    if solver is not None and solver not in SOLVERS:
+        from pbmsim.errors import did_you_mean
+
+        raise CommandError.at(
+            Position("--solver"),
+            f"unknown solver '{solver}'{did_you_mean(solver, SOLVERS)}; choose one of: {', '.join(SOLVERS)}",
         )
+    check_backend_option(backend)
+    for flag, value in values.items():
+        if value is not None and not (math.isfinite(value) and value > 0):
+            unit = " of seconds" if flag in ("--dt", "--duration") else ""
+            raise CommandError.at(Position(flag), f"{flag} must be a positive number{unit}; got {value}")
 
 
 @app.command()
@@ -106,7 +123,7 @@ def validate(
     Example: pbmsim validate scenes/*.yaml --limit particles=5000000
     """
     from pbmsim.engine.build import build
-    from pbmsim.scene.load import load_scene
+    from pbmsim.scene.scene_file import load_scene
 
     try:
         limits = limits_from(limit)

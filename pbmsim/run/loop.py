@@ -256,82 +256,95 @@ def run(
     finalizes its log)."""
     if built.timeline is not None:
         built = _fresh(built)
-    run_ = _Integration(built, settings, sinks)
-    dt = settings.dt
-    t, step, frames = 0.0, 0, 0
-    started = time.perf_counter()
-
-    def emit(t_frame: float) -> None:
-        nonlocal frames
-        system, y = run_.system, run_.y
-        diag = None
-        if settings.diagnostics:
-            diag = {"t": t_frame, "step": step, **system.energies(t_frame, y), **run_.stats()}
-        for sink in sinks:
-            if getattr(sink, "layouts", False):  # sinks that record which particle table rows follow
-                sink.frame(t_frame, step, y, diag, layout=run_.layout)
-            else:
-                sink.frame(t_frame, step, y, diag)
-        frames += 1
-        if on_progress is not None:
-            on_progress(t_frame)
-
-    def result(status: str, reason: str = "") -> RunResult:
-        return RunResult(status, run_.steps, run_.nfev, frames, time.perf_counter() - started, t, reason, run_.y,
-                         run_.stats())
-
+    loop = _Loop(_Integration(built, settings, sinks), settings, sinks, on_progress)
     frames_at = frame_times(settings.duration, settings.interval)
     event_times = [e for e in (built.timeline.times if built.timeline else []) if e <= settings.duration]
     targets = sorted({float(f) for f in frames_at} | set(event_times))
     is_frame, is_event = {float(f) for f in frames_at}, set(event_times)
     # Overflow and 0/0 are detected explicitly after each step and reported with a name, so
     # numpy's warnings would only repeat it less clearly.
-    errstate = np.errstate(all="ignore")
-    errstate.__enter__()
-    t0, k = 0.0, 0  # fixed-step runs step on the grid t0 + k·dt (solvers.base.grid_step)
-    try:
-        for target in targets:
-            if run_.advance is not None and t < target:
-                # The solver may take all the steps to the target in one call (symplectic Euler;
-                # interrupted, the run then reports the state before the call).
-                try:
-                    taken = run_.advance(t0, k, run_.y, dt, target, TIME_SLACK)
-                except SimulationFailure as failure:
-                    failure.result = result("failed", failure.reason)
-                    raise
-                if taken is not None:
-                    run_.y, t0, k, count, bad = taken
-                    t, step = t0 + k * dt, step + count
-                    if bad is not None:
-                        raise _non_finite(run_.system, settings, *grid_step(t0, k, dt, target, TIME_SLACK)[:2],
-                                          run_.y, bad, result)
-            while (nxt := _next_step(t, t0, k, dt, target)) is not None:
-                t, h, t0, k = nxt
-                try:
-                    y_new = run_.step(t, h)
-                except SimulationFailure as failure:  # e.g. CG or scipy failed inside the step
-                    failure.result = result("failed", failure.reason)
-                    raise
-                if non_finite(y_new, run_.screened(y_new)):
-                    raise _non_finite(run_.system, settings, t, h, run_.y, y_new, result)
-                t = target if dt is None else t0 + k * dt
-                run_.y = y_new
-                step += 1
-            t = target
-            run_.system.set_state(run_.y, t)
-            if target in is_event:
-                run_.apply_events(target)
-                t0, k = target, 0  # the grid starts again at an event
-            if target in is_frame:
-                emit(target)
-    except (KeyboardInterrupt, Terminated) as exc:
-        run_.system.set_state(run_.y, t)
-        exc.result = result("interrupted", f"interrupted at t = {t:.6g} s")
-        raise
-    finally:
-        errstate.__exit__(None, None, None)
-    run_.system.set_state(run_.y, t)
-    return result("ok")
+    with np.errstate(all="ignore"):
+        try:
+            for target in targets:
+                loop.step_to(target)
+                if target in is_event:
+                    loop.integration.apply_events(target)
+                    loop.t0, loop.k = target, 0  # the grid starts again at an event
+                if target in is_frame:
+                    loop.emit(target)
+        except (KeyboardInterrupt, Terminated) as exc:
+            loop.integration.system.set_state(loop.integration.y, loop.t)
+            exc.result = loop.result("interrupted", f"interrupted at t = {loop.t:.6g} s")
+            raise
+    loop.integration.system.set_state(loop.integration.y, loop.t)
+    return loop.result("ok")
+
+
+class _Loop:
+    """Where a run is: time ``t`` [s], steps taken, frames emitted, and the fixed-step grid
+    t0 + k·dt it steps on (``solvers.base.grid_step``)."""
+
+    def __init__(self, integration: "_Integration", settings: RunSettings, sinks, on_progress):
+        self.integration, self.settings, self.sinks, self.on_progress = integration, settings, sinks, on_progress
+        self.t, self.step, self.frames = 0.0, 0, 0
+        self.t0, self.k = 0.0, 0
+        self.started = time.perf_counter()
+
+    def result(self, status: str, reason: str = "") -> RunResult:
+        run_ = self.integration
+        return RunResult(status, run_.steps, run_.nfev, self.frames, time.perf_counter() - self.started, self.t,
+                         reason, run_.y, run_.stats())
+
+    def emit(self, t_frame: float) -> None:
+        run_ = self.integration
+        diag = None
+        if self.settings.diagnostics:
+            diag = {"t": t_frame, "step": self.step, **run_.system.energies(t_frame, run_.y), **run_.stats()}
+        for sink in self.sinks:
+            if getattr(sink, "layouts", False):  # sinks that record which particle table rows follow
+                sink.frame(t_frame, self.step, run_.y, diag, layout=run_.layout)
+            else:
+                sink.frame(t_frame, self.step, run_.y, diag)
+        self.frames += 1
+        if self.on_progress is not None:
+            self.on_progress(t_frame)
+
+    def step_to(self, target: float) -> None:
+        """Take the steps to ``target`` [s] and land there (the state set on the system)."""
+        run_, dt = self.integration, self.settings.dt
+        if run_.advance is not None and self.t < target:
+            # The solver may take all the steps to the target in one call (symplectic Euler;
+            # interrupted, the run then reports the state before the call).
+            self._advance(target)
+        while (nxt := _next_step(self.t, self.t0, self.k, dt, target)) is not None:
+            t, h, self.t0, self.k = nxt
+            self.t = t
+            try:
+                y_new = run_.step(t, h)
+            except SimulationFailure as failure:  # e.g. CG or scipy failed inside the step
+                failure.result = self.result("failed", failure.reason)
+                raise
+            if non_finite(y_new, run_.screened(y_new)):
+                raise _non_finite(run_.system, self.settings, t, h, run_.y, y_new, self.result)
+            self.t = target if dt is None else self.t0 + self.k * dt
+            run_.y = y_new
+            self.step += 1
+        self.t = target
+        run_.system.set_state(run_.y, self.t)
+
+    def _advance(self, target: float) -> None:
+        run_, dt = self.integration, self.settings.dt
+        try:
+            taken = run_.advance(self.t0, self.k, run_.y, dt, target, TIME_SLACK)
+        except SimulationFailure as failure:
+            failure.result = self.result("failed", failure.reason)
+            raise
+        if taken is not None:
+            run_.y, self.t0, self.k, count, bad = taken
+            self.t, self.step = self.t0 + self.k * dt, self.step + count
+            if bad is not None:
+                raise _non_finite(run_.system, self.settings, *grid_step(self.t0, self.k, dt, target, TIME_SLACK)[:2],
+                                  run_.y, bad, self.result)
 
 
 def _next_step(t: float, t0: float, k: int, dt: float | None, target: float):

@@ -7,7 +7,7 @@
     execute(built, settings, ...)   → the run into its sinks and, when given a LogWriter, its log
                                       (finished however the run ends), under the scene's limits
 
-A built scene comes from ``pbmsim.scene.load`` and ``pbmsim.engine.build``; nothing here
+A built scene comes from ``pbmsim.scene.scene_file`` and ``pbmsim.engine.build``; nothing here
 re-derives what they checked.
 """
 

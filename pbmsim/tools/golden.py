@@ -83,7 +83,7 @@ def check_scene(scene: Path, *, golden_dir: Path | None = None, update: bool = F
     log; with ``update``, (re)write the golden instead unless no frame differs bitwise. Raises SceneError for a bad scene and LogError for
     an unreadable golden (without ``update``) or one that cannot be written."""
     from pbmsim.engine.build import build
-    from pbmsim.scene.load import load_scene
+    from pbmsim.scene.scene_file import load_scene
 
     built = build(load_scene(scene))
     tolerances = built.scene.spec.check

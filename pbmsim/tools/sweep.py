@@ -38,7 +38,7 @@ def run_task(task: Task) -> Row:
     from pbmsim.engine.build import build
     from pbmsim.log.writer import LogWriter
     from pbmsim.run import pipeline
-    from pbmsim.scene.load import parse_scene
+    from pbmsim.scene.scene_file import parse_scene
 
     energies = _Energies()
     method = task.method or "?"

@@ -167,7 +167,7 @@ def prepare(scene_path: Path, sets: list[str], solvers: list[str], out_dir: Path
     ``limits.runs`` (counted from the values, before any scene is made)."""
     from pbmsim.engine.build import build
     from pbmsim.scene import overrides as O
-    from pbmsim.scene.load import load_scene
+    from pbmsim.scene.scene_file import load_scene
 
     limits = current() if limits is None else limits
     base = load_scene(scene_path, limits=limits)
@@ -262,7 +262,7 @@ def _validated(base, document, source: bytes, limits: Limits):
     options' for the values they set)."""
     from pydantic import ValidationError
 
-    from pbmsim.scene.load import Scene, parse_scene
+    from pbmsim.scene.scene_file import Scene, parse_scene
     from pbmsim.scene.messages import problems_from_validation
     from pbmsim.scene.spec import SceneSpec
 

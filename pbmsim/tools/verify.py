@@ -236,7 +236,7 @@ def verify(log: Log) -> Verification:
     from pbmsim.engine.build import build
     from pbmsim.errors import SimulationFailure
     from pbmsim.run.pipeline import execute
-    from pbmsim.scene.load import parse_scene
+    from pbmsim.scene.scene_file import parse_scene
 
     layouts = layouts_of(log)
     if hashlib.sha256(log.scene_bytes).hexdigest() != log.run.get("scene_sha256", ""):

@@ -122,7 +122,7 @@ def test_diff_of_a_log_with_itself_is_equal_and_exits_0():
 def test_diff_exits_1_and_names_the_first_divergence(tmp_path, monkeypatch):
     from pbmsim.engine.build import build
     from pbmsim.tools.golden import run_to_log
-    from pbmsim.scene.load import load_scene
+    from pbmsim.scene.scene_file import load_scene
 
     nudge_gravity(monkeypatch)
     changed = run_to_log(build(load_scene(REPO / "scenes" / "projectile_drag.yaml")), tmp_path / "p.mcap", command=["t"])

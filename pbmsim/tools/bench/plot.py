@@ -110,36 +110,9 @@ def figure(rows: Iterable[Row], *, title: str | None = None, footer: str | None 
     for ax in axes.flat[len(problems):]:
         ax.set_visible(False)
 
+    style = {"color": color, "shape": shape, "adaptive": adaptive, "Line2D": Line2D}
     for ax, problem in zip(axes.flat, problems):
-        missing = []
-        for solver in solvers:
-            group = [(r, f) for r, f in zip(rows, front) if r.problem == problem and r.solver == solver]
-            if not group:
-                continue
-            points = [(max(r.err_l2, ZERO_ERROR), r.time_min_s) for r, _ in group if _plottable(r)]
-            if points:
-                ax.plot(*zip(*points), color=color[solver], marker=shape[solver], markersize=4,
-                        linewidth=1.2, linestyle="--" if adaptive[solver] else "-")
-            absent = _not_plotted([r for r, _ in group])
-            if absent:
-                missing.append(Line2D([], [], color=color[solver], marker="x", linestyle="none",
-                                      markersize=6, markeredgewidth=1.5, label=f"{literal(solver)}: {absent}"))
-        on_front = sorted((max(r.err_l2, ZERO_ERROR), r.time_min_s)
-                          for r, f in zip(rows, front) if f and r.problem == problem)
-        if on_front:
-            ax.step(*zip(*on_front), where="post", color="0.55", linewidth=0.9, zorder=1)
-            ax.plot(*zip(*on_front), linestyle="none", marker="o", markersize=10, markerfacecolor="none",
-                    markeredgecolor="black", markeredgewidth=1.1, zorder=5)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.set_title(literal(problem), fontsize=10)
-        ax.grid(True, which="major", linewidth=0.4, alpha=0.5)
-        ax.tick_params(which="both", labelsize=7)
-        if missing:
-            ax.legend(handles=missing, title="not plotted", loc="best", fontsize=6,
-                      title_fontsize=6, framealpha=0.85, handlelength=1.0, borderpad=0.4, labelspacing=0.25)
-        if not ax.has_data():
-            ax.text(0.5, 0.5, "no measured point", transform=ax.transAxes, ha="center", va="center", fontsize=8)
+        _panel(ax, problem, rows, front, solvers, style)
     for ax in axes[-1]:
         ax.set_xlabel("L2 position error [m]", fontsize=8)
     for ax in axes[:, 0]:
@@ -157,6 +130,39 @@ def figure(rows: Iterable[Row], *, title: str | None = None, footer: str | None 
     fig.legends[0].set_bbox_to_anchor((0.5, 0.14 / fig.get_figheight()))
     fig.tight_layout(rect=(0, (0.3 + 0.22 * legend_rows) / fig.get_figheight(), 1, 0.97))
     return fig
+
+
+def _panel(ax, problem: str, rows: list[Row], front: list[bool], solvers: list[str], style: dict) -> None:
+    """One problem's panel: each solver's points, the Pareto front, what could not be plotted."""
+    missing = []
+    for solver in solvers:
+        group = [(r, f) for r, f in zip(rows, front) if r.problem == problem and r.solver == solver]
+        if not group:
+            continue
+        points = [(max(r.err_l2, ZERO_ERROR), r.time_min_s) for r, _ in group if _plottable(r)]
+        if points:
+            ax.plot(*zip(*points), color=style["color"][solver], marker=style["shape"][solver], markersize=4,
+                    linewidth=1.2, linestyle="--" if style["adaptive"][solver] else "-")
+        absent = _not_plotted([r for r, _ in group])
+        if absent:
+            missing.append(style["Line2D"]([], [], color=style["color"][solver], marker="x", linestyle="none",
+                                  markersize=6, markeredgewidth=1.5, label=f"{literal(solver)}: {absent}"))
+    on_front = sorted((max(r.err_l2, ZERO_ERROR), r.time_min_s)
+                      for r, f in zip(rows, front) if f and r.problem == problem)
+    if on_front:
+        ax.step(*zip(*on_front), where="post", color="0.55", linewidth=0.9, zorder=1)
+        ax.plot(*zip(*on_front), linestyle="none", marker="o", markersize=10, markerfacecolor="none",
+                markeredgecolor="black", markeredgewidth=1.1, zorder=5)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_title(literal(problem), fontsize=10)
+    ax.grid(True, which="major", linewidth=0.4, alpha=0.5)
+    ax.tick_params(which="both", labelsize=7)
+    if missing:
+        ax.legend(handles=missing, title="not plotted", loc="best", fontsize=6,
+                  title_fontsize=6, framealpha=0.85, handlelength=1.0, borderpad=0.4, labelspacing=0.25)
+    if not ax.has_data():
+        ax.text(0.5, 0.5, "no measured point", transform=ax.transAxes, ha="center", va="center", fontsize=8)
 
 
 def write_plot(rows: Iterable[Row], path: Path | str, *, force: bool = False, title: str | None = None,

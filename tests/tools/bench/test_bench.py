@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 
 import pbmsim
 import pbmsim.cli.bench_commands  # noqa: F401  (registers `bench` on the app)
+from pbmsim.tools.bench import closed_forms as C
 from pbmsim.tools.bench import problems as P
 from pbmsim.tools.bench.report import (CSV_COLUMNS, cost_summary, cost_to_reach, costs_table, csv_text, front_rows,
                                  pareto_front, points_table, text_report)
@@ -46,20 +47,20 @@ def test_each_closed_form_matches_a_tight_dop853_solve_of_its_own_scene(name):
 
 def test_the_closed_forms_reproduce_the_numbers_of_hard_cases():
     t = np.array([1.0, 2.0])
-    np.testing.assert_allclose(P.projectile_exact(t)[0][:, 0], [[7.869386806, 3.689123719],
+    np.testing.assert_allclose(C.projectile_exact(t)[0][:, 0], [[7.869386806, 3.689123719],
                                                                 [12.642411177, -1.793178095]], atol=1e-9)
-    np.testing.assert_allclose(P.kepler_exact(np.array([1.0]))[0][0, 0], [-0.427967246, 0.863775701], atol=1e-9)
-    x, v = P.wind_exact(np.array([1.0, 10.0]))
+    np.testing.assert_allclose(C.kepler_exact(np.array([1.0]))[0][0, 0], [-0.427967246, 0.863775701], atol=1e-9)
+    x, v = C.wind_exact(np.array([1.0, 10.0]))
     np.testing.assert_allclose(x[:, 0, 0], [0.551645719, 1.532662061], atol=1e-9)
     np.testing.assert_allclose(v[:, 0, 0], [1.050838805, -0.202498664], atol=1e-9)
-    assert P.oscillator_exact(np.array([0.5]))[0][0, 1, 0] == pytest.approx(1.049275334, abs=1e-9)
-    np.testing.assert_allclose(P.impact_times(5), [0.451523641, 1.173961467, 1.751911727,
+    assert C.oscillator_exact(np.array([0.5]))[0][0, 1, 0] == pytest.approx(1.049275334, abs=1e-9)
+    np.testing.assert_allclose(C.impact_times(5), [0.451523641, 1.173961467, 1.751911727,
                                                    2.214271935, 2.584160102], atol=1e-9)
 
 
 def test_kepler_energy_of_the_exact_orbit_is_constant_minus_one_half():
     times = P.PROBLEMS["kepler"].grid()
-    energy = P.kepler_energy(times, *P.kepler_exact(times))
+    energy = C.kepler_energy(times, *C.kepler_exact(times))
     np.testing.assert_allclose(energy, -0.5, atol=1e-13)
 
 
@@ -80,7 +81,7 @@ def test_the_stiff_chain_starts_in_its_rest_shape_and_its_reference_matches_a_fi
     half = y.size // 2
     at_rest = np.concatenate([y[:half], np.zeros(half)])
     assert np.abs(system.acceleration(0.0, at_rest)).max() < 1e-6  # the static sag, to round-off
-    assert system.n_particles == P.CHAIN_N + 2
+    assert system.n_particles == C.CHAIN_N + 2
     times = problem.grid()
     x_ref, _ = problem.reference(times)
     result = pbmsim.simulate(problem.build(), solver="rk4", dt=problem.duration / 2**12)
@@ -107,7 +108,7 @@ def test_final_time_error_hides_symplectic_euler_first_order_on_kepler_but_l2_do
     assert rows[0].observed_order_final == pytest.approx(2.0, abs=0.25)
 
 
-STIFF_SPRING = P.scene_text("stiff_spring", """
+STIFF_SPRING = C.scene_text("stiff_spring", """
     particles:
       - {name: nail, x: [0, 0], fixed: true}
       - {name: bob, x: [1.1, 0], mass: 1}
@@ -353,7 +354,7 @@ def test_quick_bench_writes_every_point_and_prints_orders_and_costs(tmp_path):
         assert heading in result.output
 
 
-SCENE = P.scene_text("thrown", """
+SCENE = C.scene_text("thrown", """
     particles:
       - {name: ball, x: [0, 0], v: [10, 10], mass: 1}
     forces:
