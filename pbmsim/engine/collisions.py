@@ -98,6 +98,13 @@ class CollidingStepper:
 
     # -- the solver interface the run loop uses ------------------------------------------------
 
+    #: Steps one by one: each may stop at a collision inside it.
+    advance = None
+
+    def screened(self, y_new: np.ndarray) -> np.ndarray:
+        """The whole result: walls change velocities after the step."""
+        return y_new
+
     @property
     def steps(self):
         return self.solver.steps

@@ -166,7 +166,7 @@ class _Integration:
     def _new_solver(self) -> None:
         if self.solver is not None:
             for key in self.totals:
-                self.totals[key] += getattr(self.solver, key, 0)
+                self.totals[key] += self.solver.stats().get(key, 0)
         s = self.settings
         if s.backend == "compiled" or self.system.compiled is not None:
             from pbmsim.engine.compiled import attach
@@ -181,13 +181,13 @@ class _Integration:
             solver = stepper(solver, self.system.walls, on_event=self.event, dt=s.dt)
             self.y = solver.start(self.system.time, self.y)
         self.solver = solver
-        #: What of a step's result the finiteness screen reads (walls change v after the step: all).
-        self.screened = getattr(solver, "screened", None) or (lambda y_new: y_new)
+        #: What of a step's result the finiteness screen reads (a declared part of every solver).
+        self.screened = solver.screened
         self.mouse = next((f for f in self.system.forces if f.kind == "mouse"), None)
         #: The solver's many-steps-in-one-call method, when this run can use it (fixed step, no
         #: mouse spring whose work is summed step by step); it may still decline (None).
         usable = s.dt is not None and self.mouse is None
-        self.advance = getattr(solver, "advance", None) if usable else None
+        self.advance = solver.advance if usable else None
 
     @property
     def steps(self) -> int:

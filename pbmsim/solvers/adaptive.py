@@ -94,6 +94,9 @@ def _same_time(a: float, b: float) -> bool:
 class AdaptiveSolver:
     """An ``OdeSolver`` stepped to exact times; see the module doc for every rule."""
 
+    #: No many-steps call: each call already takes every internal step to its end time.
+    advance = None
+
     adaptive: ClassVar[bool] = True
 
     def __init__(self, system, method: str = "rk45", rtol: float = 1e-6, atol: float = 1e-9, *,
@@ -197,6 +200,10 @@ class AdaptiveSolver:
         self._t_last = t_end
         self._y_last = y_new
         self._y_check = y_new.copy()
+        return y_new
+
+    def screened(self, y_new: np.ndarray) -> np.ndarray:
+        """The whole result: the finiteness screen reads all of it."""
         return y_new
 
     def stats(self) -> dict[str, int]:

@@ -63,6 +63,9 @@ class FixedStepSolver:
     name: ClassVar[str]
     #: Nominal order of accuracy (the observed order is tested against it).
     order: ClassVar[int]
+    #: ``advance(t0, k, y, dt, target, slack)``: every step to ``target`` in one call, for solvers
+    #: that can (symplectic Euler); None for the others, which the run loop steps one by one.
+    advance: ClassVar = None
 
     def __init__(self, system):
         self.system = system

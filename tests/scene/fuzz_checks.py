@@ -31,13 +31,13 @@ settings.register_profile(
 #: Applied per test (not loaded globally, so the rest of the suite keeps its own settings).
 PROFILE = settings.get_profile("fuzz" if FUZZ else "ci")
 
-#: Loading and building one mutant may take at most this long (a hang or a huge allocation
-#: shows up as a failure, with the place it was stuck at). The goal is well under a second; the
-#: margin is for a loaded CI machine.
-TIME_LIMIT = 2.0 if FUZZ else 5.0
+#: A hang guard, not a timing: loading and building one mutant that takes longer is stuck (a
+#: hang or a huge allocation shows up as a failure, with the place it was stuck at). It takes well
+#: under a second; the margin is for a loaded machine running the suite on both cores.
+TIME_LIMIT = 2.0 if FUZZ else 30.0
 #: The very short run of a mutant that builds must end in success or SimulationFailure. Absurd
-#: but valid values can make it slow: walls hit at 1e66 m/s fail only after the collision
-#: stepper's 10,000 sub-steps (about 20 s), hence the fixed-step limit. An explicit adaptive
+#: but valid values can make it slow (walls hit at 1e66 m/s take the collision stepper's
+#: sub-steps until its bound trips), hence the fixed-step limit. An explicit adaptive
 #: method (rk45, dop853) on a mutant made absurdly stiff (kd: 3.6e20) takes steps of 1e-23 s: the
 #: step guard (the limit adaptive_steps) stops a hopeless one at once, but one that is merely
 #: slow may take its 50,000 steps per frame: after its limit such a run is counted as

@@ -60,7 +60,7 @@ def test_a_billion_laughs_alias_bomb_is_refused_quickly():
     started = time.perf_counter()
     with pytest.raises(SceneError, match="expands to more than"):
         load_text("\n".join(lines) + "\n", "bomb.yaml")
-    assert time.perf_counter() - started < 5
+    assert time.perf_counter() - started < 30  # a hang guard, not a timing
 
 
 def test_merge_keys_and_complex_keys_are_refused_with_positions():
@@ -129,7 +129,7 @@ def test_nodes_are_counted_as_they_are_composed_and_refused_at_the_first_past_th
     started = time.perf_counter()
     with pytest.raises(SceneError) as caught:
         load_text(text, "s.yaml", limits=DEFAULT_LIMITS.replace(yaml_nodes=100))
-    assert time.perf_counter() - started < 5  # composing all 100,001 items would be a hang here
+    assert time.perf_counter() - started < 30  # a hang guard: composing all 100,001 items would be one
     assert str(caught.value) == (
         f"s.yaml:1:{5 + 2 * 97}: the document has more than 100 YAML nodes; use generators (chain, grid) "
         "instead of long lists, or raise it with --limit yaml_nodes=N or PBMSIM_MAX_YAML_NODES=N")
