@@ -94,10 +94,9 @@ def _same_time(a: float, b: float) -> bool:
 class AdaptiveSolver:
     """An ``OdeSolver`` stepped to exact times; see the module doc for every rule."""
 
+    adaptive: ClassVar[bool] = True
     #: No many-steps call: each call already takes every internal step to its end time.
     advance = None
-
-    adaptive: ClassVar[bool] = True
 
     def __init__(self, system, method: str = "rk45", rtol: float = 1e-6, atol: float = 1e-9, *,
                  max_step: float = np.inf, jacobian: Callable | None = None, keep_dense: bool = True,
@@ -202,15 +201,12 @@ class AdaptiveSolver:
         self._y_check = y_new.copy()
         return y_new
 
-    def screened(self, y_new: np.ndarray) -> np.ndarray:
-        """The whole result: the finiteness screen reads all of it."""
+    def screened(self, y_new: np.ndarray) -> np.ndarray:  # the finiteness screen reads all of it
         return y_new
 
     def stats(self) -> dict[str, int]:
-        njev, nlu = self._banked["njev"], self._banked["nlu"]
-        if self._ode is not None:
-            njev += self._ode.njev
-            nlu += self._ode.nlu
+        live = self._ode
+        njev, nlu = self._banked["njev"] + (live.njev if live else 0), self._banked["nlu"] + (live.nlu if live else 0)
         return {"steps": self.steps, "nfev": self.nfev, "njev": njev, "nlu": nlu, "rejected": self.rejected,
                 "restarts": self.restarts, "calls": self.calls}
 
@@ -400,6 +396,4 @@ BDFSolver = _named("bdf", "BDFSolver")
 
 
 #: The registry form: ``ADAPTIVE_SOLVERS[name](system, rtol=..., atol=..., jacobian=...)``.
-ADAPTIVE_SOLVERS: dict[str, type[AdaptiveSolver]] = {
-    cls.name: cls for cls in (RK45Solver, DOP853Solver, RadauSolver, BDFSolver)
-}
+ADAPTIVE_SOLVERS: dict[str, type[AdaptiveSolver]] = {c.name: c for c in (RK45Solver, DOP853Solver, RadauSolver, BDFSolver)}
