@@ -91,12 +91,20 @@ def _on_signal(signum, frame):
     _first, _first_at = signum, time.monotonic()
     if _Terminated is None:  # still importing pbmsim.errors: install() raises it right after
         return
+    from pbmsim import interrupts
+
+    if interrupts.deferred(_raise_stop):  # inside a section that must not be cut: at its end
+        return
     outer = frame
     while outer is not None and str(outer.f_globals.get("__name__")).startswith(_FRAGILE):
         outer = outer.f_back
     if outer is frame or outer is None:
         raise _stop()
     _raise_back_in(outer, blocked_in=frame)
+
+
+def _raise_stop() -> None:
+    raise _stop()
 
 
 def _raise_back_in(frame, *, blocked_in) -> None:

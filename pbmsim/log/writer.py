@@ -1,7 +1,6 @@
 """Writes one simulation run to an MCAP log, the layout that :mod:`pbmsim.log.reader` reads.
 
 Layout (profile ``pbmsim``):
-
 - metadata ``pbmsim.run`` and the scene file as an attachment (``application/yaml``), both
   written and flushed before any message, so that they survive a crash;
 - ``/pbmsim/state``: one CDR ``pbmsim/msg/State`` message per output frame (see
@@ -9,7 +8,6 @@ Layout (profile ``pbmsim``):
 - ``/pbmsim/diagnostics``: one JSON ``pbmsim.Diagnostics`` message per frame;
 - ``/pbmsim/events``: JSON ``pbmsim.Event`` messages, the timeline as it happened;
 - metadata ``pbmsim.run_end`` when the run ends.
-
 Every message has ``log_time = publish_time = round(t * 1e9)``: simulated time in integer
 nanoseconds, never wall-clock time, and ``sequence`` counts the messages of its channel from 0.
 """
@@ -27,6 +25,7 @@ import numpy as np
 from mcap.writer import CompressionType, Writer
 
 from pbmsim.errors import LogError, Position
+from pbmsim.interrupts import critical
 from pbmsim.log import destination, forked
 from pbmsim.log.cdr import state_parts
 from pbmsim.log.writer_support import (  # noqa: F401 (the layout's names, which readers import from here)
@@ -314,10 +313,11 @@ class LogWriter:
         return result
 
     def _write_message(self, channel: int, ns: int, sequence: int, data: bytes | bytearray | memoryview) -> None:
-        """Where the mcap writer lives (the process or here); ``data`` is not used by anyone else."""
-        self._mcap.add_message(channel, ns, data, ns, sequence)
-        if time.monotonic() - self._last_flush >= self._flush_seconds:
-            self._flush()
+        # Where the mcap writer lives (the process or here): one message, and the chunk it may end, whole.
+        with critical():
+            self._mcap.add_message(channel, ns, data, ns, sequence)
+            if time.monotonic() - self._last_flush >= self._flush_seconds:
+                self._flush()
 
     def _register_json(self, topic: str, schema_name: str, schema: bytes) -> int:
         registered = self._mcap.register_schema(schema_name, "jsonschema", schema)
@@ -325,9 +325,10 @@ class LogWriter:
 
     def _finish_file(self, run_end: dict[str, str]) -> None:
         # Close the open chunk first, so that a run_end on disk means every frame is there.
-        self._mcap.flush()
-        self._mcap.add_metadata(RUN_END_METADATA, run_end)
-        self._mcap.finish()
+        with critical():
+            self._mcap.flush()
+            self._mcap.add_metadata(RUN_END_METADATA, run_end)
+            self._mcap.finish()
         self._file.flush()
         os.fsync(self._file.fileno())
         if os.getpid() != self._pid:  # a writing process; here the file stays open, locked, until renamed
@@ -383,7 +384,8 @@ class LogWriter:
             self._worker = None  # only once it has stopped: an interrupted stop is retried
 
     def _flush(self) -> None:
-        self._mcap.flush()  # ends the open chunk and hands everything to the OS
+        with critical():  # ends the open chunk and hands everything to the OS
+            self._mcap.flush()
         self._last_flush = time.monotonic()
 
     def _close_quietly(self) -> None:

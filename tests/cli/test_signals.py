@@ -181,3 +181,36 @@ def test_more_signals_while_an_interrupted_run_finishes_its_log_do_not_cut_it_sh
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
     assert read_log(tmp_path / "long.mcap").status == "interrupted"
     assert not partial.exists()
+
+
+MANY_FRAMES = (SCENES / "spring_pendulum.yaml").read_text().replace("duration: 4.0", "duration: 500.0")
+
+
+def interrupted_log(work: Path, delay: float) -> tuple[int, str, Path]:
+    """Run a scene that writes small frames flushed one by one, Ctrl-C it ``delay`` s after its
+    log has started; (exit code, stderr, log)."""
+    (work / "scene.yaml").write_text(MANY_FRAMES.replace("interval: 0.02", "interval: 0.001"))
+    process = subprocess.Popen([sys.executable, "-m", "pbmsim", "run", "scene.yaml", "-o", "out.mcap", "-q"],
+                               cwd=work, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=default_sigint, env={**os.environ, "PBMSIM_FLUSH_SECONDS": "0"})
+    partial = work / "out.mcap.partial"
+    deadline = time.monotonic() + 30
+    while not (partial.exists() and partial.stat().st_size > 2000) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(delay)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    return process.returncode, stderr, work / "out.mcap"
+
+
+def test_ctrl_c_at_any_moment_of_a_write_leaves_a_log_that_reads_whole(tmp_path):
+    # Each message goes to the file as it is written, so a Ctrl-C often lands inside the MCAP
+    # writer's own bookkeeping; stopped there, a log would count a message its data does not hold.
+    works = [tmp_path / str(i) for i in range(10)]
+    for work in works:
+        work.mkdir()
+    with ThreadPoolExecutor(5) as pool:
+        results = list(pool.map(lambda w: interrupted_log(w, 0.05 * works.index(w)), works))
+    for code, stderr, log in results:
+        assert code == 130 and "Traceback" not in stderr, stderr
+        assert read_log(log).status == "interrupted"
