@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from pydantic import ValidationError
@@ -19,9 +18,8 @@ from pydantic import ValidationError
 from pbmsim.errors import did_you_mean, shown
 from pbmsim.scene import spec as S
 from pbmsim.scene.selectors import Names, resolve, resolve_one
+from pbmsim.engine.world import TimelineError, World
 
-if TYPE_CHECKING:
-    from pbmsim.engine.world import World
 
 
 @dataclass(frozen=True)
@@ -33,14 +31,6 @@ class Change:
     event: object
     what: str  # the event's kind, or "drag start" / "drag end"
 
-
-
-class TimelineError(ValueError):
-    """An event that cannot be applied; ``key`` names the event's field at fault, if any."""
-
-    def __init__(self, message: str, key: str | None = None):
-        super().__init__(message)
-        self.key = key
 
 
 def apply(change: Change, world: World, x: np.ndarray, v: np.ndarray, *, check: bool = False):

@@ -27,7 +27,8 @@ from __future__ import annotations
 import numpy as np
 
 from pbmsim.engine import events
-from pbmsim.engine.events import Change, TimelineError, behind_walls, select_rows
+from pbmsim.engine.events import Change, behind_walls, select_rows
+from pbmsim.engine.world import TimelineError
 from pbmsim.engine.world import World
 from pbmsim.errors import shown
 from pbmsim.scene import spec as S

@@ -8,10 +8,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pbmsim.engine.events import TimelineError
 from pbmsim.scene import spec as S
 from pbmsim.scene.selectors import Names, resolve_one
 
+
+
+class TimelineError(ValueError):
+    """An event that cannot be applied; ``key`` names the event's field at fault, if any."""
+
+    def __init__(self, message: str, key: str | None = None):
+        super().__init__(message)
+        self.key = key
 
 @dataclass
 class World:

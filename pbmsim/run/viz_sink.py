@@ -23,6 +23,7 @@ scene's size: these channels are for looking at, the state channel stays exact.
 from __future__ import annotations
 
 import base64
+import math
 import json
 from functools import lru_cache
 from importlib import resources
@@ -99,7 +100,7 @@ class VizChannels:
         if system.walls is not None:
             corners = np.concatenate([points, _in_3d(system.walls.point)])
         low, high = corners.min(axis=0), corners.max(axis=0)
-        size = float(np.linalg.norm(high - low))
+        size = _norm(high - low)
         self._scale = size if 0.0 < size < np.inf else 1.0
         self._box = (low, high)
         self._decimals = int(6 - np.floor(np.log10(self._scale)))
@@ -120,8 +121,8 @@ class VizChannels:
         cubes = []
         for point, normal in zip(_in_3d(walls.point), _in_3d(walls.normal)):
             t1, t2 = _tangents(normal, self.dim)
-            on_plane = centre - ((centre - point) @ normal) * normal
-            sides = [max(float(np.abs(t) @ extent), 0.5 * self._scale) for t in (t1, t2)]
+            on_plane = centre - _dot(centre - point, normal) * normal
+            sides = [max(_dot(np.abs(t), extent), 0.5 * self._scale) for t in (t1, t2)]
             if self.dim == 2:
                 sides[1] = thickness  # the plane z = 0 shows a wall as a line
             cubes.append({
@@ -141,7 +142,7 @@ class VizChannels:
         for row, target in zip(mouse.index, _in_3d(targets)):
             tail = points[row]
             d = target - tail
-            length = float(np.linalg.norm(d))
+            length = _norm(d)
             arrows.append({
                 "pose": self._pose(tail, _rotation_from_x(d / length if length > 0 else np.array([1.0, 0, 0]))),
                 "shaft_length": self._round(0.8 * length),
@@ -271,7 +272,7 @@ def _tangents(normal: np.ndarray, dim: int) -> tuple[np.ndarray, np.ndarray]:
     axis = np.zeros(3)
     axis[2 if dim == 2 else int(np.argmin(np.abs(normal)))] = 1.0
     t1 = np.cross(axis, normal)
-    t1 /= np.linalg.norm(t1)
+    t1 /= _norm(t1)
     return t1, np.cross(normal, t1)
 
 
@@ -279,12 +280,12 @@ def _rotation_from_x(direction: np.ndarray) -> np.ndarray:
     """A rotation matrix turning +x (an arrow's identity direction) into the unit ``direction``."""
     x = np.array([1.0, 0.0, 0.0])
     axis = np.cross(x, direction)
-    s, c = float(np.linalg.norm(axis)), float(x @ direction)
+    s, c = _norm(axis), _dot(x, direction)
     if s < 1e-12:
         return np.eye(3) if c > 0 else np.diag([-1.0, -1.0, 1.0])  # half a turn about z
     k = axis / s
     cross = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + s * cross + (1 - c) * cross @ cross  # Rodrigues
+    return np.eye(3) + s * cross + (1 - c) * _matmul3(cross, cross)  # Rodrigues
 
 
 def _quaternion(r: np.ndarray) -> np.ndarray:
@@ -302,4 +303,18 @@ def _quaternion(r: np.ndarray) -> np.ndarray:
         q[j] = (r[j, i] + r[i, j]) / s
         q[k] = (r[k, i] + r[i, k]) / s
     q = np.array(q)
-    return q / np.linalg.norm(q)
+    return q / _norm(q)
+
+
+# Plain sums of products in a fixed order, so that what is drawn is the same on every CPU (BLAS
+# and numpy's SIMD-dispatched reductions may round differently).
+def _dot(a, b) -> float:
+    return sum((float(p) * float(q) for p, q in zip(a, b)), 0.0)
+
+
+def _norm(v) -> float:
+    return math.sqrt(_dot(v, v))
+
+
+def _matmul3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.array([[_dot(a[i], b[:, j]) for j in range(3)] for i in range(3)])
