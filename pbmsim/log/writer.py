@@ -28,8 +28,8 @@ from pbmsim.errors import LogError, Position
 from pbmsim.interrupts import critical
 from pbmsim.log import destination, forked
 from pbmsim.log.cdr import state_parts
-from pbmsim.log.writer_support import (  # noqa: F401 (the layout's names, which readers import from here)
-    DIAGNOSTICS_TOPIC, EVENTS_TOPIC, PROFILE, RUN_END_METADATA, RUN_METADATA, SCENE_MEDIA_TYPE, STATE_TOPIC,
+from pbmsim.log.writer_support import (
+    DIAGNOSTICS_TOPIC, EVENTS_TOPIC, RUN_END_METADATA, STATE_TOPIC,
     check_uint, encode, publish, str_dict, time_ns, with_time, write_header)
 
 #: No room for the log: a full disk, a quota, or a file-size limit (ulimit -f, a filesystem's
