@@ -43,9 +43,9 @@ class RunSettings:
 
     @classmethod
     def from_scene(cls, built: BuiltScene, *, method=None, dt=None, duration=None, rtol=None, atol=None,
-                   backend=None, names=("--dt", "--duration")) -> "RunSettings":
-        """The scene's settings with these overrides; CommandError (at ``names``, those of the dt
-        and duration overrides) when they make a fixed-step run longer than the limit ``steps``."""
+                   backend=None) -> "RunSettings":
+        """The scene's settings with these overrides, unchecked (``pbmsim.run.pipeline.settings``
+        checks overrides against the limits)."""
         from pbmsim.engine.compiled import resolve_backend
         from pbmsim.solvers import is_adaptive
 
@@ -56,12 +56,7 @@ class RunSettings:
         elif dt is None:
             # A fixed-step override of an adaptive scene keeps the frame interval as its step.
             dt = spec.solver.dt if spec.solver.dt is not None else spec.output.interval
-        overridden = (names[0] if dt is not None and dt != spec.solver.dt else
-                      names[1] if duration is not None and duration != spec.duration else None)
         duration = duration if duration is not None else spec.duration
-        if dt is not None and overridden is not None:  # the scene's own dt and duration were checked when built
-            _check_steps(duration, dt, spec.output.interval, built.scene.limits, where=overridden,
-                         events=len(spec.events or ()))
         steps = duration / (dt if dt is not None else spec.output.interval)
         choice = resolve_backend(backend or spec.solver.backend, particles=built.system.n_particles,
                                  springs=built.spring_count, steps=steps)
@@ -87,15 +82,6 @@ class RunSettings:
         """``yes`` when the run's bits are the same on every x86-64 CPU, else ``no: why``."""
         reason = NOT_BIT_PORTABLE.get(self.method)
         return f"no: {reason}" if reason else "yes"
-
-
-def _check_steps(duration, dt, interval, limits, *, where: str, events: int) -> None:
-    from pbmsim.engine.time_grid import steps_problem
-    from pbmsim.errors import CommandError, Position
-
-    problem = steps_problem(duration, dt, interval, limits, events=events, what=where)
-    if problem:
-        raise CommandError.at(Position(where), problem)
 
 
 class Sink(Protocol):

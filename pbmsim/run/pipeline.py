@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 from pbmsim.engine.build import BuiltScene
-from pbmsim.engine.time_grid import frames_problem
+from pbmsim.engine.time_grid import frames_problem, steps_problem
 from pbmsim.errors import CommandError, Position
 from pbmsim.limits import using
 from pbmsim.log.writer import LogWriter
@@ -50,7 +50,8 @@ def settings(built: BuiltScene, overrides: Overrides = Overrides(), *, names: di
     method or overrides past the ``steps`` or ``frames`` limits."""
     o = overrides
     chosen = RunSettings.from_scene(built, method=o.method, dt=o.dt, duration=o.duration, rtol=o.rtol, atol=o.atol,
-                                    backend=o.backend, names=(names["dt"], names["duration"]))
+                                    backend=o.backend)
+    _check_steps(built, chosen, o, names)
     if chosen.adaptive and o.dt is not None:
         instead = f"give {names['rtol']}/{names['atol']} instead of {names['dt']}"
         raise CommandError.at(Position(names["dt"]), f"'{chosen.method}' is adaptive: {instead}")
@@ -66,6 +67,20 @@ def settings(built: BuiltScene, overrides: Overrides = Overrides(), *, names: di
                                    requested=chosen.dt)
         warnings += [warning] if warning else []
     return chosen, warnings
+
+
+def _check_steps(built: BuiltScene, chosen: RunSettings, o: Overrides, names: dict[str, str]) -> None:
+    """CommandError, at the override's name, when an overridden dt or duration makes a fixed-step
+    run longer than the limit ``steps`` (the scene's own were checked when it was built)."""
+    spec = built.scene.spec
+    where = (names["dt"] if o.dt is not None and o.dt != spec.solver.dt else
+             names["duration"] if o.duration is not None and o.duration != spec.duration else None)
+    if chosen.adaptive or where is None:
+        return
+    problem = steps_problem(chosen.duration, chosen.dt, chosen.interval, built.scene.limits,
+                            events=len(spec.events or ()), what=where)
+    if problem:
+        raise CommandError.at(Position(where), problem)
 
 
 def flush_seconds() -> float:
