@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 import pbmsim
-from pbmsim.engine import compiled
+from pbmsim.engine.backends import compiled
 from pbmsim.engine.build import build
 from pbmsim.run.loop import RunSettings, run
 

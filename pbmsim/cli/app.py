@@ -37,7 +37,7 @@ def fail(error: UserError) -> None:
 
 def check_backend_option(backend: str | None) -> None:
     """Refuse a --backend that is not auto, numpy or compiled."""
-    from pbmsim.engine.compiled import BACKENDS
+    from pbmsim.engine.backends.compiled import BACKENDS
 
     if backend is not None and backend not in BACKENDS:
         from pbmsim.errors import CommandError, Position

@@ -70,7 +70,7 @@ class ParticleSystem:
         )
         #: The force accumulator [N], reused by every evaluation.
         self.particle_f = np.zeros((n, d))
-        #: The compiled backend's kernels (``pbmsim.engine.compiled.attach``), or None for numpy.
+        #: The compiled backend's kernels (``pbmsim.engine.backends.compiled.attach``), or None for numpy.
         self.compiled = None
         self._state = np.concatenate([np.asarray(x, np.float64).ravel(), np.asarray(v, np.float64).ravel()])
         self.time = 0.0
@@ -96,32 +96,24 @@ class ParticleSystem:
             self.n_particles, self.space_dim
         )
 
-    def accumulate(self, t: float, x: np.ndarray, v: np.ndarray, state: np.ndarray | None = None) -> np.ndarray:
-        """Clear the accumulator and let every force object add in; returns the accumulator.
-        ``state``: the flat [x, v] array when x and v are its halves (springs gather from it)."""
+    def accumulate(self, t: float, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Clear the accumulator and let every force object add in; returns the accumulator [N]."""
         f = self.particle_f
         if self.compiled is None:
+            f.fill(0.0)
             rest = self.forces
-            if rest and hasattr(rest[0], "start_forces"):  # f = 0 + its force: one call, not two
-                rest[0].start_forces(t, x, v, f)
-                rest = rest[1:]
-            else:
-                f.fill(0.0)
         else:
             self.compiled.accumulate(x, v, f)
             rest = self.compiled.rest
         for force in rest:
-            if state is not None and getattr(force, "takes_state", False):
-                force.add_forces(t, x, v, f, state=state)
-            else:
-                force.add_forces(t, x, v, f)
+            force.add_forces(t, x, v, f)
         return f
 
     def acceleration(self, t: float, y: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """f/m as a flat (n·d) array [m/s²], zero for nailed particles; written into ``out`` (a
         flat C-contiguous n·d array) when given, else into a new array."""
         x, v = self.split(y)
-        f = self.accumulate(t, x, v, y)
+        f = self.accumulate(t, x, v)
         if self.walls is not None:
             self.walls.apply_contacts(x, v, f)
         a = np.multiply(f.reshape(-1), self._inv_mass_flat, out)  # out positionally: see spring.py

@@ -36,7 +36,7 @@ class RunSettings:
     rtol: float = 1e-6
     atol: float = 1e-9
     max_step: float | None = None
-    #: "numpy" or "compiled": the backend that runs (``auto`` resolved, see pbmsim.engine.compiled).
+    #: "numpy" or "compiled": the backend that runs (``auto`` resolved, see pbmsim.engine.backends.compiled).
     backend: str = "numpy"
     #: Why the requested backend is not the one that runs ("" when it is), for a warning.
     backend_note: str = ""
@@ -46,7 +46,7 @@ class RunSettings:
                    backend=None) -> "RunSettings":
         """The scene's settings with these overrides, unchecked (``pbmsim.run.pipeline.settings``
         checks overrides against the limits)."""
-        from pbmsim.engine.compiled import resolve_backend
+        from pbmsim.engine.backends.compiled import resolve_backend
         from pbmsim.solvers import is_adaptive
 
         spec = built.scene.spec
@@ -155,7 +155,7 @@ class _Integration:
                 self.totals[key] += self.solver.stats().get(key, 0)
         s = self.settings
         if s.backend == "compiled" or self.system.compiled is not None:
-            from pbmsim.engine.compiled import attach
+            from pbmsim.engine.backends.compiled import attach
 
             attach(self.system, s.backend)
         solver = make_solver(s.method, self.system, rtol=s.rtol, atol=s.atol, max_step=s.max_step, t_bound=s.duration)

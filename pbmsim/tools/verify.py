@@ -92,7 +92,7 @@ def _limits_problem(log: Log, duration: float, interval: float, dt: float | None
 def run_settings(log: Log, *, diagnostics: bool, max_step: float | None):
     """The RunSettings the log's metadata asks for, every value checked (see the module
     docstring); LogError naming the metadata key otherwise."""
-    from pbmsim.engine.compiled import BACKENDS, available as compiled_available, import_problem
+    from pbmsim.engine.backends.compiled import BACKENDS, available as compiled_available, import_problem
     from pbmsim.run.loop import RunSettings
     from pbmsim.solvers import SOLVERS, is_adaptive
 

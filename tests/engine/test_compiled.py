@@ -12,8 +12,8 @@ import pytest
 
 import pbmsim
 from pbmsim.errors import SceneError, SimulationFailure
-from pbmsim.engine import compiled
-from pbmsim.engine.forces import offset_runs
+from pbmsim.engine.backends import compiled
+from pbmsim.engine.backends import offset_runs
 from pbmsim.engine.build import build
 from pbmsim.run.loop import RunSettings, run
 from helpers import scene_text
@@ -82,31 +82,31 @@ def test_a_cloth_blowing_up_on_offset_runs_stops_at_the_same_step_and_state_on_b
     stiff = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", "nx: 20, ny: 16").replace("cloth[6,0]", "cloth[19,0]")
     stiff = stiff.replace("ks: 80,", "ks: 1.0e7,")
     text = scene_text(stiff, dim=3, method="symplectic_euler", dt=0.01, duration=5.0)
-    assert next(f for f in build(pbmsim.loads(text)).system.forces if f.kind == "spring")._runs is not None
+    assert next(f for f in build(pbmsim.loads(text)).system.forces if f.kind == "spring").runs is not None
     _assert_same_failure(text)
 
 
 def _layouts(monkeypatch, layout: str) -> None:
-    """``chunks``: no offset runs (offset_runs.py), so a generated cloth takes the gathered chunks."""
-    if layout == "chunks":
+    """``gathered``: no offset runs (offset_runs.py), so a generated cloth's springs are gathered."""
+    if layout == "gathered":
         monkeypatch.setattr(offset_runs, "MIN_RUN", 10**9)
 
 
-@pytest.mark.parametrize("layout", ["runs", "chunks"])
-def test_a_cloth_of_several_chunks_of_springs_is_bit_identical_on_both_backends(monkeypatch, layout):
-    from pbmsim.engine.forces.spring import CHUNK
+@pytest.mark.parametrize("layout", ["runs", "gathered"])
+def test_a_cloth_of_several_blocks_of_springs_is_bit_identical_on_both_backends(monkeypatch, layout):
+    from pbmsim.engine.backends.offset_runs import BLOCK
 
     _layouts(monkeypatch, layout)
     cloth = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", "nx: 60, ny: 50").replace('"cloth[6,0]"', '"cloth[59,0]"')
     text = scene_text(cloth, dim=3, method="symplectic_euler", dt=0.002, duration=0.02, interval=0.01)
     springs = next(f for f in build(pbmsim.loads(text)).system.forces if f.kind == "spring")
-    assert springs.count > CHUNK and (springs._runs is not None) == (layout == "runs")
+    assert springs.count > BLOCK and (springs.runs is not None) == (layout == "runs")
     _assert_bit_identical(text)
 
 
 def test_springs_between_particles_far_apart_in_numbering_are_bit_identical_on_both_backends():
     # 400 particles, 30 springs each joining particles ~100–300 apart: numpy adds them with
-    # np.add.at instead of its CSR matvec (incidence.py), in the same order as the compiled loop.
+    # gathered springs, added by np.add.at in the same order as the compiled loop.
     particles = "".join(f"  - {{name: p{i}, x: [{i * 0.01!r}, {(i % 7) * 0.1!r}]}}\n" for i in range(400))
     springs = "".join(f"  - {{type: spring, a: p{i}, b: p{(i * 97 + 150) % 400}, ks: 40, kd: 0.1}}\n"
                       for i in range(0, 400, 13))
@@ -114,17 +114,13 @@ def test_springs_between_particles_far_apart_in_numbering_are_bit_identical_on_b
     _assert_bit_identical(scene_text(body, dim=2, method="symplectic_euler", dt=0.001, duration=0.2))
 
 
-@pytest.mark.parametrize("layout", ["runs", "chunks"])
-def test_a_damped_cloth_whose_last_chunk_is_small_is_bit_identical_on_both_backends(monkeypatch, layout):
-    # 8251 springs: one full chunk and a last one of 59, at most BROADCAST_MAX (the forces as one
-    # broadcast product); as runs, two blocks of about 4200 slots.
-    from pbmsim.engine.forces.spring import CHUNK
-    from pbmsim.engine.forces.spring_law import BROADCAST_MAX
-
+@pytest.mark.parametrize("layout", ["runs", "gathered"])
+def test_a_damped_cloth_whose_last_block_is_small_is_bit_identical_on_both_backends(monkeypatch, layout):
+    # 8251 springs: as runs, two blocks of about 4200 slots; gathered, one pass over all of them.
     _layouts(monkeypatch, layout)
     cloth = DAMPED_CLOTH_3D.replace("nx: 7, ny: 5", "nx: 41, ny: 52").replace('"cloth[6,0]"', '"cloth[40,0]"')
     text = scene_text(cloth, dim=3, method="symplectic_euler", dt=0.002, duration=0.01, interval=0.01)
-    assert 0 < build(pbmsim.loads(text)).spring_count % CHUNK <= BROADCAST_MAX
+    assert build(pbmsim.loads(text)).spring_count == 8251
     _assert_bit_identical(text)
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import pbmsim
-import pbmsim.engine.compiled as compiled
+import pbmsim.engine.backends.compiled as compiled
 from helpers import default_sigint
 
 pytestmark = pytest.mark.skipif(not compiled.available() or compiled.import_problem() != "",

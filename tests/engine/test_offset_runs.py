@@ -1,4 +1,4 @@
-"""Offset runs (pbmsim/engine/forces/offset_runs.py): a mesh's spring families found from the
+"""Offset runs (pbmsim/engine/backends/offset_runs.py): a mesh's spring families found from the
 springs' ends alone, evaluated on slices of the state with the forces of a plain loop over the
 springs, and with the compiled backend's bits."""
 
@@ -9,10 +9,10 @@ import pytest
 
 import pbmsim
 from pbmsim.engine.build import build
-from pbmsim.engine.forces import offset_runs
-from pbmsim.engine.forces.offset_runs import BLOCK, MAX_HOLE, MIN_RUN, find_runs
+from pbmsim.engine.backends import offset_runs
+from pbmsim.engine.backends.offset_runs import BLOCK, MAX_HOLE, MIN_RUN, find_runs
 from pbmsim.engine.forces.spring import Springs
-from pbmsim.engine.forces.spring_law import BROADCAST_MAX
+from pbmsim.engine.backends.spring_law import BROADCAST_MAX
 from helpers import grid_spring_ends, scene_text
 
 
@@ -48,9 +48,9 @@ def _springs(a, b, x, *, kd=0.3, seed=1):
     return Springs(a, b, ks, np.full(m, kd), rest, length_epsilon=1e-12), (ks, np.full(m, kd), rest)
 
 
-def _forces(springs, x, v, state=None):
+def _forces(springs, x, v):
     f = np.zeros(x.shape)  # C-ordered, as the system's accumulator
-    springs.add_forces(0.0, x, v, f, state=state)
+    springs.add_forces(0.0, x, v, f)
     return f
 
 
@@ -77,7 +77,7 @@ def test_springs_given_higher_numbered_end_first_join_the_same_runs():
     assert len(rest) == 0 and [run[:2] for run in found] == [run[:2] for run in find_runs(a, b)[0]]
 
 
-def test_a_repeated_spring_a_spring_to_itself_and_a_short_family_stay_with_the_chunked_springs():
+def test_a_repeated_spring_a_spring_to_itself_and_a_short_family_stay_with_the_gathered_springs():
     chain = np.arange(300)
     a = np.r_[chain[:-1], 7, 12, np.arange(0, MIN_RUN - 1) * 2]
     b = np.r_[chain[1:], 8, 12, np.arange(0, MIN_RUN - 1) * 2 + 50]
@@ -107,9 +107,9 @@ def test_runs_give_the_forces_of_a_plain_loop_over_the_springs(d, mesh):
     if mesh != "grid":  # one run of one block of at most BROADCAST_MAX slots: the broadcast product
         a, b = np.arange(MIN_RUN), np.arange(1, MIN_RUN + 1)
     springs, parameters = _springs(a, b, x)
-    assert springs._runs is not None and len(springs._chunked[0]) == 0  # all in runs
+    assert springs.runs is not None and len(springs.gathered[0]) == 0  # all in runs
     if mesh != "grid":
-        assert sum(size for _, _, size, _ in springs._runs._layout[0]) <= BROADCAST_MAX
+        assert sum(size for _, _, size, _ in springs.runs.layout[0]) <= BROADCAST_MAX
     expected = _plain_loop(x, v, a, b, *parameters)
     np.testing.assert_allclose(_forces(springs, x, v), expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
 
@@ -137,14 +137,11 @@ def test_fillers_between_coincident_particles_and_a_spring_of_coincident_ends_ad
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12 * np.abs(expected).max())
 
 
-def test_without_the_state_or_with_strided_arrays_runs_give_the_same_bits():
+def test_with_strided_arrays_runs_give_the_same_bits():
     x, v = _grid_state(30, 30, 3)
     a, b = grid_spring_ends(30, 30)
     springs, _ = _springs(a, b, x)
-    state = np.concatenate([x.ravel(), v.ravel()])
-    with_state = _forces(springs, x, v, state=state)
-    assert np.array_equal(_forces(springs, x, v), with_state)
-    assert np.array_equal(_forces(springs, np.asfortranarray(x), np.asfortranarray(v)), with_state)
+    assert np.array_equal(_forces(springs, np.asfortranarray(x), np.asfortranarray(v)), _forces(springs, x, v))
 
 
 def test_a_hanging_chain_of_many_particles_at_its_closed_form_equilibrium_does_not_accelerate():
@@ -160,7 +157,7 @@ def test_a_hanging_chain_of_many_particles_at_its_closed_form_equilibrium_does_n
         """, dim=2)
     system = build(pbmsim.loads(text)).system
     springs = next(force for force in system.forces if force.kind == "spring")
-    assert springs._runs is not None
+    assert springs.runs is not None
     rest = 3.0 / (n - 1)
     below = np.arange(n - 1, 0, -1)  # particles below spring i
     y = np.zeros(4 * n)
@@ -171,7 +168,7 @@ def test_a_hanging_chain_of_many_particles_at_its_closed_form_equilibrium_does_n
 
 def test_a_cloth_of_several_blocks_is_added_in_the_compiled_loops_order_to_the_bit():
     pytest.importorskip("numba")
-    from pbmsim.engine.compiled import kernels
+    from pbmsim.engine.backends.compiled import kernels
 
     x, v = _grid_state(90, 90, 3, seed=4)
     a, b = grid_spring_ends(90, 90)
@@ -181,11 +178,10 @@ def test_a_cloth_of_several_blocks_is_added_in_the_compiled_loops_order_to_the_b
     a, b = np.r_[a, extra_a], np.r_[b, extra_b]
     springs, _ = _springs(a, b, x)
     order = springs.evaluation_order()
-    assert springs._runs is not None and len(springs._runs._layout) > 1  # several blocks
-    assert len(springs._chunked[0]) >= 500 and len(order[0]) > len(a)  # chunks too; fillers as springs
-    assert sum(len(pieces) for pieces in springs._runs._layout) > 4  # the runs cut into pieces
-    state = np.concatenate([x.ravel(), v.ravel()])
-    f_numpy = _forces(springs, x, v, state=state)
+    assert springs.runs is not None and len(springs.runs.layout) > 1  # several blocks
+    assert len(springs.gathered[0]) >= 500 and len(order[0]) > len(a)  # gathered too; fillers as springs
+    assert sum(len(pieces) for pieces in springs.runs.layout) > 4  # the runs cut into pieces
+    f_numpy = _forces(springs, x, v)
     f_loop = np.zeros_like(x)
     kernels.add_springs(x, v, f_loop, *order, springs.law_damped, springs.length_epsilon**2)
     assert np.array_equal(f_numpy, f_loop)
@@ -203,7 +199,7 @@ def test_the_evaluation_order_has_every_spring_once_and_fillers_of_zero_stiffnes
     assert set((order_b[~real] - order_a[~real]).tolist()) == {1, 39, 41}
     pairs = {(int(p), int(q)) for p, q in zip(np.minimum(a, b), np.maximum(a, b))}
     assert sorted(zip(order_a[real].tolist(), order_b[real].tolist())) == sorted(pairs)
-    assert len(springs._runs._layout) == -(-len(order_a) // BLOCK)
+    assert len(springs.runs.layout) == -(-len(order_a) // BLOCK)
 
 
 def test_a_scene_forced_off_runs_gives_the_same_states_to_round_off(monkeypatch):
@@ -217,6 +213,6 @@ def test_a_scene_forced_off_runs_gives_the_same_states_to_round_off(monkeypatch)
     with_runs = pbmsim.simulate(pbmsim.loads(text), backend="numpy")
     monkeypatch.setattr(offset_runs, "MIN_RUN", 10**9)
     chunked = build(pbmsim.loads(text))
-    assert next(force for force in chunked.system.forces if force.kind == "spring")._runs is None
+    assert next(force for force in chunked.system.forces if force.kind == "spring").runs is None
     without = pbmsim.simulate(chunked, backend="numpy")
     np.testing.assert_allclose(with_runs.x, without.x, rtol=0, atol=1e-12)  # the sums' order differs

@@ -1,13 +1,13 @@
-"""The numpy spring law's chunk parameters: one float only when that changes no bit."""
+"""The spring law's block parameters: one float only when that changes no bit."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.engine.forces.spring_law import FEW, one_float_or_array as _uniform_or_array
+from pbmsim.engine.backends.spring_law import FEW, one_float_or_array as _uniform_or_array
 
 
-def test_a_large_chunks_shared_parameter_is_one_float_and_a_mixed_one_stays_an_array():
+def test_a_large_blocks_shared_parameter_is_one_float_and_a_mixed_one_stays_an_array():
     same = np.full(FEW + 1, 200.0)
     assert _uniform_or_array(same) == 200.0 and isinstance(_uniform_or_array(same), float)
     mixed = same.copy()

@@ -23,10 +23,6 @@ class Gravity:
     def add_forces(self, t, x, v, f):
         f += self.weight
 
-    def start_forces(self, t, x, v, f):
-        """f = 0 + m·g: what clearing f and adding in gives (0 + (−0.0) is +0.0), in one call."""
-        np.add(0.0, self.weight, f)
-
     def potential_energy(self, t, x) -> float:
         """−Σ m g·x over free particles [J]."""
         return -float(np.add.reduce(self._free_weight * x.reshape(-1)))

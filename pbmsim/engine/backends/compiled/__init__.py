@@ -53,7 +53,7 @@ def import_problem() -> str:
     """"" when the kernels import (numba itself, then their compilation from cache or anew),
     else why not: an installed numba can still refuse, e.g. when numpy is newer than it supports."""
     try:
-        from pbmsim.engine.compiled import kernels  # noqa: F401
+        from pbmsim.engine.backends.compiled import kernels  # noqa: F401
     except Exception as exc:  # numba raises ImportError, but also others for broken installs
         return f"{type(exc).__name__}: {exc}".splitlines()[0]
     return ""
@@ -87,7 +87,7 @@ class CompiledForces:
     springs, in the system's order (the order of additions is part of bit-identity)."""
 
     def __init__(self, system):
-        from pbmsim.engine.compiled import kernels
+        from pbmsim.engine.backends.compiled import kernels
 
         self.kernels = kernels
         d = system.space_dim

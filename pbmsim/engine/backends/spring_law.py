@@ -1,17 +1,15 @@
-"""The damped-spring law's per-spring arithmetic on one block of springs, shared by the two ways
-the numpy path lays springs out: gathered chunks (``spring.py``) and offset runs
-(``offset_runs.py``).
+"""The damped-spring law's per-spring arithmetic on a block of springs, shared by the gathered
+springs (``forces/spring.py``) and the offset runs (``offset_runs.py``).
 
-Both call ``scale_into`` on 1-D columns of l² and dv·dx, so every layout, and the compiled
-backend, performs the same operations in the same order and gives the same bits.
+Both call ``scale_into`` on 1-D arrays of l² and dv·dx, so both, and the compiled backend,
+perform the same operations in the same order and give the same bits.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-#: "Few" springs: a scene with more damped springs than this gathers from [x v] rows
-#: (``spring.py``), and a parameter is one float only for a block of more springs than this
+#: "Few" springs: a parameter is one float only for a block of more springs than this
 #: (``one_float_or_array``).
 FEW = 2048
 #: Up to this many springs, the forces scale·dx are one (k, d)·(k, 1) product (per-call overhead
@@ -57,17 +55,6 @@ def scale_into(ks, kd, ks_rest, damped: bool, eps2: float, inv_length2: np.ndarr
     if zero_at is not None:
         scale[zero_at] = 0.0
     return scale
-
-
-def dot_columns(a: tuple[np.ndarray, ...], b: tuple[np.ndarray, ...], *, out: np.ndarray,
-                scratch: np.ndarray) -> np.ndarray:
-    """Σ_c a[c]·b[c] into ``out``, left to right — what a product into a (k, d) array and
-    ``sum_columns`` of it give, bit for bit."""
-    np.multiply(a[0], b[0], out)
-    for a_c, b_c in zip(a[1:], b[1:]):
-        np.multiply(a_c, b_c, scratch)
-        np.add(out, scratch, out)
-    return out
 
 
 def columns(a: np.ndarray) -> tuple[np.ndarray, ...]:

@@ -7,9 +7,8 @@ the vertical ones p to p + nx, the shear ones p to p + nx ± 1; a chain's join p
 such a run the first ends' positions are one slice of the state, x[p0 : p1], and the second
 ends' the same slice shifted by o, so dx and dv are one subtraction of two slices each, and the
 forces are added by one in-place addition into f[p0 + o : p1 + o] and one subtraction from
-f[p0 : p1]. The chunked layout (``spring.py``) instead gathers both ends' rows and adds the
-forces through a sparse matvec; a run spares both the gather and the scatter, so it reads and
-writes fewer bytes per spring (docs/performance.md).
+f[p0 : p1]. The other springs (``forces/spring.py``) gather both ends' rows and scatter their
+forces by index; a run spares both, so it reads and writes fewer bytes per spring.
 
 A run may have holes (the missing spring at the end of each grid row): its slots cover every p
 from its first to its last end, and a slot without a spring is a *filler* whose scale is 0 —
@@ -31,13 +30,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.engine.forces.spring_law import BROADCAST_MAX, columns, one_float_or_array, scale_into, sum_columns
+from pbmsim.engine.backends.spring_law import BROADCAST_MAX, columns, one_float_or_array, scale_into, sum_columns
 
 #: Slots per block: as a chunk of gathered springs, 8k keeps a block's temporaries (dx, dv, three
 #: scalars: 8·(3d + 3) bytes per slot) within one core's L2 together with the rows they read.
 BLOCK = 8192
-#: A run needs at least this many springs: each costs three numpy calls per evaluation of its
-#: own, which a few springs are cheaper without (in a gathered chunk they share its calls).
+#: A run needs at least this many springs (or all of them, when there are fewer): each costs
+#: three numpy calls per evaluation of its own, which a few springs are cheaper without (gathered,
+#: they share the gather's calls), unless the run is all there is (a short chain).
 MIN_RUN = 128
 #: A run may have at most this many fillers per spring (work spent on nothing), and a hole of
 #: at most ``MAX_HOLE`` slots; a larger hole ends the run.
@@ -74,7 +74,7 @@ def find_runs(a: np.ndarray, b: np.ndarray) -> tuple[list[tuple[int, int, np.nda
         starts, stops = np.r_[0, breaks], np.r_[breaks, len(order)]
         counts = stops - starts
         slots = lo[stops - 1].astype(np.int64) - lo[starts] + 1
-        kept = (counts >= MIN_RUN) & (slots - counts <= MAX_FILLERS_PER_SPRING * counts)
+        kept = (counts >= min(MIN_RUN, len(a))) & (slots - counts <= MAX_FILLERS_PER_SPRING * counts)
         for start, stop, size in zip(starts[kept], stops[kept], slots[kept]):
             first = int(lo[start])
             springs = np.full(int(size), -1, index)
@@ -92,24 +92,25 @@ class OffsetRuns:
         total = sum(len(springs) for _, _, springs in runs)
         blocks = max(1, -(-total // BLOCK))
         self._damped = damped
-        #: Per block: its pieces as (first end, offset, slot count, slots' springs).
-        self._layout = []
+        #: Per block: its pieces as (first end, offset, slot count, slots' springs; −1 a filler).
+        self.layout = []
         for j in range(blocks):
             pieces = []
             for first, offset, springs in runs:
                 lo, hi = len(springs) * j // blocks, len(springs) * (j + 1) // blocks
                 if hi > lo:
                     pieces.append((first + lo, offset, hi - lo, springs[lo:hi]))
-            self._layout.append(pieces)
+            self.layout.append(pieces)
         self._parameters = (ks, kd, ks_rest)
         self._blocks: list[tuple] | None = None  # built on the first call, when d is known
         self._f = None
+        self._rows: np.ndarray | None = None
 
     def evaluation_order(self) -> tuple[np.ndarray, ...]:
         """Every slot as a spring (a, b, ks, kd, ks·r) in the order its force is added, fillers
         with ks = kd = ks·r = 0: what a loop over springs must add, in this order, to give the
         bits of ``add_forces`` (the compiled backend's loop)."""
-        pieces = [piece for block in self._layout for piece in block]
+        pieces = [piece for block in self.layout for piece in block]
         a = np.concatenate([np.arange(first, first + size) for first, _, size, _ in pieces])
         b = np.concatenate([np.arange(first + offset, first + offset + size) for first, offset, size, _ in pieces])
         springs = np.concatenate([s for *_, s in pieces])
@@ -118,12 +119,12 @@ class OffsetRuns:
     def _prepare(self, d: int) -> None:
         """Per block: the slices of the state its pieces read, its buffers' views, and its
         parameters per slot (one float when the block's springs share it)."""
-        slots = max(sum(size for _, _, size, _ in pieces) for pieces in self._layout)
+        slots = max(sum(size for _, _, size, _ in pieces) for pieces in self.layout)
         buffers = np.empty((4, slots, d))  # dx (then the forces), dv, and their products with dx
         scalars = np.empty((3, slots))  # l² (then l⁻²), dv·dx, l⁻¹ (then the scale)
         rows = 2 if self._damped else 1  # the state's rows read: x, and v when damped
         self._blocks = []
-        for pieces in self._layout:
+        for pieces in self.layout:
             m = sum(size for _, _, size, _ in pieces)
             views, position = [], 0
             for first, offset, size, _ in pieces:
@@ -162,24 +163,24 @@ class OffsetRuns:
         self._f_views = [
             [(f_flat[d * first : d * (first + size)], f_flat[d * (first + offset) : d * (first + offset + size)])
              for first, offset, size, _ in pieces]
-            for pieces in self._layout
+            for pieces in self.layout
         ]
         self._f = f
 
-    def add_forces(self, x: np.ndarray, v: np.ndarray, f: np.ndarray, state: np.ndarray | None, eps2: float) -> None:
+    def add_forces(self, x: np.ndarray, v: np.ndarray, f: np.ndarray, eps2: float) -> None:
         """Add the runs' spring forces [N] into ``f`` (n, d, C-contiguous), for positions ``x``
-        [m] and velocities ``v`` [m/s]; ``state``: the flat [x v] array they are the halves of,
-        or None."""
+        [m] and velocities ``v`` [m/s]; a spring whose l² is at most ``eps2`` [m²] adds none."""
         d = x.shape[1]
         if self._blocks is None or self._d != d:
             self._prepare(d)
         if self._f is not f:
             self._bind(f)
         damped = self._damped
-        if damped and state is not None and state.flags.c_contiguous and state.size == 2 * x.size:
-            rows = state.reshape(2, -1)  # [x; v] flat: a piece's ends are two column slices
-        elif damped:
-            rows = np.stack((x.reshape(-1), v.reshape(-1)))
+        if damped:  # [x; v] flat, into a buffer made once: a piece's ends are two column slices
+            if self._rows is None or self._rows.size != 2 * x.size:
+                self._rows = np.empty((2, x.size))
+            rows = self._rows
+            np.concatenate((x.reshape(-1), v.reshape(-1)), out=rows.reshape(-1))
         else:
             rows = np.ascontiguousarray(x).reshape(1, -1)
         for block, f_views in zip(self._blocks, self._f_views):
