@@ -38,3 +38,34 @@ def test_no_module_of_the_package_imports_a_private_name_of_another():
 
 def test_no_test_imports_a_private_name_of_the_package():
     assert private_imports(REPO / "tests") == []
+
+
+def private_reads(root: Path) -> list[str]:
+    """``file:line: obj._name`` for every private attribute read on something other than ``self``
+    or ``cls`` whose name the file itself does not define (as a function, a class or an
+    assignment ``x._name = …``): private state read across modules. ``os._exit`` is public API."""
+    found = []
+    for path in sorted(root.rglob("*.py")):
+        if "node_modules" in path.parts:
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        defined = {node.name for node in ast.walk(tree) if isinstance(node, (ast.FunctionDef, ast.ClassDef))}
+        defined |= {node.attr for node in ast.walk(tree)
+                    if isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store)}
+        for node in ast.walk(tree):
+            if not (isinstance(node, ast.Attribute) and node.attr.startswith("_") and not node.attr.startswith("__")):
+                continue
+            if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+                continue
+            if node.attr in defined or ast.unparse(node) == "os._exit":
+                continue
+            found.append(f"{path.relative_to(REPO)}:{node.lineno}: {ast.unparse(node)}")
+    return found
+
+
+def test_no_module_of_the_package_reads_a_private_attribute_of_another():
+    assert private_reads(REPO / "pbmsim") == []
+
+
+def test_no_test_or_benchmark_reads_a_private_attribute():
+    assert private_reads(REPO / "tests") + private_reads(REPO / "benchmarks") == []

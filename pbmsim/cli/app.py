@@ -13,11 +13,15 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import typer
 
 from pbmsim.errors import Terminated, UserError, one_line
+
+#: The environment variable a shell's completion script sets (click's naming: _<PROG>_COMPLETE).
+COMPLETE_VAR = "_PBMSIM_COMPLETE"
 
 app = typer.Typer(
     add_completion=True,
@@ -107,7 +111,11 @@ def _invoke(args: list[str]) -> int:
     import typer.main
 
     command = typer.main.get_command(app)
-    command._main_shell_completion({}, "pbmsim", None)  # a completion request is answered, then exits
+    instruction = os.environ.get(COMPLETE_VAR)
+    if instruction:  # a shell's completion request: answered, then exit (as typer's own main does)
+        from typer.completion import shell_complete
+
+        return shell_complete(command, {}, "pbmsim", COMPLETE_VAR, instruction)
     try:
         with command.make_context("pbmsim", args) as ctx:
             result = command.invoke(ctx)

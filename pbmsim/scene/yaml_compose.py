@@ -61,7 +61,7 @@ class _TooLarge(Exception):
         self.deep = deep
 
 
-class _ComposeOnly(_Bounded, yaml.SafeLoader):
+class PythonComposer(_Bounded, yaml.SafeLoader):
     """PyYAML's safe composer with our resolver: no YAML 1.1 implicit types."""
 
 
@@ -81,7 +81,9 @@ if _CParser is not None:
             yaml.resolver.Resolver.__init__(self)
 
 
-_COMPOSER = _FastComposeOnly if _CParser is not None else _ComposeOnly
+#: The composer scenes are read with: libyaml's where PyYAML was built with it, else
+#: ``PythonComposer`` (the same nodes and limits; set it to take an install's path without libyaml).
+COMPOSER = _FastComposeOnly if _CParser is not None else PythonComposer
 
 #: Characters YAML does not allow anywhere in a stream (the C0 controls but tab and line
 #: breaks, DEL, the C1 controls but NEL, surrogates, U+FFFE and U+FFFF).
@@ -106,10 +108,10 @@ def _compose_with(loader_class, text: str, limits: Limits) -> yaml.Node | None:
 def _compose(text: str, limits: Limits) -> yaml.Node | None:
     """The document's node tree. A syntax error found by libyaml is found again by PyYAML's own
     parser in the text up to it (when that is short), whose messages are the ones we word."""
-    if _COMPOSER is _ComposeOnly:
-        return _compose_with(_ComposeOnly, text, limits)
+    if COMPOSER is PythonComposer:
+        return _compose_with(PythonComposer, text, limits)
     try:
-        return _compose_with(_COMPOSER, text, limits)
+        return _compose_with(COMPOSER, text, limits)
     except yaml.MarkedYAMLError as fast:
         mark = fast.problem_mark or fast.context_mark
         cut = len(text)
@@ -122,7 +124,7 @@ def _compose(text: str, limits: Limits) -> yaml.Node | None:
         if cut > _REPARSE_CHARS:
             raise
         try:
-            _compose_with(_ComposeOnly, text[:cut], limits)
+            _compose_with(PythonComposer, text[:cut], limits)
         except yaml.MarkedYAMLError as slow:
             raise slow from None
         raise

@@ -5,40 +5,37 @@ round the same on every CPU, so their runs are bit-identical everywhere; radau a
 own, whose LAPACK/SuperLU linear algebra is not bit-portable across CPUs.
 
 ``AdaptiveSolver(system, method, rtol, atol, *, max_step, jacobian)`` offers what a ``FixedStepSolver``
-offers, plus ``name``, ``adaptive = True``, ``dense(t)`` and ``last_internal_times``; ``ADAPTIVE_SOLVERS``
-holds one subclass per method (``ADAPTIVE_SOLVERS["radau"](system, rtol=1e-6, atol=1e-9)``).
+offers, plus ``name``, ``adaptive = True``, ``dense(t)``, ``last_internal_times`` and
+``jacobian_pattern``; ``ADAPTIVE_SOLVERS`` holds one subclass per method.
 
 ``step(t, y, h)`` takes the ``OdeSolver``'s internal steps and lands exactly on ``t + h`` with the
 interpolant of the internal step that reaches or passes it (or that step's own state if it ends on
-``t + h``, as it always does at ``t_bound``).
+``t + h``, as it does at ``t_bound``).
 
 * **Continuing.** The ``OdeSolver`` lives on while each call starts where the last ended: the same
   ``t`` within 4 ulps (``h = target − t`` then ``t = target`` can differ from ``t + h`` by an ulp) and
-  ``y`` the very array the last call returned, unchanged (compared with a private copy). An internal
-  step that already passes the new end costs no evaluations; a continued run takes exactly the
-  internal steps of one ``solve_ivp`` call over the same span (same ``t_bound``).
+  ``y`` the very array the last call returned, unchanged (compared with a copy). A continued run
+  takes exactly the internal steps of one ``solve_ivp`` call over the same span (same ``t_bound``).
 * **Restarting.** Anything else (a new array, one changed in place, another ``t``, ``reset()``) starts
   a new ``OdeSolver`` at ``(t, y)``: step size and BDF history from before a discontinuity are not valid
-  after it (HARD_CASES §3). Each start (the first too) is counted in ``restarts`` and costs an
-  initial-step selection (2 evaluations), for Radau/BDF also a Jacobian and an LU.
+  after it (HARD_CASES §3). Each start is counted in ``restarts`` and costs an initial-step selection
+  (2 evaluations), for Radau/BDF also a Jacobian and an LU.
 * **The bound.** ``t_bound`` [s] (default +inf) goes to the ``OdeSolver``; the runner sets it to the
   run's duration so that no force is evaluated past the end (with +inf the last frame may be
   interpolated back). Setting it drops the live solver; a call ending beyond it raises
   ``ValueError`` (an ulp past it is clipped to it).
 
 ``dense(τ)`` evaluates, for τ in the last call's span, the interpolants of the internal steps
-overlapping it (the carried-over one included); ``last_internal_times`` gives their boundaries (first
-≤ t, last ≥ t + h). DOP853's interpolant costs 3 evaluations per step (in ``nfev``). ``keep_dense=False``
-keeps only the interpolant landing needed (none when the call ended on a step end).
+overlapping it; ``last_internal_times`` gives their boundaries (first ≤ t, last ≥ t + h). DOP853's
+interpolant costs 3 evaluations per step (in ``nfev``); ``keep_dense=False`` keeps only the one landing needed.
 
 Jacobians. Radau and BDF get ``jacobian(t, y) → scipy.sparse matrix`` as ``jac``, or else a
-``jac_sparsity`` pattern, so that scipy's finite differences perturb independent columns together (a
-2-D chain: 15 evaluations per Jacobian, whatever its length). The pattern is [[0, I], [C⊗1, C⊗1]] (no
-∂a/∂v block when no force depends on velocity), C from a probe made once per solver: at a randomly
-perturbed copy of the first state (so no coupling vanishes by accident, as a spring's transverse
-stiffness does at rest length) each particle is perturbed in turn (n + 1 evaluations, in ``nfev`` and
-``probe_nfev``) and coupled to every particle whose acceleration changes (or becomes non-finite); a
-coupling the probe cannot see only slows Newton. RK45 and DOP853 ignore ``jacobian``.
+``jac_sparsity`` pattern (``jacobian_pattern``), so that scipy's finite differences perturb
+independent columns together. The pattern is [[0, I], [C⊗1, C⊗1]] (no ∂a/∂v block when no force
+reads velocities), C from a probe made once per solver: at a randomly perturbed copy of the first
+state (so no coupling vanishes by accident) each particle is perturbed in turn (n + 1 evaluations,
+in ``nfev`` and ``probe_nfev``) and coupled to every particle whose acceleration changes (or
+becomes non-finite). RK45 and DOP853 ignore ``jacobian``.
 
 ``stats()`` (summed over restarts): ``steps`` accepted, ``calls``, ``restarts``, ``nfev`` (every
 evaluation, counted in ``fun``: stages, initial steps, dense output, scipy's finite-difference columns
@@ -335,6 +332,11 @@ class AdaptiveSolver:
         raise SimulationFailure(reason=reason, time=t, details={"method": self.name, "steps": attempts,
                                                                 "predicted_steps": predicted})
 
+    @property
+    def jacobian_pattern(self):
+        """The Jacobian's sparsity pattern found by probing (scipy.sparse), or None if not probed."""
+        return self._pattern
+
     def _dense_of_last_step(self):
         if self._interp is None:
             self._interp = self._ode.dense_output()
@@ -393,7 +395,5 @@ RK45Solver = _named("rk45", "RK45Solver")
 DOP853Solver = _named("dop853", "DOP853Solver")
 RadauSolver = _named("radau", "RadauSolver")
 BDFSolver = _named("bdf", "BDFSolver")
-
-
 #: The registry form: ``ADAPTIVE_SOLVERS[name](system, rtol=..., atol=..., jacobian=...)``.
 ADAPTIVE_SOLVERS: dict[str, type[AdaptiveSolver]] = {c.name: c for c in (RK45Solver, DOP853Solver, RadauSolver, BDFSolver)}

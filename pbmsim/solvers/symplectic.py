@@ -8,13 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.solvers.base import FixedStepSolver, grid_step, non_finite
+from pbmsim.solvers.base import FixedStepSolver
 
-
-#: Entries of x and v updated together (256 kB per array): the kick and the drift of one block
-#: stay in cache between their passes, instead of each pass reading the whole state from memory.
-#: A smaller state is one block.
-BLOCK = 1 << 15
 
 
 class SymplecticEuler(FixedStepSolver):
@@ -30,12 +25,7 @@ class SymplecticEuler(FixedStepSolver):
         # In place, without temporaries the size of the state (the same sums: + is commutative).
         # Outputs passed positionally: ``v *= h`` costs twice a ufunc call, which shows on small scenes.
         self.acceleration(t, y, out=v_new)
-        if half <= BLOCK:
-            _kick_drift(x, v, x_new, v_new, h)
-        else:
-            for start in range(0, half, BLOCK):
-                block = slice(start, start + BLOCK)
-                _kick_drift(x[block], v[block], x_new[block], v_new[block], h)
+        _kick_drift(x, v, x_new, v_new, h)
         return out
 
     def screened(self, y_new):
@@ -45,38 +35,22 @@ class SymplecticEuler(FixedStepSolver):
         return y_new[: y_new.size // 2]
 
     def advance(self, t0, k, y, dt, target, slack):
-        """The run loop's steps to ``target`` (``grid_step``'s, from the grid t0 + k·dt) in one
-        call: compiled, when the system's forces all are; else a loop here over ``step`` with the
-        run loop's finiteness screen, without returning to the run loop per step. None when the
-        system has walls (their collisions are handled between steps by the run loop's stepper).
+        """The run loop's steps to ``target`` (``grid_step``'s, from the grid t0 + k·dt) in compiled
+        kernel calls, when the system's forces all are compiled and it has no walls; else None,
+        and the run loop takes the steps one by one.
 
         Returns (y, t0, k, steps, bad): the last finite state and the grid it was reached on, the
         steps taken, and the non-finite state of the step after them (None when all were finite)."""
         if self.system.walls is not None:
             return None
         compiled = self.system.compiled
-        if compiled is None:
-            return self._advance_here(t0, k, y, dt, target, slack)
-        if not compiled.complete:
+        if compiled is None or not compiled.complete:
             return None
         y, t0, k, steps, bad = compiled.symplectic_euler(y, t0, k, dt, target, slack, self.system.particle_f)
         # A failing step counts, as it does in ``step``.
         self.steps += steps + (bad is not None)
         self.nfev += steps + (bad is not None)
         return y, t0, k, steps, bad
-
-    def _advance_here(self, t0, k, y, dt, target, slack):
-        """``advance`` on numpy: the run loop's own steps and screen."""
-        steps = 0
-        while (nxt := grid_step(t0, k, dt, target, slack)) is not None:
-            t, h, t_next, k_next = nxt
-            y_new = self.step(t, y, h)
-            if non_finite(y_new, self.screened(y_new)):
-                return y, t0, k, steps, y_new
-            y, t0, k = y_new, t_next, k_next
-            steps += 1
-        return y, t0, k, steps, None
-
 
 def _kick_drift(x, v, x_new, v_new, h) -> None:
     """v_new = v + h·v_new (which holds a on entry), then x_new = x + h·v_new, in place."""

@@ -84,7 +84,6 @@ forces:
   - {type: gravity}
 """
     system = build_text(cloth).system
-    assert isinstance(system._inv_mass_flat, float)
     y = system.get_state()
     y[y.size // 2 :] = np.random.default_rng(5).normal(size=y.size // 2)
     f = system.accumulate(0.0, *system.split(y)).copy()

@@ -68,12 +68,12 @@ def test_mutated_data_is_refused_clearly_or_runs(text):
 @given(mutated_text(), st.booleans())
 def test_mutated_text_is_refused_clearly_or_runs(text, pure_python):
     # Half of them through PyYAML's own parser: the path taken where PyYAML has no libyaml.
-    composer = yaml_compose._COMPOSER
-    yaml_compose._COMPOSER = yaml_compose._ComposeOnly if pure_python else composer
+    composer = yaml_compose.COMPOSER
+    yaml_compose.COMPOSER = yaml_compose.PythonComposer if pure_python else composer
     try:
         check_scene(text)
     finally:
-        yaml_compose._COMPOSER = composer
+        yaml_compose.COMPOSER = composer
 
 
 @PROFILE

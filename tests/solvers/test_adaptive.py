@@ -113,7 +113,7 @@ def test_a_continued_100_frame_run_restarts_once_and_equals_solve_ivp_with_t_eva
     assert solver.stats()["calls"] == 100
     options = {}
     if method in ("radau", "bdf"):
-        options["jac_sparsity"] = solver._pattern  # the same finite differences as ours
+        options["jac_sparsity"] = solver.jacobian_pattern  # the same finite differences as ours
     reference = scipy.integrate.solve_ivp(
         system.derivative, (0.0, 1.0), system.get_state(), method=ODE_METHOD[method],
         t_eval=times, rtol=rtol, atol=atol, **options,
@@ -178,8 +178,11 @@ def test_the_step_ends_exactly_on_t_bound_and_refuses_to_go_past_it():
     solver.t_bound = 0.7
     y = solver.step(0.0, system.get_state(), 0.35)
     y = solver.step(0.35, y, 0.35)
-    assert solver._ode.status == "finished" and solver._ode.t == 0.7
-    np.testing.assert_array_equal(y, solver._ode.y)  # the solver's own end state, not interpolated
+    assert solver.t == 0.7
+    # The integrator's own end state, not an interpolant's: the bits of solve_ivp's last state.
+    alone = scipy.integrate.solve_ivp(system.derivative, (0.0, 0.7), system.get_state(), method=ODE_METHOD["rk45"],
+                                      rtol=solver.rtol, atol=solver.atol)
+    np.testing.assert_array_equal(y, alone.y[:, -1])
     with pytest.raises(ValueError, match="t_bound"):
         solver.step(0.7, y, 0.1)
 

@@ -156,7 +156,7 @@ def test_without_a_jacobian_the_probed_pattern_makes_few_evaluations_per_jacobia
     stats = solver.stats()
     n, d = CHAIN_MASSES, 2
     assert solver.probe_nfev == n + 1  # one base evaluation and one per particle, once
-    pattern = solver._pattern
+    pattern = solver.jacobian_pattern
     assert pattern.shape == (y.size, y.size)
     # [[0, I], [C⊗1, C⊗1]] with C tridiagonal in particles, except that the two nailed ends'
     # rows (zero acceleration) keep only their diagonal: 3n − 4 particle blocks of d×d.

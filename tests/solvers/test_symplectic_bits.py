@@ -1,17 +1,16 @@
-"""Symplectic Euler updates a large state block by block (pbmsim.solvers.symplectic.BLOCK), for
-the cache: the blocks must give the bits of the update done on the whole arrays at once."""
+"""Symplectic Euler's in-place kick and drift give the bits of the formula v⁺ = v + h a,
+x⁺ = x + h v⁺ evaluated on whole arrays."""
 
 import numpy as np
 import pytest
 
-from pbmsim.solvers import symplectic
 from pbmsim.solvers.symplectic import SymplecticEuler
 
 from helpers import GivenAccelerations
 
 
-@pytest.mark.parametrize("entries", [symplectic.BLOCK - 3, symplectic.BLOCK, 3 * symplectic.BLOCK + 7])
-def test_a_blocked_kick_and_drift_give_the_bits_of_whole_array_arithmetic(entries):
+@pytest.mark.parametrize("entries", [2, 32765, 98311])
+def test_the_kick_and_drift_give_the_bits_of_whole_array_arithmetic(entries):
     rng = np.random.default_rng(entries)
     x, v, a = (rng.normal(size=entries) * 10.0 ** rng.integers(-6, 6, size=entries) for _ in range(3))
     h = 3.7e-4
