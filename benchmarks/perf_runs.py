@@ -183,22 +183,16 @@ def naive_cost(built, h: float, steps: int) -> float:
     return best_of(lambda: [naive.step(h) for _ in range(steps)], 1) / steps
 
 
-#: The benchmark's names for where a log is written: by the forked writing process (what
-#: LogWriter does for large frames where it can fork), or on the simulating thread.
-LOG_WRITES = {"process (default)": True, "calling thread": False}
-
-
-def logged_run(folder: Path, n: int, duration: float, writes: str | None = None, compression: str = "lz4",
+def logged_run(folder: Path, n: int, duration: float, compression: str | None = None,
                diagnostics: bool = True) -> tuple[float, float, int, int]:
     """(run seconds, seconds in the log sink on the simulating thread, frames, log bytes) of one
-    run of the n×n cloth for ``duration`` [s] of simulated time on numpy; ``writes``: None (no
-    log) or a key of LOG_WRITES. The log goes to a new file, as ``pbmsim run`` does."""
-    from pbmsim.log import forked
+    run of the n×n cloth for ``duration`` [s] of simulated time on numpy; ``compression``: None (no
+    log) or the log's compression. The log goes to a new file, as ``pbmsim run`` does."""
     from pbmsim.log.writer import LogWriter
     from pbmsim.run import log_sink as run_log
 
     scene = pbmsim.loads(cloth_text(n))
-    if writes is None:
+    if compression is None:
         built = build(scene)
         settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
         started = time.perf_counter()
@@ -215,8 +209,7 @@ def logged_run(folder: Path, n: int, duration: float, writes: str | None = None,
                 spent[0] += time.perf_counter() - started
         return wrapper
 
-    path = folder / f"logging_{n}_{'process' if LOG_WRITES[writes] else 'calling'}_{compression}.mcap"
-    can_fork, forked.AVAILABLE = forked.AVAILABLE, forked.AVAILABLE and LOG_WRITES[writes]
+    path = folder / f"logging_{n}_{compression}.mcap"
     writer = LogWriter(path, flush_seconds=2.0, compression=compression)
     built = build(scene)
     settings = replace(RunSettings.from_scene(built, backend="numpy"), duration=duration, diagnostics=diagnostics)
@@ -229,7 +222,6 @@ def logged_run(folder: Path, n: int, duration: float, writes: str | None = None,
         total = time.perf_counter() - started
     finally:
         run_log.LogSink.frame, run_log.LogSink.event = sink_frame, sink_event
-        forked.AVAILABLE = can_fork
     size = path.stat().st_size
     path.unlink()  # outside the timing: the next run writes a new file, as pbmsim run does
     return total, spent[0], result.frames, size

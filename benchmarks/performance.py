@@ -154,9 +154,8 @@ def startup(folder: Path, quick: bool) -> list[str]:
 
 #: The logging tables' cloths: (N, simulated seconds, interleaved rounds).
 LOGGED_CLOTHS = ((100, 0.5, 11), (316, 0.1, 7))
-#: The logging table's columns: (where the log is written, compression); at 316×316 the first four only.
-LOG_CASES = [("process (default)", "lz4"), ("calling thread", "lz4"), ("process (default)", "zstd"),
-             ("calling thread", "none"), ("process (default)", "none")]
+#: The logging table's compressions, the default first.
+LOG_CASES = ["lz4", "zstd", "none"]
 
 
 def logging_best(folder: Path, n: int, duration: float, rounds: int, cases: list) -> dict:
@@ -171,7 +170,7 @@ def logging_best(folder: Path, n: int, duration: float, rounds: int, cases: list
             elif key == "diagnosed":
                 measured = logged_run(folder, n, duration)
             else:
-                measured = logged_run(folder, n, duration, *key)
+                measured = logged_run(folder, n, duration, key)
             if key not in best or measured[0] < best[key][0]:
                 best[key] = measured
     return best
@@ -179,26 +178,25 @@ def logging_best(folder: Path, n: int, duration: float, rounds: int, cases: list
 
 def logging_overhead(folder: Path, quick: bool) -> list[str]:
     """What a log adds to a run's wall time: the same run (diagnostics on, the scene's output
-    interval) without a log, with the default log (a forked writing process for these frames),
-    and with every write on the simulating thread, interleaved and best of several (a shared
-    machine varies by more than the logging costs between single runs). The time the simulating thread spends in the log sink is shown
-    too."""
+    interval) without a log and with a log of each compression, interleaved and best of several
+    (a shared machine varies by more than the logging costs between single runs). The time spent
+    in the log sink is shown too."""
     counts = ", ".join(f"{3 if quick else rounds} rounds at {n}×{n}" for n, _, rounds in LOGGED_CLOTHS)
     lines = ["### Logging overhead (numpy, the scene's output interval: a frame every 20 steps)", "",
              "Wall time of the same run with and without a log, the best of interleaved rounds (each runs "
              f"every column once; {counts}). *log*: against the run without a log "
              "but with the per-frame diagnostics (energies, momentum) a log records; *log + diagnostics*: "
-             "against the bare simulation, i.e. all that `pbmsim run` adds. *in sink*: the simulating "
-             "thread's time inside the log sink.", "",
-             "| cloth | log writes | compression | frames | bare run [s] | run with diagnostics [s] | with log [s] "
-             "| log | log + diagnostics | in sink [s] | log [MB] |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "against the bare simulation, i.e. all that `pbmsim run` adds. *in sink*: the time inside the "
+             "log sink.", "",
+             "| cloth | compression | frames | bare run [s] | run with diagnostics [s] | with log [s] "
+             "| log | log + diagnostics | in sink [s] | log [MB] |", "|---|---|---|---|---|---|---|---|---|---|"]
     for n, duration, rounds in LOGGED_CLOTHS:
-        cases = LOG_CASES if n == 100 else LOG_CASES[:4]  # a 316×316 run is long: lz4 three ways, and zstd
+        cases = LOG_CASES if n == 100 else LOG_CASES[:2]  # a 316×316 run is long: lz4 and zstd
         best = logging_best(folder, n, duration, 3 if quick else rounds, cases)
         bare, diagnosed = best["bare"][0], best["diagnosed"][0]
         for key in cases:
             total, in_sink, frames, size = best[key]
-            lines.append(f"| {n}×{n} | {key[0]} | {key[1]} | {frames} | {bare:.3f} | {diagnosed:.3f} | {total:.3f} | "
+            lines.append(f"| {n}×{n} | {key}{' (default)' if key == LOG_CASES[0] else ''} | {frames} | {bare:.3f} | {diagnosed:.3f} | {total:.3f} | "
                          f"{(total - diagnosed) / diagnosed * 100:+.1f} % | {(total - bare) / bare * 100:+.1f} % | "
                          f"{in_sink:.3f} | {size / 1e6:.1f} |")
     return lines
@@ -217,11 +215,11 @@ def logging_ab(folder: Path, quick: bool) -> list[str]:
              "|---|---|---|---|---|---|"]
     shares = []
     for n, duration, _ in LOGGED_CLOTHS:
-        logged_run(folder, n, duration, "process (default)")  # warm-up
+        logged_run(folder, n, duration, LOG_CASES[0])  # warm-up
         plain, logged = [], []
         for _ in range(rounds):
             plain.append(logged_run(folder, n, duration))
-            logged.append(logged_run(folder, n, duration, "process (default)"))
+            logged.append(logged_run(folder, n, duration, LOG_CASES[0]))
         best_plain, best_logged = min(r[0] for r in plain), min(r[0] for r in logged)
         ratios = [b[0] / a[0] - 1 for a, b in zip(plain, logged)]
         in_sink = float(np.median([r[1] for r in logged]))

@@ -1,9 +1,8 @@
 """How much other work on the machine slows a numpy cloth run: a busy second process (CRC32 or
-LZ4 in a loop), and a thread in the same process compressing without pause (LZ4, zstd), as the
-log writer's thread does for a few percent of a run. Backs two claims of docs/performance.md: the
-run loop and the diagnostics use no BLAS (whose threads stall when the other core is busy), and
-an LZ4 thread in the same process costs the run far more than a process doing the same work,
-although lz4 releases the GIL while it compresses.
+LZ4 in a loop), and a thread in the same process compressing without pause (LZ4, zstd), as a
+background log writer would. Backs two claims of docs/performance.md: the run loop and the
+diagnostics use no BLAS (whose threads stall when the other core is busy), and a background
+writer on a 2-core machine competes with the run it would relieve.
 
     python benchmarks/thread_interference.py    # about a minute; prints a Markdown table
 """

@@ -95,7 +95,7 @@ def _choices(scene: Path | None, problem_names: list[str], solver_names: list[st
 
 def _check_outputs(scene: Path | None, csv: Path | None, plot: Path | None, *, force: bool) -> None:
     """The --csv and --plot files, checked before anything runs (matplotlib must be there for a plot)."""
-    from pbmsim.log.destination import same_file
+    from pbmsim.destination import same_file
 
     if plot is not None:
         from pbmsim.tools.bench.plot import PlotUnavailable, check_available

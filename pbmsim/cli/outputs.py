@@ -1,5 +1,5 @@
 """Files that commands write (a PNG, a starter scene, the schema, a CSV): checked before any
-work by the rules of :mod:`pbmsim.log.destination` (never over an existing file without
+work by the rules of :mod:`pbmsim.destination` (never over an existing file without
 ``--force``, and ``--force`` replaces regular files only), every failure one message at the
 file. The bytes go to a temporary file beside the target, renamed over it when complete, so a
 failed write (a full disk) never leaves a truncated file or harms the one that was there."""
@@ -27,7 +27,7 @@ def check_output(path: Path, *, force: bool, what: str, example: str,
     ``force``), a missing or unwritable directory, and any of ``inputs`` ((path, "its own
     input") pairs, compared as files)."""
     # Here, not at the top: importing pbmsim.log loads numpy and mcap, which `pbmsim --help` needs not.
-    from pbmsim.log import destination
+    from pbmsim import destination
 
     destination.check_target(path, force=force, refuse=_refuse, what=what, example=example, inputs=inputs)
 
@@ -58,7 +58,7 @@ def write_output(path: Path, data: bytes, *, force: bool, what: str) -> Path:
 
 
 def _rename(temporary: Path, path: Path, *, force: bool) -> None:
-    from pbmsim.log import destination
+    from pbmsim import destination
 
     if force:
         if not destination.replaceable(path):  # a FIFO or device swapped in since the check

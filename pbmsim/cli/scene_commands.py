@@ -60,7 +60,7 @@ def run(
         for warning in warnings:
             typer.echo(f"{scene}: warning: {warning}", err=True)
     except BaseException as error:
-        writer.abort()  # nothing was written: no partial log left, and no writing process
+        writer.abort()  # nothing was written: no partial log left
         if isinstance(error, UserError):
             fail(error)
         raise

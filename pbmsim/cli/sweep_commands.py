@@ -134,7 +134,7 @@ def _plan(scene: Path, sets, solver: str | None, out_dir: Path, *, force: bool, 
         raise CommandError.at(Position(str(existing[0])), f"already exists{others}; pass --force to overwrite, or choose another -o")
     # sweep.csv is replaced with --force only if a regular file (and never the scene, should it be named so).
     if out_dir.is_dir():
-        from pbmsim.log.destination import check_target
+        from pbmsim.destination import check_target
 
         check_target(out_dir / sweep_plan.CSV_NAME, force=True, refuse=lambda p, m: CommandError.at(Position(str(p)), m),
                      what="summary", example=sweep_plan.CSV_NAME, inputs=[(scene, "the scene file")])

@@ -26,7 +26,7 @@ from pbmsim.limits import current, how_to_raise
 from pbmsim.log import container, json_text
 from pbmsim.log.cdr import STATE_SCHEMA_NAME, CdrError, decode_state, encoded_size
 from pbmsim.log.records import MAGIC, ContainerError, LimitExceeded, Message
-from pbmsim.log.writer_support import (
+from pbmsim.log.layout import (
     DIAGNOSTICS_TOPIC,
     EVENTS_TOPIC,
     PROFILE,

@@ -87,12 +87,11 @@ class LogSink:
     def frame(self, t, step, y, diagnostics, *, layout: int = 0):
         half = y.size // 2
         x, v = y[:half].reshape(-1, self.dim), y[half:].reshape(-1, self.dim)
-        with self.writer.batch():
-            self.writer.write_state(t, step, layout, x, v)
-            if diagnostics is not None:
-                self.writer.write_diagnostics(t, diagnostics)
-            if self.viz is not None:
-                self.viz.frame(t, x, v)
+        self.writer.write_state(t, step, layout, x, v)
+        if diagnostics is not None:
+            self.writer.write_diagnostics(t, diagnostics)
+        if self.viz is not None:
+            self.viz.frame(t, x, v)
 
 
 

@@ -55,8 +55,7 @@ def started(path: Path, particles: int = 2, **kwargs) -> LogWriter:
 
 
 class TestTwoRunsOnOneLog:
-    # Small frames are written on the calling thread, large ones by a forked process.
-    @pytest.mark.parametrize("particles", [2, 20_000], ids=["calling-thread", "process"])
+    @pytest.mark.parametrize("particles", [2, 20_000], ids=["small-frames", "large-frames"])
     def test_a_second_forced_run_is_refused_while_the_first_writes_and_the_first_keeps_every_frame(
             self, tmp_path, particles):
         path = tmp_path / "run.mcap"

@@ -253,7 +253,7 @@ def test_limit_options_and_variables_change_what_validate_and_run_accept(scene: 
     assert not list(scene.parent.glob("*.mcap*"))
 
 
-#: A cloth whose frames (80×80 particles, 614 kB) are written by a forked writing process.
+#: A cloth of large frames (80×80 particles, 614 kB).
 LARGE_CLOTH = scene_text("""
     defaults: {mass: 0.01, spring: {ks: 200, kd: 0.02}}
     generators:

@@ -1,6 +1,5 @@
 """What the log tests share: frames with awkward values, and a log of them written the usual way."""
 
-import contextlib
 import math
 import struct
 from pathlib import Path
@@ -8,7 +7,6 @@ from pathlib import Path
 import numpy as np
 
 from pbmsim.log import LogWriter
-from pbmsim.log.writer import PROCESS_FRAME_BYTES
 
 REPO = Path(__file__).resolve().parents[2]
 INTEROP = Path(__file__).resolve().parent / "interop"
@@ -31,24 +29,18 @@ def frame(i: int, n: int = 16) -> tuple[np.ndarray, np.ndarray]:
     return x, v
 
 
-#: Particles (2-D) whose frames are large enough to be written by a forked process.
-LARGE = PROCESS_FRAME_BYTES // 32 + 1
-
-
-def write_log(path: Path, frames: int = 40, *, batched: bool = False, n: int = 16, **kwargs) -> Path:
+def write_log(path: Path, frames: int = 40, *, n: int = 16, **kwargs) -> Path:
     """Write a typical log: one state (of ``n`` particles) and one diagnostics message per frame,
-    a few events; ``batched``: each frame's messages in one ``batch()``, as a run's log sink
-    writes them."""
+    a few events."""
     kwargs.setdefault("flush_seconds", math.inf)  # chunk boundaries by size only: deterministic
     w = LogWriter(path, **kwargs)
     w.start(run=RUN, scene_name="scene.yaml", scene_bytes=SCENE)
     for i in range(frames):
         t = i * 0.01
-        with w.batch() if batched else contextlib.nullcontext():
-            w.write_state(t, 10 * i, i // 20, *frame(i, n))
-            w.write_diagnostics(t, {"kinetic_energy": 0.5 * i, "residual": math.nan if i == 3 else 1e-12})
-            if i % 10 == 0:
-                w.write_event(t, {"kind": "collision", "a": i, "b": i + 1})
+        w.write_state(t, 10 * i, i // 20, *frame(i, n))
+        w.write_diagnostics(t, {"kinetic_energy": 0.5 * i, "residual": math.nan if i == 3 else 1e-12})
+        if i % 10 == 0:
+            w.write_event(t, {"kind": "collision", "a": i, "b": i + 1})
     return w.finish(RUN_END)
 
 

@@ -15,12 +15,10 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-import pbmsim.log.forked as forked
-import pbmsim.log.writer as writer_module
 from pbmsim.errors import LogError
 from pbmsim.log import LogWriter, read_log
 from pbmsim.log.cdr import STATE_SCHEMA
-from log_writing import LARGE, NAN_PAYLOAD, REPO, RUN, RUN_END, SCENE, assert_frames_are_prefix, frame, write_log
+from log_writing import NAN_PAYLOAD, REPO, RUN, RUN_END, SCENE, assert_frames_are_prefix, frame, write_log
 
 # -- round trips -----------------------------------------------------------------------------
 
@@ -233,30 +231,19 @@ class FullDisk(io.BufferedWriter):
         return super().write(data)
 
 
-#: flush_seconds = 0 writes each message on the calling thread; a tiny positive interval and
-#: large frames write and flush each one in the forked writing process, where the error then
-#: happens (the FullDisk file is inherited by the forked process).
-WRITERS = [{"flush_seconds": 0.0}, {"flush_seconds": 1e-9, "n": LARGE}]
-WRITING_PLACES = pytest.mark.parametrize("where", WRITERS, ids=["calling-thread", "process"])
-NEEDS_A_PROCESS = pytest.mark.skipif(not forked.AVAILABLE, reason="logs are written by a forked process on Linux only")
+#: flush_seconds = 0 writes and flushes each message as it comes; a tiny positive interval ends a
+#: chunk at each message; math.inf writes chunks by size only.
+FLUSHES = pytest.mark.parametrize("flush_seconds", [0.0, 1e-9, math.inf], ids=["every-message", "tiny", "by-size"])
 
 
-def writing_processes() -> set[int]:
-    """The pids of this process's children (a forked log writer is one)."""
-    children = set()
-    for task in Path(f"/proc/{os.getpid()}/task").iterdir():
-        children |= {int(pid) for pid in (task / "children").read_text().split()}
-    return children
-
-
-@WRITING_PLACES
+@FLUSHES
 @pytest.mark.parametrize("code", [errno.ENOSPC, errno.EFBIG], ids=["no-space", "file-too-large"])
 @pytest.mark.parametrize("room", [0, 200, 5000])
-def test_a_full_disk_or_a_file_size_limit_becomes_a_log_error_and_removes_the_partial(tmp_path, monkeypatch, room, code,
-                                                                                      where):
-    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, room, code))
+def test_a_full_disk_or_a_file_size_limit_becomes_a_log_error_and_removes_the_partial(tmp_path, room, code,
+                                                                                      flush_seconds):
     with pytest.raises(LogError) as caught:
-        write_log(tmp_path / "run.mcap", frames=40, **where)
+        write_log(tmp_path / "run.mcap", frames=400, flush_seconds=flush_seconds,
+                  open_file=lambda p: FullDisk(p, room, code))
     (problem,) = caught.value.problems
     assert problem.position.file == str(tmp_path / "run.mcap")
     assert problem.message.startswith("disk full or file too large while ")
@@ -264,73 +251,35 @@ def test_a_full_disk_or_a_file_size_limit_becomes_a_log_error_and_removes_the_pa
     assert list(tmp_path.iterdir()) == []
 
 
-@WRITING_PLACES
-def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, monkeypatch, where):
-    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, 5000, errno.EIO))
+@FLUSHES
+def test_other_write_errors_become_log_errors_and_keep_the_partial(tmp_path, flush_seconds):
     with pytest.raises(LogError, match="cannot write the log.*run.mcap.partial"):
-        write_log(tmp_path / "run.mcap", **where)
+        write_log(tmp_path / "run.mcap", frames=400, flush_seconds=flush_seconds,
+                  open_file=lambda p: FullDisk(p, 5000, errno.EIO))
     assert [p.name for p in tmp_path.iterdir()] == ["run.mcap.partial"]
 
 
-@NEEDS_A_PROCESS
-@pytest.mark.parametrize("batched", [False, True], ids=["one-by-one", "batched"])
-@pytest.mark.parametrize("flush_seconds", [math.inf, 1e-9])
-def test_a_log_of_large_frames_written_by_the_forked_process_has_the_bytes_of_one_written_on_the_calling_thread(
-        tmp_path, monkeypatch, flush_seconds, batched):
-    # Enough frames for several chunks and several laps of the shared-memory ring.
-    kwargs = {"frames": 40, "n": LARGE, "flush_seconds": flush_seconds, "batched": batched}
-    threaded = write_log(tmp_path / "b.mcap", **kwargs)
-    monkeypatch.setattr(forked, "AVAILABLE", False)  # as where no process can be forked
-    quiet = write_log(tmp_path / "a.mcap", **kwargs)
-    if flush_seconds == math.inf:  # chunk boundaries by size only: byte for byte the same file
-        assert quiet.read_bytes() == threaded.read_bytes()
-    a, b = read_log(quiet), read_log(threaded)
-    assert len(a.frames) == len(b.frames) == 40
-    assert all(f.x.tobytes() == g.x.tobytes() and f.v.tobytes() == g.v.tobytes() for f, g in zip(a.frames, b.frames))
-
-
-@NEEDS_A_PROCESS
-def test_a_failed_write_in_the_writing_process_stops_one_of_the_next_writes_and_leaves_no_process_behind(
-        tmp_path, monkeypatch):
-    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, 5000, errno.ENOSPC))
-    before = writing_processes()
-    w = LogWriter(tmp_path / "run.mcap", flush_seconds=1e-9)
-    w.start(run=RUN, scene_name="scene.yaml", scene_bytes=SCENE)
-    with pytest.raises(LogError, match="disk full or file too large while writing /pbmsim/state"):
-        for i in range(1000):
-            w.write_state(i * 0.01, i, 0, *frame(i, LARGE))
-    assert i < 1000 and list(tmp_path.iterdir()) == []
-    assert writing_processes() == before
-
-
-@NEEDS_A_PROCESS
-def test_leaving_a_with_block_after_a_failed_write_in_the_writing_process_reports_it(tmp_path, monkeypatch):
-    monkeypatch.setattr(writer_module, "_open_exclusive", lambda p: FullDisk(p, 5000, errno.ENOSPC))
+def test_leaving_a_with_block_after_a_failed_write_reports_it_and_removes_the_partial(tmp_path):
     with pytest.raises(LogError, match="disk full or file too large"):
-        with LogWriter(tmp_path / "run.mcap", flush_seconds=1e-9) as w:
+        with LogWriter(tmp_path / "run.mcap", flush_seconds=0.0, open_file=lambda p: FullDisk(p, 5000)) as w:
             w.start(run=RUN, scene_name="scene.yaml", scene_bytes=SCENE)
-            w.write_state(0.0, 0, 0, *frame(0, LARGE))  # fails in the process, reported on leaving
+            w.write_state(0.0, 0, 0, *frame(0, 1000))
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.parametrize("writer", [
-    "flush_seconds=0",  # every message handed to the OS before the call returns
-    pytest.param("flush_seconds=3600", id="writing-process", marks=NEEDS_A_PROCESS),  # it outlives the run
-])
-def test_a_killed_run_leaves_a_partial_log_with_every_flushed_frame(tmp_path, writer):
+def test_a_killed_run_leaves_a_partial_log_with_every_flushed_frame(tmp_path):
     path = tmp_path / "run.mcap"
     script = (
         "import os, signal, sys, numpy as np\n"
         "from pathlib import Path\n"
         "from pbmsim.log.writer import LogWriter\n"
-        f"w = LogWriter(Path(sys.argv[1]), {writer})\n"
+        "w = LogWriter(Path(sys.argv[1]), flush_seconds=0)\n"
         "w.start(run={'scene': 'k'}, scene_name='k.yaml', scene_bytes=b'k: 1\\n')\n"
         "for i in range(5):\n"
-        "    w.write_state(i * 0.5, i, 0, np.full(20000, float(i)), np.zeros(20000))\n"  # 320 kB: a process's
+        "    w.write_state(i * 0.5, i, 0, np.full(20000, float(i)), np.zeros(20000))\n"
         "os.kill(os.getpid(), signal.SIGKILL)\n"
     )
     env = {**os.environ, "PYTHONPATH": str(REPO)}
-    # Returns once its output ends: once a writing process, which shares it, has closed the log.
     done = subprocess.run([sys.executable, "-c", script, str(path)], env=env, capture_output=True, timeout=60)
     assert done.returncode == -signal.SIGKILL, done.stderr.decode()
     log = read_log(tmp_path / "run.mcap.partial")

@@ -1,22 +1,17 @@
-"""What :class:`pbmsim.log.writer.LogWriter` needs that holds none of its state: the log layout's
-names, the header and channels every log starts with, the JSON Schemas of diagnostics and events
-and their compact encoding (NaN and infinity as null, numpy values as plain numbers), the checks
-on times, counters and metadata made before anything is written, and the rename that turns a
-finished partial log into the log without overwriting what it must not."""
+"""The log layout that the writer writes and the reader expects: its names (profile, metadata,
+topics, schemas), the header and channels every log starts with, the JSON Schemas of diagnostics
+and events and their compact encoding (NaN and infinity as null, numpy values as plain numbers),
+and the checks on times, counters and metadata made before anything is written."""
 
 from __future__ import annotations
 
 import json
 import math
-import os
 from importlib.metadata import PackageNotFoundError, version
-from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from pbmsim.errors import LogError
-from pbmsim.log import destination
 from pbmsim.log.cdr import STATE_SCHEMA, STATE_SCHEMA_NAME
 
 PROFILE = "pbmsim"
@@ -113,52 +108,3 @@ def plain(value: Any) -> Any:
 def encode(value: Any) -> bytes:
     # allow_nan=False double-checks that _plain left no NaN (which would not be valid JSON).
     return json.dumps(plain(value), separators=(",", ":"), allow_nan=False).encode()
-
-
-def publish(partial: Path, path: Path, *, ours: Callable[[], bool], force: bool,
-            error: Callable[[str], LogError]) -> None:
-    """Rename the finished ``partial`` to ``path`` while ``ours()`` (the writer still holds it
-    open and locked): over a regular file only with ``force``, else never over anything, then
-    fsync the directory so that the rename itself is durable."""
-    if not ours():
-        raise error(f"{partial} was removed or replaced by something other than pbmsim while this run wrote "
-                    "it; this run's log is lost; run again")
-    where = f"the complete log is kept at {partial}"
-    if force and not destination.replaceable(path):
-        raise error(f"is no longer a regular file (it was replaced while this run was writing); --force replaces "
-                    f"regular files only; {where}")
-    try:
-        if force:
-            os.replace(partial, path)
-        else:
-            _link_without_overwriting(partial, path)
-    except FileExistsError:
-        raise error(f"the log appeared while this run was writing; {where}; move it, or run again with --force") from None
-    except OSError as exc:
-        kept = where if ours() else "the log could not be kept"
-        raise error(f"cannot rename the log ({exc.strerror}); {kept}") from exc
-    try:
-        fd = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
-def _link_without_overwriting(partial: Path, path: Path) -> None:
-    # A hard link fails if the target exists (even a dangling symbolic link), atomically;
-    # os.replace would overwrite it.
-    try:
-        os.link(partial, path, follow_symlinks=False)
-    except FileExistsError:
-        raise
-    except OSError:  # a filesystem without hard links: check, then rename
-        if os.path.lexists(path):
-            raise FileExistsError(str(path)) from None
-        os.replace(partial, path)
-    else:
-        os.unlink(partial)

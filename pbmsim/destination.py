@@ -9,9 +9,10 @@ The rules (docs/limits.md, *Output paths*):
   FIFO, a device or a socket never is, nor a link that leads nowhere;
 - the target is never one of the command's own inputs, compared as files (``st_dev`` and
   ``st_ino``), so a hard link or a bind mount of the input is recognized too;
-- a log is written to ``<log>.partial`` under an exclusive ``flock`` held for the writer's life
-  (a forked writing process inherits it): a second run on the same log is refused while the
-  first writes, and ``--force`` removes a stale partial log only when its lock can be taken.
+- a log is written to ``<log>.partial`` under an exclusive ``flock`` held for the writer's life:
+  a second run on the same log is refused while the first writes, and ``--force`` removes a
+  stale partial log only when its lock can be taken;
+- a finished log is renamed into place (``publish``) without overwriting what it must not.
 """
 
 from __future__ import annotations
@@ -181,7 +182,7 @@ def remove_stale(path: Path) -> None:
 def create_partial(partial: Path, *, force: bool, create: Callable[[Path], BinaryIO],
                    refuse: Callable[[str], Exception]) -> BinaryIO:
     """Create the partial log ``partial`` with ``create`` (which fails if it exists) and lock
-    it (the lock lasts while any copy of the file's descriptor is open, a forked process's too);
+    it (the lock lasts while the file's descriptor is open);
     with ``force`` first remove a stale one, but never one that a live run holds locked."""
     for _ in range(5):  # a race with another run starting on the same log just now: look again
         try:
@@ -205,3 +206,52 @@ def create_partial(partial: Path, *, force: bool, create: Callable[[Path], Binar
             return file
         file.close()  # another run took it between its creation and the lock: look again
     raise refuse(BUSY)
+
+
+def publish(partial: Path, path: Path, *, ours: Callable[[], bool], force: bool,
+            error: Callable[[str], Exception]) -> None:
+    """Rename the finished ``partial`` to ``path`` while ``ours()`` (the writer still holds it
+    open and locked): over a regular file only with ``force``, else never over anything, then
+    fsync the directory so that the rename itself is durable."""
+    if not ours():
+        raise error(f"{partial} was removed or replaced by something other than pbmsim while this run wrote "
+                    "it; this run's log is lost; run again")
+    where = f"the complete log is kept at {partial}"
+    if force and not replaceable(path):
+        raise error(f"is no longer a regular file (it was replaced while this run was writing); --force replaces "
+                    f"regular files only; {where}")
+    try:
+        if force:
+            os.replace(partial, path)
+        else:
+            _link_without_overwriting(partial, path)
+    except FileExistsError:
+        raise error(f"the log appeared while this run was writing; {where}; move it, or run again with --force") from None
+    except OSError as exc:
+        kept = where if ours() else "the log could not be kept"
+        raise error(f"cannot rename the log ({exc.strerror}); {kept}") from exc
+    try:
+        fd = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _link_without_overwriting(partial: Path, path: Path) -> None:
+    # A hard link fails if the target exists (even a dangling symbolic link), atomically;
+    # os.replace would overwrite it.
+    try:
+        os.link(partial, path, follow_symlinks=False)
+    except FileExistsError:
+        raise
+    except OSError:  # a filesystem without hard links: check, then rename
+        if os.path.lexists(path):
+            raise FileExistsError(str(path)) from None
+        os.replace(partial, path)
+    else:
+        os.unlink(partial)
