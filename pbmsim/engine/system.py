@@ -13,14 +13,12 @@ A documented extension for solvers that split x and v (symplectic Euler, Verlet)
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from pbmsim.engine.forces.base import Force, row_dot
 
-
-#: Free particles' entries (free particles × d) above which a uniform 1/m is applied as one float
-#: (below, numpy's conversion of a float operand at every call costs more than reading the array).
-_SCALAR_ABOVE = 4096
 
 
 class ParticleSystem:
@@ -43,13 +41,8 @@ class ParticleSystem:
         self.particle_fixed = np.asarray(fixed, bool)
         self.particle_inv_mass = np.where(self.particle_fixed, 0.0, 1.0 / self.particle_mass)
         # Per component (n·d, flat): f/m as one 1-D multiply, cheaper than broadcasting an
-        # (n, 1) column over (n, d) rows of 3, whose loop runs row by row (the same products, so
-        # the same bits). On a large
-        # scene whose free particles all have one mass (a generated cloth) it is one float: the
-        # multiply then reads no second array the size of the state (the nails are zeroed after).
-        free_inv = self.particle_inv_mass[~self.particle_fixed]
-        uniform = free_inv.size * d > _SCALAR_ABOVE and np.all(free_inv == free_inv[0])
-        self._inv_mass_flat = float(free_inv[0]) if uniform else np.repeat(self.particle_inv_mass, d)
+        # (n, 1) column over (n, d) rows of 3, whose loop runs row by row (the same products).
+        self._inv_mass_flat = np.repeat(self.particle_inv_mass, d)
         # Masses with zeros on nails, for the energies and momentum of the free particles [kg].
         self._free_mass = np.where(self.particle_fixed, 0.0, self.particle_mass)
         fixed_rows = np.flatnonzero(self.particle_fixed)
@@ -74,6 +67,17 @@ class ParticleSystem:
         self.compiled = None
         self._state = np.concatenate([np.asarray(x, np.float64).ravel(), np.asarray(v, np.float64).ravel()])
         self.time = 0.0
+
+    def for_run(self) -> "ParticleSystem":
+        """This system as one run starts it: the same particles and force objects, with a state,
+        time, accumulator, backend and resting contacts of its own, so that a run changes
+        nothing of this object and every run of it starts alike."""
+        run = copy.copy(self)
+        run._state = self._state.copy()
+        run.particle_f = np.zeros_like(self.particle_f)
+        run.compiled = None
+        run.walls = None if self.walls is None else self.walls.for_run()
+        return run
 
     # -- the solver interface ------------------------------------------------------------------
 

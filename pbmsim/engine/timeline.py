@@ -45,6 +45,8 @@ class Timeline:
         self.world = world
         self.changes = sorted(changes, key=lambda c: (c.t, c.order))
         self._due: dict[float, list[Change]] = {}
+        #: name -> creation time of what `create` events make (known after the dry run).
+        self.created_at: dict[str, float] = {}
         for change in self.changes:
             self._due.setdefault(change.t, []).append(change)
         # ṗ jumps at a drag's path keys: the run lands on them too (nothing is due, the system is
@@ -184,7 +186,7 @@ class Timeline:
                 if c.what == "create" and (c.event.particle is None) != (c.event.generator is None)}
 
     def _created_later(self, message: str, t: float) -> str:
-        for name, when in getattr(self, "created_at", {}).items():
+        for name, when in self.created_at.items():
             if f"'{name}'" in message and when > t:
                 return f"; '{name}' is created only at {when:g} s"
         return ""

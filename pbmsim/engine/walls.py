@@ -13,7 +13,7 @@ at X with velocity V, d = (X − P)·N is its signed distance and V_N = (N·V)N,
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -49,6 +49,10 @@ class WallSet:
         self.pulled = np.zeros_like(self.contact)
         self.braking = np.zeros(self.contact.shape)
         self.holds = np.zeros_like(self.contact)
+
+    def for_run(self) -> "WallSet":
+        """The walls with contacts of their own (as this set holds them), for one run."""
+        return replace(self, contact=self.contact.copy())
 
     @property
     def count(self) -> int:

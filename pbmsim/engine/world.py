@@ -4,6 +4,7 @@ from it after every event, carrying the state over."""
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -41,6 +42,10 @@ class World:
             self.forces = list(enumerate(spec.forces))
         if not self.walls:
             self.walls = list(spec.walls)
+
+    def for_run(self) -> "World":
+        """A copy for one run to change: events change the world as the run applies them."""
+        return copy.deepcopy(self)
 
     def force_names(self) -> set[str]:
         return {f.name for _, f in self.forces if f.name}

@@ -11,6 +11,7 @@ import sys
 from pbmsim.errors import SimulationFailure, Terminated
 from pbmsim import fingerprint
 from pbmsim.log.writer import LogWriter
+from pbmsim.run.loop import Sink
 
 #: Version of the log layout, so readers can refuse logs they do not understand.
 LOG_FORMAT = "pbmsim-log/1"
@@ -68,12 +69,9 @@ def run_end_metadata(result) -> dict[str, str]:
     }
 
 
-class LogSink:
+class LogSink(Sink):
     """Writes each frame's state (and diagnostics, and the viz channels if given) into a
     ``LogWriter``."""
-
-    #: The run loop passes the layout id (which particle table the frame's rows follow).
-    layouts = True
 
     def __init__(self, writer: LogWriter, system, *, viz=None):
         self.writer = writer
@@ -84,7 +82,11 @@ class LogSink:
     def event(self, t, event):
         self.writer.write_event(t, event)
 
-    def frame(self, t, step, y, diagnostics, *, layout: int = 0):
+    def system(self, t, system):
+        if self.viz is not None:
+            self.viz.system(system)
+
+    def frame(self, t, step, y, diagnostics, layout):
         half = y.size // 2
         x, v = y[:half].reshape(-1, self.dim), y[half:].reshape(-1, self.dim)
         self.writer.write_state(t, step, layout, x, v)

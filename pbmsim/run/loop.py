@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Callable, Protocol
+from typing import Callable
 
 import numpy as np
 
@@ -84,16 +84,29 @@ class RunSettings:
         return f"no: {reason}" if reason else "yes"
 
 
-class Sink(Protocol):
-    """Where frames go: the MCAP log, an in-memory recorder, a progress bar."""
+class Sink:
+    """Where a run's output goes (the MCAP log, an in-memory recorder, a checker): subclass it and
+    override what you need; the run calls every method of every sink.
 
-    def frame(self, t: float, step: int, y: np.ndarray, diagnostics: dict | None) -> None: ...
+    * ``system(t, system)`` — the system the run steps from ``t`` [s] on: at the start, and after
+      every timeline event that rebuilds it (its springs, walls and mouse springs are the
+      topology a drawing follows). Read it; do not change it.
+    * ``event(t, record)`` — a timeline event, collision, contact or layout change (a dict).
+    * ``frame(t, step, y, diagnostics, layout)`` — an output frame: the flat state ``y`` [m, m/s],
+      the diagnostics dict (or None) and the id of the particle table its rows follow."""
 
-    def event(self, t: float, event: dict) -> None: ...
+    def system(self, t: float, system) -> None:
+        pass
+
+    def event(self, t: float, record: dict) -> None:
+        pass
+
+    def frame(self, t: float, step: int, y: np.ndarray, diagnostics: dict | None, layout: int) -> None:
+        pass
 
 
 @dataclass
-class Recorder:
+class Recorder(Sink):
     """Keeps every frame in memory (tests, the Python API)."""
 
     times: list[float] = field(default_factory=list)
@@ -108,7 +121,7 @@ class Recorder:
         if event.get("kind") == "layout":
             self.names = list(event["particle_names"])
 
-    def frame(self, t, step, y, diagnostics):
+    def frame(self, t, step, y, diagnostics, layout):
         self.times.append(t)
         self.states.append(y.copy())
         if diagnostics is not None:
@@ -136,18 +149,23 @@ class _Integration:
     def __init__(self, built: BuiltScene, settings: RunSettings, sinks):
         self.built = built
         self.settings = settings
-        self.listeners = [sink.event for sink in sinks if hasattr(sink, "event")]
+        self.sinks = list(sinks)
         self.totals = {"steps": 0, "nfev": 0, "collisions": 0}
         self.work_mouse = 0.0  # [J] done by mouse springs on the particles so far
         self.layout = 0  # index of the particle table in use; a create starts a new one
-        self.system = built.system
+        # The run's own system and world: a run changes nothing of ``built``, so every run of it
+        # starts alike (resting contacts, the timeline's changes and the backend are the run's).
+        self.system = built.system.for_run()
+        self.world = None if built.timeline is None else built.timeline.world.for_run()
         self.solver = None
         self.y = self.system.get_state()
         self._new_solver()
+        for sink in self.sinks:
+            sink.system(0.0, self.system)
 
     def event(self, t: float, record: dict) -> None:
-        for listen in self.listeners:
-            listen(t, {"t": t, **record})
+        for sink in self.sinks:
+            sink.event(t, {"t": t, **record})
 
     def _new_solver(self) -> None:
         if self.solver is not None:
@@ -203,13 +221,14 @@ class _Integration:
         timeline = self.built.timeline
         x, v = (a.copy() for a in self.system.split(self.y))
         for change in timeline.due(t):
-            record, x, v = timeline.apply(change, timeline.world, x, v)
+            record, x, v = timeline.apply(change, self.world, x, v)
             self.event(t, record)
         previous = self.system
-        self.system = timeline.world.system(x, v, previous)
+        self.system = self.world.system(x, v, previous)
         self.system.time = t
-        self.built.system = self.system
         self.y = self.system.get_state()
+        for sink in self.sinks:
+            sink.system(t, self.system)
         if self.system.n_particles != previous.n_particles:
             self.layout += 1
             self.event(t, self._layout_record())
@@ -217,7 +236,7 @@ class _Integration:
 
     def _layout_record(self) -> dict:
         """The particle table from now on (layouts only append rows), for replay and diff."""
-        world = self.built.timeline.world
+        world = self.world
         groups = {name: {"start": g.start, "shape": list(g.shape)} for name, g in world.names.groups.items()}
         return {
             "kind": "layout",
@@ -240,8 +259,6 @@ def run(
     The run lands exactly on every frame time and every timeline event time. KeyboardInterrupt
     and Terminated propagate after the result so far is recorded in ``exc.result`` (the caller
     finalizes its log)."""
-    if built.timeline is not None:
-        built = _fresh(built)
     loop = _Loop(_Integration(built, settings, sinks), settings, sinks, on_progress)
     frames_at = frame_times(settings.duration, settings.interval)
     event_times = [e for e in (built.timeline.times if built.timeline else []) if e <= settings.duration]
@@ -287,10 +304,7 @@ class _Loop:
         if self.settings.diagnostics:
             diag = {"t": t_frame, "step": self.step, **run_.system.energies(t_frame, run_.y), **run_.stats()}
         for sink in self.sinks:
-            if getattr(sink, "layouts", False):  # sinks that record which particle table rows follow
-                sink.frame(t_frame, self.step, run_.y, diag, layout=run_.layout)
-            else:
-                sink.frame(t_frame, self.step, run_.y, diag)
+            sink.frame(t_frame, self.step, run_.y, diag, run_.layout)
         self.frames += 1
         if self.on_progress is not None:
             self.on_progress(t_frame)
@@ -340,13 +354,6 @@ def _next_step(t: float, t0: float, k: int, dt: float | None, target: float):
     if dt is None:
         return (t, target - t, t0, k) if t < target else None
     return grid_step(t0, k, dt, target, TIME_SLACK)
-
-
-def _fresh(built: BuiltScene) -> BuiltScene:
-    """A scene with events changes its world as it runs: rebuild it so every run starts anew."""
-    from pbmsim.engine.build import build
-
-    return build(built.scene)
 
 
 def _non_finite(system, settings, t, h, y, y_new, result) -> SimulationFailure:

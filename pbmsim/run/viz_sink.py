@@ -63,7 +63,7 @@ class VizChannels:
             raise ValueError(f"every must be >= 1, got {every!r}")
         self.writer = writer
         self.every = every
-        self.world = _World(built)
+        self.current = built.system  # the run's system, handed over by ``system`` as it changes
         self.dim = built.system.space_dim
         self._frames = 0
         self._open: set[str] = set()
@@ -71,10 +71,14 @@ class VizChannels:
         self._box: tuple[np.ndarray, np.ndarray] | None = None
         self._decimals = 6
 
+    def system(self, system) -> None:
+        """The system the run steps from now on: its springs, walls and mouse springs are drawn."""
+        self.current = system
+
     def frame(self, t: float, x: np.ndarray, v: np.ndarray) -> None:
         """Draw the frame at ``t`` [s] with positions ``x`` [m] (n, d) (and velocities ``v``)."""
         k, self._frames = self._frames, self._frames + 1
-        system = self.world.at(t, x, v)  # the timeline must follow every frame, drawn or not
+        system = self.current
         if k % self.every:
             return
         points = _in_3d(np.asarray(x, np.float64))
@@ -167,37 +171,6 @@ class VizChannels:
             self.writer.add_json_channel(topic, TOPICS[topic], schema_bytes(TOPICS[topic]))
             self._open.add(topic)
         self.writer.write_json(topic, t, json.dumps(message, separators=(",", ":"), allow_nan=False).encode())
-
-
-class _World:
-    """The system as the run's timeline changes it, for drawing: springs, walls, mouse springs.
-
-    The run loop hands sinks states only, and rebuilds its system at every timeline event. A scene
-    without events keeps its system; for one with events, the same timeline is applied here to a
-    fresh build at the same times (the changes do not depend on the state, only on the scene),
-    before the first frame at or after each event time."""
-
-    def __init__(self, built):
-        self.system = built.system
-        self.timeline = None
-        self.pending: list = []
-        if built.timeline is not None:
-            from pbmsim.engine.build import build
-
-            fresh = build(built.scene)
-            self.system, self.timeline = fresh.system, fresh.timeline
-            self.pending = list(fresh.timeline.changes)  # sorted by time, then file order
-
-    def at(self, t: float, x: np.ndarray, v: np.ndarray):
-        while self.pending and self.pending[0].t <= t:
-            when = self.pending[0].t
-            n = self.system.n_particles  # created particles are appended: the rows before them
-            xs, vs = np.array(x[:n], np.float64), np.array(v[:n], np.float64)
-            world = self.timeline.world
-            while self.pending and self.pending[0].t == when:
-                _, xs, vs = self.timeline.apply(self.pending.pop(0), world, xs, vs)
-            self.system = world.system(xs, vs, self.system)
-        return self.system
 
 
 # -- messages ---------------------------------------------------------------------------------------

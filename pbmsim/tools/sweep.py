@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Callable, Iterable
 
 from pbmsim.errors import SimulationFailure, Terminated, UserError
+from pbmsim.run.loop import Sink
 from pbmsim.tools.sweep_plan import Row, Task
 
 _INTERRUPTED, _TERMINATED = "interrupted (Ctrl-C)", "terminated (SIGTERM)"
@@ -20,13 +21,13 @@ _INTERRUPTED, _TERMINATED = "interrupted (Ctrl-C)", "terminated (SIGTERM)"
 # -- running ----------------------------------------------------------------------------------------
 
 
-class _Energies:
+class _Energies(Sink):
     """Keeps the total energy of the first and the last frame."""
 
     def __init__(self):
         self.first = self.last = None
 
-    def frame(self, t, step, y, diagnostics):
+    def frame(self, t, step, y, diagnostics, layout):
         if diagnostics is not None:
             total = diagnostics.get("total")
             self.first = total if self.first is None else self.first
@@ -126,7 +127,7 @@ def _run_pool(tasks: Iterable[Task], jobs: int, collect) -> None:
             submit()
     except BaseException:
         stop.set()  # runs in progress stop and finish their logs; queued ones do not start
-        _stop_workers(pool, list(futures))
+        _stop_workers(list(futures))
         pool.shutdown(wait=True, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
@@ -136,7 +137,7 @@ def _run_pool(tasks: Iterable[Task], jobs: int, collect) -> None:
 STOP_GRACE = 10.0
 
 
-def _stop_workers(pool, futures, grace: float = STOP_GRACE) -> None:
+def _stop_workers(futures, grace: float = STOP_GRACE) -> None:
     """After a Ctrl-C: wait for the running runs to finish their logs; SIGTERM the workers still
     busy after ``grace`` seconds (a run finishes its log on SIGTERM too), then SIGKILL what is
     left, so that Ctrl-C always ends the sweep. (A worker was seen to keep running after its
@@ -148,8 +149,9 @@ def _stop_workers(pool, futures, grace: float = STOP_GRACE) -> None:
     running = [f for f in futures if not f.done()]
     if not running or not wait(running, timeout=grace).not_done:
         return
-    # The executor offers no handle on its processes but this private mapping.
-    processes = [p for p in getattr(pool, "_processes", {}).values() if p.is_alive()]
+    import multiprocessing
+
+    processes = multiprocessing.active_children()  # the pool's workers: the sweep starts no other process
     for process in processes:
         os.kill(process.pid, signal.SIGTERM)
     if wait(running, timeout=grace).not_done:

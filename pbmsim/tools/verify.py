@@ -21,6 +21,7 @@ from pbmsim.log.frames import LAYOUT_EVENT, Layouts, bits, component, first_flag
 from pbmsim.tools.provenance import platform_notes, version_notes
 from pbmsim.log.reader import Log
 from pbmsim.log.untrusted import plain, short
+from pbmsim.run.loop import Sink
 
 #: The metadata record whose settings a re-run takes (see pbmsim.run.log_sink).
 RUN = "pbmsim.run"
@@ -130,13 +131,10 @@ class RunStopped(Exception):
     incomplete log."""
 
 
-class FrameChecker:
+class FrameChecker(Sink):
     """A run sink that compares each re-run frame with the logged one, bit for bit: time, layout
     id, size and every value. The re-run's layout ids are counted from its layout events, in
     order, as the log writes them."""
-
-    #: Ask the run loop for the layout id of each frame (cross-checked with the count).
-    layouts = True
 
     def __init__(self, log: Log, layouts: Layouts, stop_after_last: bool, atol: float = 0.0, rtol: float = 0.0):
         self.log = log
@@ -169,7 +167,7 @@ class FrameChecker:
             self.mismatch = f"the re-run's layout {self.layout} at t = {format_time(t)} s has other particles than the log's: {what}"
             raise RunStopped
 
-    def frame(self, t, step, y, diagnostics, *, layout: int | None = None):
+    def frame(self, t, step, y, diagnostics, layout):
         k = self.compared
         if k >= len(self.log.frames):
             self.mismatch = f"the re-run writes a frame at t = {format_time(t)} s after the log's last frame"

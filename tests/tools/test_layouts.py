@@ -336,10 +336,10 @@ def test_verify_names_the_frame_whose_layout_the_re_run_does_not_reach(grown):
     log = read_log(grown)
     checker = FrameChecker(log, layouts_of(log), stop_after_last=False)
     for frame in log.frames[:2]:
-        checker.frame(frame.t, frame.step, np.concatenate([frame.x, frame.v]), None)
+        checker.frame(frame.t, frame.step, np.concatenate([frame.x, frame.v]), None, 0)
     third = log.frames[2]
     with pytest.raises(RunStopped):  # the checker stops the run
-        checker.frame(third.t, third.step, np.concatenate([third.x, third.v]), None)
+        checker.frame(third.t, third.step, np.concatenate([third.x, third.v]), None, 0)
     assert checker.compared == 2
     assert checker.mismatch == "frame 2 at t = 0.2 s: the re-run writes it in layout 0, the log in layout 1"
 
@@ -348,7 +348,7 @@ def test_verify_counts_the_re_runs_layout_events_and_checks_their_particles(grow
     log = read_log(grown)
     checker = FrameChecker(log, layouts_of(log), stop_after_last=False)
     for frame in log.frames[:2]:
-        checker.frame(frame.t, frame.step, np.concatenate([frame.x, frame.v]), None)
+        checker.frame(frame.t, frame.step, np.concatenate([frame.x, frame.v]), None, 0)
     checker.event(0.2, {"t": 0.2, "kind": "create", "particles": ["c"], "rows": [2]})
     checker.event(0.2, {"t": 0.2, "kind": "layout", "layout": 1, "particle_names": ["a", "b", "c"]})
     third = log.frames[2]

@@ -16,6 +16,7 @@ from helpers import nudge_gravity, scene_text
 from pbmsim.engine.build import build
 from pbmsim.errors import CommandError
 from pbmsim.log import LogWriter, read_log
+from pbmsim.run.loop import Sink
 from pbmsim.tools.golden import run_to_log
 from pbmsim.tools.replay import format_summary, frames_at, particle_row, state_at, trajectory, truncation_note
 from pbmsim.tools.verify import format_verification, verify
@@ -52,13 +53,13 @@ class _Crash(Exception):
     pass
 
 
-class _CrashAfter:
+class _CrashAfter(Sink):
     """A sink that stops the run abruptly after ``frames`` frames, as a kill would."""
 
     def __init__(self, frames: int):
         self.left = frames
 
-    def frame(self, t, step, y, diagnostics):
+    def frame(self, t, step, y, diagnostics, layout):
         self.left -= 1
         if self.left == 0:
             raise _Crash

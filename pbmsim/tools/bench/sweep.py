@@ -102,15 +102,15 @@ def solver_settings(name: str, problem: Problem, *, quick: bool,
     """(knob, values) of the sweep of solver ``name`` on ``problem``, coarsest first.
 
     ``rtols`` replaces the adaptive sweep's values (``--quick`` or not)."""
-    from pbmsim.solvers import SOLVERS
+    from pbmsim.solvers import BY_NAME
 
-    cls = SOLVERS[name]
-    if getattr(cls, "adaptive", False):
+    method = BY_NAME[name]
+    if method.kind == "adaptive":
         if rtols is not None:
             return "rtol", sorted(rtols, reverse=True)
         return "rtol", list(QUICK_RTOLS if quick else ADAPTIVE_RTOLS)
     if quick:
-        start = problem.quick_start.get(getattr(cls, "order", 1), problem.quick_start[1])
+        start = problem.quick_start.get(method.order, problem.quick_start[1])
         ks = range(start, start + 3)
     else:
         ks = range(problem.k_range[0], problem.k_range[1] + 1)

@@ -142,11 +142,12 @@ def test_blowups_become_rows_with_their_work_never_missing_points():
 
 def test_an_adaptive_solver_is_skipped_with_a_note_while_simulate_takes_no_rtol(monkeypatch):
     from pbmsim.tools.bench import sweep as S
-    from pbmsim.solvers import SOLVERS
+    from pbmsim.solvers import BY_NAME, SOLVERS, Method
 
     class FakeAdaptive:
         name, order, adaptive = "fake_adaptive", 5, True
 
+    monkeypatch.setitem(BY_NAME, "fake_adaptive", Method("fake_adaptive", "adaptive", 5, False, __name__, "FakeAdaptive"))
     monkeypatch.setitem(SOLVERS, "fake_adaptive", FakeAdaptive)
     monkeypatch.setattr(S, "simulate_accepts_tolerances", lambda: False)
     rows = sweep_one(P.PROBLEMS["damped_oscillator"], "fake_adaptive", quick=True)
