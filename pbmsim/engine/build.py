@@ -16,7 +16,7 @@ import numpy as np
 from pbmsim.engine.walls_build import build_walls
 from pbmsim.engine.time_grid import frames_problem, scene_steps_problem
 
-from pbmsim.errors import Position, Problem, SceneError, shown
+from pbmsim.errors import Position, Problem, SceneError, SimulationFailure, shown
 from pbmsim.limits import capped, count_text, how_to_raise
 from pbmsim.scene.scene_file import Scene
 from pbmsim.scene.selectors import Group, Names, SelectorError, resolve, resolve_one
@@ -78,6 +78,9 @@ class _Builder:
         # Particle indices picked by selectors so far: each `applies_to`, pin and event selection
         # costs time and memory in proportion to what it picks (the limit `selected`).
         self.selected = 0
+        #: True while a run applies the timeline (``World.for_run``): the scene was checked whole by
+        #: then, so selections are not counted again and a problem is a failure of the run.
+        self.running = False
 
     # -- helpers -------------------------------------------------------------------------------
 
@@ -85,6 +88,9 @@ class _Builder:
         return self.scene.position(*path)
 
     def problem(self, path: tuple, message: str) -> None:
+        if self.running:  # the timeline's check at build time reports everything a change can meet
+            raise SimulationFailure(reason=f"{self.at(*path)}: {message} (found only while running: please report "
+                                           "this scene as a bug)")
         self.problems.append(Problem(self.at(*path), message))
 
     def vector(self, value, path: tuple) -> np.ndarray | None:
@@ -115,7 +121,7 @@ class _Builder:
             except SelectorError as exc:
                 self.problem(where, str(exc))
                 continue
-            self.selected += len(picked)
+            self.selected += 0 if self.running else len(picked)
             if self.selected > self.limits.selected:
                 raise SceneError([*self.problems, Problem(self.at(*where), (
                     f"the scene's selectors pick more than {self.limits.selected:,} particles in all; select "

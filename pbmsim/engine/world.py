@@ -44,8 +44,11 @@ class World:
             self.walls = list(spec.walls)
 
     def for_run(self) -> "World":
-        """A copy for one run to change: events change the world as the run applies them."""
-        return copy.deepcopy(self)
+        """A copy for one run to change (events change the world as the run applies them), whose
+        builder is in run mode: the scene was checked whole, so nothing is counted or collected."""
+        world = copy.deepcopy(self)
+        world.builder.running = True
+        return world
 
     def force_names(self) -> set[str]:
         return {f.name for _, f in self.forces if f.name}
@@ -95,12 +98,8 @@ class World:
                 since=previous.time if previous is not None else 0.0,
             ))
         entries = [(i, f) for i, f in self.forces if not (f.name and f.name in self.disabled)]
-        # Every problem the world can have was reported by the dry run at build time; one left on
-        # the builder now would only make later rebuilds drop the walls (see `build_walls`).
-        known = len(b.problems)
         forces, _ = build_forces(b, self.names, self.x0, self.mass, self.fixed, entries=entries, extra=extra)
         walls = build_walls(b, self.names, x, self.fixed, specs=self.walls, sides=False)
-        del b.problems[known:]
         if walls is not None and previous is not None and previous.walls is not None:
             kept = previous.walls.contact.shape[1]  # layouts only append: old rows keep their place
             walls.contact[:, :kept] = previous.walls.contact & ~self.fixed[None, :kept]

@@ -344,3 +344,22 @@ def test_a_wall_moved_past_a_moving_particle_puts_it_back_onto_the_plane_and_log
     assert x[at, 0, 1] == 0.5 and x[at, 0, 0] == pytest.approx(0.5)  # onto the plane, where it was along it
     assert v[at, 0].tolist() == [1.0, 0.0]  # the velocity into the wall is gone, the rest kept
     assert np.all(x[at:, 0, 1] >= 0.5 - 1e-12)
+
+
+def test_a_run_of_many_rebuilds_does_not_count_its_selectors_against_the_limit_again():
+    # Checked once at build time (about 400 indices); 120 rebuilds of 400 each would pass 10,000.
+    from pbmsim.limits import Limits
+
+    toggles = "\n".join(f"  - {{at: {0.001 * (i + 1):.3f}, kind: disable, force: g}}\n"
+                        f"  - {{at: {0.001 * (i + 1) + 0.0005:.4f}, kind: enable, force: g}}" for i in range(60))
+    text = scene_text(f"""
+generators:
+  - {{type: chain, name: rope, n: 200, start: [0, 0], end: [1, 0], pin: ["rope[0]"]}}
+forces:
+  - {{type: gravity, name: g, applies_to: "*"}}
+  - {{type: drag, k: 0.01, applies_to: "*"}}
+events:
+{toggles}
+""", method="symplectic_euler", dt=0.0005, duration=0.1)
+    result = pbmsim.simulate(pbmsim.loads(text, limits=Limits(selected=10_000)))
+    assert result.run.status == "ok" and result.times[-1] == 0.1
