@@ -72,9 +72,8 @@ class ParticleSystem:
         """This system as one run starts it: the same particles and force objects, with a state,
         time, accumulator, backend and resting contacts of its own, so that a run changes
         nothing of this object and every run of it starts alike."""
-        run = copy.copy(self)
+        run = copy.copy(self)  # the accumulator is scratch, rewritten by every evaluation: shared
         run._state = self._state.copy()
-        run.particle_f = np.zeros_like(self.particle_f)
         run.compiled = None
         run.walls = None if self.walls is None else self.walls.for_run()
         return run

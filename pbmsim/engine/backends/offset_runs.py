@@ -104,7 +104,6 @@ class OffsetRuns:
         self._parameters = (ks, kd, ks_rest)
         self._blocks: list[tuple] | None = None  # built on the first call, when d is known
         self._f = None
-        self._rows: np.ndarray | None = None
 
     def evaluation_order(self) -> tuple[np.ndarray, ...]:
         """Every slot as a spring (a, b, ks, kd, ks·r) in the order its force is added, fillers
@@ -128,8 +127,8 @@ class OffsetRuns:
             m = sum(size for _, _, size, _ in pieces)
             views, position = [], 0
             for first, offset, size, _ in pieces:
-                a_part = (slice(None), slice(d * first, d * (first + size)))
-                b_part = (slice(None), slice(d * (first + offset), d * (first + offset + size)))
+                a_part = slice(d * first, d * (first + size))
+                b_part = slice(d * (first + offset), d * (first + offset + size))
                 differences = buffers[:rows, position : position + size].reshape(rows, size * d)
                 forces = buffers[0, position : position + size].reshape(-1)
                 views.append((a_part, b_part, differences, forces))
@@ -176,18 +175,14 @@ class OffsetRuns:
         if self._f is not f:
             self._bind(f)
         damped = self._damped
-        if damped:  # [x; v] flat, into a buffer made once: a piece's ends are two column slices
-            if self._rows is None or self._rows.size != 2 * x.size:
-                self._rows = np.empty((2, x.size))
-            rows = self._rows
-            np.concatenate((x.reshape(-1), v.reshape(-1)), out=rows.reshape(-1))
-        else:
-            rows = np.ascontiguousarray(x).reshape(1, -1)
+        # Flat views (copies only of a strided x or v): a piece's ends are two slices of each.
+        flat = [np.ascontiguousarray(x).reshape(-1)] + ([np.ascontiguousarray(v).reshape(-1)] if damped else [])
         for block, f_views in zip(self._blocks, self._f_views):
             (views, dx, factors, products, product_columns, sums, (force_of, scale_as), length2, dv_dx, inv_length,
              ks, kd, ks_rest, fillers) = block
             for a_part, b_part, differences, _ in views:
-                np.subtract(rows[a_part], rows[b_part], differences)  # [dx; dv] = end a − end b
+                for values, difference in zip(flat, differences):  # dx (and dv) = end a − end b
+                    np.subtract(values[a_part], values[b_part], difference)
             # dx·dx (and dv·dx): one product, summed left to right (the compiled kernels' order).
             np.multiply(factors, dx, products)
             sum_columns(product_columns, out=sums)

@@ -41,11 +41,14 @@ class Springs:
         if np.any(first[1:] < first[:-1]):
             order = np.argsort(first, kind="stable")
             a, b, ks, kd, rest = a[order], b[order], ks[order], kd[order], rest[order]
+        del first
         linear = rest == 0.0
-        law = ~linear
+        # Copies only when some springs are linear: on a large cloth these arrays are much of the
+        # memory a run needs at its peak (while the runs are found, below).
+        pick = (lambda arr: arr[~linear]) if linear.any() else (lambda arr: arr)  # noqa: E731
         #: The law's springs (r > 0): ends, ks [N/m], kd [N·s/m], r [m].
-        self.spring_a, self.spring_b = a[law], b[law]
-        self.spring_ks, self.spring_kd, self.spring_rest = ks[law], kd[law], rest[law]
+        self.spring_a, self.spring_b = pick(a), pick(b)
+        self.spring_ks, self.spring_kd, self.spring_rest = pick(ks), pick(kd), pick(rest)
         #: The linear springs (r = 0): ends, and ks, kd as (m, 1) columns.
         self.linear_a, self.linear_b = a[linear], b[linear]
         self.linear_ks, self.linear_kd = ks[linear][:, None], kd[linear][:, None]
