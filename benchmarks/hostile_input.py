@@ -112,9 +112,9 @@ def _size_cases(text, under: int) -> None:
 CHILD = """
 import json, resource, sys, time
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.errors import SimulationFailure, UserError
-import pbmsim.engine.system, pbmsim.engine.forces.build, pbmsim.engine.timeline, pbmsim.engine.walls  # noqa
+import pbmsim.engine.system, pbmsim.model.forces_build, pbmsim.model.timeline, pbmsim.engine.walls  # noqa
 path, run = sys.argv[1], sys.argv[2] == "run"
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 started = time.perf_counter()

@@ -22,7 +22,7 @@ import numpy as np
 
 import pbmsim
 from pbmsim.engine.backends import compiled
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.run.loop import RunSettings, run
 
 HERE = Path(__file__).resolve().parent

@@ -33,7 +33,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import pbmsim  # noqa: E402
-from pbmsim.engine.build import build  # noqa: E402
+from pbmsim.model.build import build  # noqa: E402
 from pbmsim.run.loop import RunSettings, run  # noqa: E402
 
 import doc_tables  # noqa: E402

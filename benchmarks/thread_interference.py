@@ -20,7 +20,7 @@ import lz4.frame
 import zstandard
 
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.run.loop import RunSettings, run
 
 sys.path.insert(0, os.path.dirname(__file__))

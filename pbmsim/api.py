@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pbmsim.engine.build import BuiltScene, build
+from pbmsim.model.build import Model, build
 from pbmsim.limits import Limits, current
 from pbmsim.log.arrays import LogData, stack_frames
 from pbmsim.run import pipeline
@@ -69,7 +69,7 @@ def loads(text: str, *, file: str = "<scene>", limits: Limits | None = None) -> 
 
 
 def simulate(
-    scene: Scene | BuiltScene | str | Path,
+    scene: Scene | Model | str | Path,
     *,
     solver: str | None = None,
     dt: float | None = None,
@@ -90,7 +90,7 @@ def simulate(
     non-finite raises ``pbmsim.errors.SimulationFailure``; its log, if any, is kept, marked failed."""
     if isinstance(scene, (str, Path)):
         scene = load_scene(scene)
-    built = scene if isinstance(scene, BuiltScene) else build(scene)
+    built = scene if isinstance(scene, Model) else build(scene)
     overrides = pipeline.Overrides(method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol, backend=backend)
     settings, _ = pipeline.settings(built, overrides, names=pipeline.KEYWORDS)
     recorder = Recorder()

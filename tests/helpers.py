@@ -8,7 +8,7 @@ import textwrap
 import numpy as np
 
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 
 FIXED_STEP_SOLVERS = ["euler", "midpoint", "rk4", "symplectic_euler", "verlet"]
 

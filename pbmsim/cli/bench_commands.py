@@ -118,7 +118,7 @@ def _check_outputs(scene: Path | None, csv: Path | None, plot: Path | None, *, f
 
 def _scene_problem(path: Path, make):
     """A user scene as a problem; scenes the smooth reference cannot follow are refused."""
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from pbmsim.scene.scene_file import load_scene
 
     scene = load_scene(path)

@@ -37,7 +37,7 @@ def run(
 
     Example: pbmsim run scenes/hanging_cloth.yaml -o cloth.mcap --solver rk4 --dt 0.001 --viz
     """
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from pbmsim.log.writer import LogWriter
     from pbmsim.run import pipeline
     from pbmsim.scene.scene_file import load_scene
@@ -122,7 +122,7 @@ def validate(
 
     Example: pbmsim validate scenes/*.yaml --limit particles=5000000
     """
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from pbmsim.scene.scene_file import load_scene
 
     try:

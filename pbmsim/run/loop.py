@@ -16,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from pbmsim.engine.build import BuiltScene
+from pbmsim.model.build import Model
 from pbmsim.errors import SimulationFailure, Terminated
 from pbmsim.solvers import NOT_BIT_PORTABLE, make_solver
 from pbmsim.engine.time_grid import TIME_SLACK, frame_times
@@ -42,7 +42,7 @@ class RunSettings:
     backend_note: str = ""
 
     @classmethod
-    def from_scene(cls, built: BuiltScene, *, method=None, dt=None, duration=None, rtol=None, atol=None,
+    def from_scene(cls, built: Model, *, method=None, dt=None, duration=None, rtol=None, atol=None,
                    backend=None) -> "RunSettings":
         """The scene's settings with these overrides, unchecked (``pbmsim.run.pipeline.settings``
         checks overrides against the limits)."""
@@ -146,7 +146,7 @@ class _Integration:
     """The system and its solver (wrapped for walls), rebuilt whenever the timeline changes the
     world; solver statistics add up across rebuilds."""
 
-    def __init__(self, built: BuiltScene, settings: RunSettings, sinks):
+    def __init__(self, built: Model, settings: RunSettings, sinks):
         self.built = built
         self.settings = settings
         self.sinks = list(sinks)
@@ -248,7 +248,7 @@ class _Integration:
 
 
 def run(
-    built: BuiltScene,
+    built: Model,
     settings: RunSettings,
     *,
     sinks: list[Sink] = (),

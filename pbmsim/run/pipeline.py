@@ -7,7 +7,7 @@
     execute(built, settings, ...)   → the run into its sinks and, when given a LogWriter, its log
                                       (finished however the run ends), under the scene's limits
 
-A built scene comes from ``pbmsim.scene.scene_file`` and ``pbmsim.engine.build``; nothing here
+A built scene comes from ``pbmsim.scene.scene_file`` and ``pbmsim.model.build``; nothing here
 re-derives what they checked.
 """
 
@@ -18,7 +18,7 @@ import os
 from dataclasses import dataclass
 from typing import Callable
 
-from pbmsim.engine.build import BuiltScene
+from pbmsim.model.build import Model
 from pbmsim.engine.time_grid import frames_problem, steps_problem
 from pbmsim.errors import CommandError, Position
 from pbmsim.limits import using
@@ -43,7 +43,7 @@ class Overrides:
     backend: str | None = None
 
 
-def settings(built: BuiltScene, overrides: Overrides = Overrides(), *, names: dict[str, str] = OPTIONS,
+def settings(built: Model, overrides: Overrides = Overrides(), *, names: dict[str, str] = OPTIONS,
              advice: bool = False) -> tuple[RunSettings, list[str]]:
     """The run's settings and its warnings (a backend that cannot run; with ``advice``, a fixed
     step past the stability limit). CommandError, at ``names``, for a dt given to an adaptive
@@ -69,7 +69,7 @@ def settings(built: BuiltScene, overrides: Overrides = Overrides(), *, names: di
     return chosen, warnings
 
 
-def _check_steps(built: BuiltScene, chosen: RunSettings, o: Overrides, names: dict[str, str]) -> None:
+def _check_steps(built: Model, chosen: RunSettings, o: Overrides, names: dict[str, str]) -> None:
     """CommandError, at the override's name, when an overridden dt or duration makes a fixed-step
     run longer than the limit ``steps`` (the scene's own were checked when it was built)."""
     spec = built.scene.spec
@@ -99,7 +99,7 @@ def flush_seconds() -> float:
     return value
 
 
-def execute(built: BuiltScene, chosen: RunSettings, *, sinks=(), log: LogWriter | None = None,
+def execute(built: Model, chosen: RunSettings, *, sinks=(), log: LogWriter | None = None,
             command: list[str] | None = None, viz: bool | None = None, viz_every: int = 1,
             on_progress: Callable[[float], None] | None = None) -> RunResult:
     """Run ``built`` under ``chosen`` into ``sinks`` and, with ``log``, into that log (started

@@ -5,7 +5,7 @@ when the committed copy is stale. Every model forbids unknown keys and is strict
 conversion of strings to numbers). Units are SI and are stated in every description.
 
 Checks that need the whole scene (vector lengths against ``dim``, names, selectors, expressions)
-are done when the scene is built, where positions are still known: see ``pbmsim.engine.build``.
+are done when the scene is built, where positions are still known: see ``pbmsim.model.build``.
 
 The models live by topic (``spec_base``: value types; ``run_specs``, ``particle_specs``,
 ``force_specs``, ``wall_specs``, ``event_specs``); this module holds the root ``SceneSpec`` and

@@ -82,7 +82,7 @@ def check_scene(scene: Path, *, golden_dir: Path | None = None, update: bool = F
     """Run ``scene`` (on ``backend``, the scene's own by default) and compare it with its golden
     log; with ``update``, (re)write the golden instead unless no frame differs bitwise. Raises SceneError for a bad scene and LogError for
     an unreadable golden (without ``update``) or one that cannot be written."""
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from pbmsim.scene.scene_file import load_scene
 
     built = build(load_scene(scene))

@@ -36,7 +36,7 @@ class _Energies(Sink):
 
 def run_task(task: Task) -> Row:
     """Run one task and write its log; whatever happens, return its row (in a worker process)."""
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from pbmsim.log.writer import LogWriter
     from pbmsim.run import pipeline
     from pbmsim.scene.scene_file import parse_scene

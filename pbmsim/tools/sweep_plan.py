@@ -127,7 +127,7 @@ class Plan:
     def _scene(self, chosen: list) -> str | list[Problem]:
         """The overridden scene as YAML (without its header comment), checked as a whole scene,
         or its problems."""
-        from pbmsim.engine.build import build
+        from pbmsim.model.build import build
         from pbmsim.scene import overrides as O
 
         try:
@@ -165,7 +165,7 @@ def prepare(scene_path: Path, sets: list[str], solvers: list[str], out_dir: Path
     """The sweep of ``sets`` (``KEY=V1,V2,...``) and ``solvers`` over the scene: UserError with
     every problem found if a key, a value or a solver is wrong, or if there are more runs than
     ``limits.runs`` (counted from the values, before any scene is made)."""
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from pbmsim.scene import overrides as O
     from pbmsim.scene.scene_file import load_scene
 

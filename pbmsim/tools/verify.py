@@ -231,7 +231,7 @@ def verify(log: Log) -> Verification:
     failed log is verified over the frames it has. Raises LogError if the log cannot be re-run
     (unknown solver, settings that are damaged or past the limits) and SceneError if the attached
     scene does not load or build; both before anything runs."""
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from pbmsim.errors import SimulationFailure
     from pbmsim.run.pipeline import execute
     from pbmsim.scene.scene_file import parse_scene

@@ -120,7 +120,7 @@ def test_diff_of_a_log_with_itself_is_equal_and_exits_0():
 
 
 def test_diff_exits_1_and_names_the_first_divergence(tmp_path, monkeypatch):
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from pbmsim.tools.golden import run_to_log
     from pbmsim.scene.scene_file import load_scene
 

@@ -11,7 +11,7 @@ from typer.testing import CliRunner
 import pbmsim
 from pbmsim.cli import app
 from pbmsim.cli.new_command import TEMPLATES
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 
 
 def pbmsim_cli(*args: str | Path):

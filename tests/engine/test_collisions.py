@@ -10,7 +10,7 @@ import pytest
 
 from helpers import BOUNCING_BALL, FIXED_STEP_SOLVERS, adaptive_text, scene_text
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.errors import SimulationFailure
 from pbmsim.run.loop import Recorder, RunSettings, run
 

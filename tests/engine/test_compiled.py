@@ -14,7 +14,7 @@ import pbmsim
 from pbmsim.errors import SceneError, SimulationFailure
 from pbmsim.engine.backends import compiled
 from pbmsim.engine.backends import offset_runs
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.run.loop import RunSettings, run
 from helpers import scene_text
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.engine.backends import offset_runs
 from pbmsim.engine.backends.offset_runs import BLOCK, MAX_HOLE, MIN_RUN, find_runs
 from pbmsim.engine.forces.spring import Springs

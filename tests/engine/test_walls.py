@@ -10,7 +10,7 @@ import pytest
 
 from helpers import BOUNCING_BALL, FIXED_STEP_SOLVERS, build_text, scene_text, simulate_text
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.errors import SceneError
 from pbmsim.run.loop import Recorder, RunSettings, run
 

@@ -87,7 +87,7 @@ IN_A_SCENE = [a for a in ATTACKS if a[1] is not None and "'" not in a[0] and '"'
 @pytest.mark.parametrize(("source", "offset", "words"), IN_A_SCENE, ids=[a[0][:30] for a in IN_A_SCENE])
 def test_each_attack_in_a_scene_is_refused_at_its_line_and_column(source, offset, words):
     import pbmsim
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from pbmsim.errors import SceneError
 
     head = "version: 1\nname: t\ndim: 2\nduration: 1.0\nsolver: {method: rk4, dt: 0.01}\n"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.run.loop import Recorder, RunSettings, Sink, run
 
 from helpers import BOUNCING_BALL, scene_text

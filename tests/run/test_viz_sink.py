@@ -15,7 +15,7 @@ import pytest
 from mcap.reader import make_reader
 
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.log import read_log
 from pbmsim.run.log_sink import record_run
 from pbmsim.run.viz_sink import TOPICS, schema_bytes

@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, settings
 from hypothesis.control import currently_in_test_context, event as _event
 
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.errors import SceneError, SimulationFailure
 from pbmsim.scene.scene_file import parse_scene
 

@@ -9,7 +9,7 @@ import pytest
 
 import pbmsim
 from fuzz_checks import TIME_LIMIT, assert_clear, check_scene
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.errors import SceneError
 
 HEAD = "version: 1\nname: t\ndim: 2\nduration: 1.0\nsolver: {method: rk4, dt: 0.01}\n"

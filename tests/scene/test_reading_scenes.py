@@ -10,7 +10,7 @@ from contextlib import contextmanager
 import pytest
 
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.errors import SceneError
 from pbmsim.limits import DEFAULT_LIMITS
 from pbmsim.scene.source_text import read_scene_bytes

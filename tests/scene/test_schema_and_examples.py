@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.scene.scene_file import load_scene
 from pbmsim.scene.schema import schema_text
 

@@ -76,7 +76,7 @@ def test_a_thousand_slices_of_a_two_million_particle_chain_validate_within_a_gen
 
 def test_a_slice_picks_exactly_its_members_and_an_empty_one_is_refused(tmp_path: Path):
     import pbmsim
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
 
     scene = (f"{HEAD}generators:\n  - {{type: chain, name: rope, n: 10, start: [0, 0, 0], end: [1, 0, 0],"
              " pin: ['rope[2:5]', 'rope[-2:]', 'rope[7]']}\n")

@@ -81,6 +81,6 @@ def test_a_fixed_step_method_without_dt_and_an_adaptive_one_with_dt_are_refused(
 
 
 def build_text_from(text: str):
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
 
     return build(pbmsim.loads(text))

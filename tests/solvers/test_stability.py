@@ -9,7 +9,7 @@ import pytest
 
 from helpers import BOUNCING_BALL, adaptive_text, run_recorded, scene_text, simulate_text
 import pbmsim
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.run.loop import Recorder, RunSettings, run
 from pbmsim.solvers import ADAPTIVE
 

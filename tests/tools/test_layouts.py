@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 import pbmsim
 from helpers import scene_text
 from pbmsim.cli import app
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.errors import CommandError, LogError
 from pbmsim.log import LogWriter, read_log
 from pbmsim.tools.diff import compare

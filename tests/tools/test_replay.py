@@ -13,7 +13,7 @@ import pytest
 import pbmsim
 from pbmsim import fingerprint
 from helpers import nudge_gravity, scene_text
-from pbmsim.engine.build import build
+from pbmsim.model.build import build
 from pbmsim.errors import CommandError
 from pbmsim.log import LogWriter, read_log
 from pbmsim.run.loop import Sink

@@ -26,7 +26,7 @@ def test_a_bug_inside_one_run_becomes_an_error_row(scene, tmp_path, monkeypatch)
     def broken(*args, **kwargs):
         raise ZeroDivisionError("division by zero")
 
-    monkeypatch.setattr("pbmsim.engine.build.build", broken)
+    monkeypatch.setattr("pbmsim.model.build.build", broken)
     row = sweep.run_task(task)
     assert (row.status, row.reason) == ("error", "ZeroDivisionError: division by zero")
     header, line = sweep_summary.csv_rows([row])

@@ -238,7 +238,7 @@ def chain_rest_shape() -> np.ndarray:
     Found by a Levenberg–Marquardt root solve of the accelerations at v = 0 (to ~1e-10 m/s²),
     starting from a parabola with the shallow-cable sag; the mid-span sag is 0.2065 m."""
     import pbmsim
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
     from scipy.optimize import root
 
     s = np.arange(1, CHAIN_N + 1) / (CHAIN_N + 1)

@@ -80,7 +80,7 @@ class Problem:
 
     def build(self):
         """A fresh built scene (a run changes its system's state, so build one per run)."""
-        from pbmsim.engine.build import build
+        from pbmsim.model.build import build
 
         return build(self.scene())
 
@@ -200,7 +200,7 @@ def scene_problem(scene, *, label: str) -> Problem:
     The scene must be smooth (no walls, no timeline events), since the reference cannot follow
     collisions or jumps. Energy is compared only when every force is gravity, drag or springs
     (the ones ``system.energies`` accounts for)."""
-    from pbmsim.engine.build import build
+    from pbmsim.model.build import build
 
     def make_text() -> str:
         raise RuntimeError("a user scene has no text; use build()")

@@ -1,4 +1,4 @@
-"""Build a validated scene into a ``ParticleSystem``: only what the scene uses, checked as a whole.
+"""Build a validated scene into a ``Model``: only what the scene uses, checked as a whole.
 
 The pydantic spec checks each value on its own; here the checks that need the whole scene are
 made, each reported at its position: vector lengths against ``dim``, unique names, selectors that
@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from pbmsim.engine.walls_build import build_walls
+from pbmsim.model.walls_build import build_walls
 from pbmsim.engine.time_grid import frames_problem, scene_steps_problem
 
 from pbmsim.errors import Position, Problem, SceneError, SimulationFailure, shown
@@ -24,7 +24,7 @@ from pbmsim.scene import spec as S
 
 if TYPE_CHECKING:  # imported lazily at run time: building must not pay for what it does not use
     from pbmsim.engine.system import ParticleSystem
-    from pbmsim.engine.timeline import Timeline
+    from pbmsim.model.timeline import Timeline
 
 
 def generator_size(g) -> int:
@@ -46,10 +46,11 @@ def generator_springs(g) -> int:
     return count
 
 
-@dataclass
-class BuiltScene:
+@dataclass(frozen=True)
+class Model:
     """A scene ready to run: the system plus the names that map rows to particles, and the
-    timeline (None when the scene has no events)."""
+    timeline (None when the scene has no events). A run never changes it: it steps a copy of the
+    system (``ParticleSystem.for_run``) and of the timeline's world (``World.for_run``)."""
 
     scene: Scene
     system: "ParticleSystem"
@@ -273,7 +274,7 @@ class _Builder:
             fixed[picked] = True
 
 
-def build(scene: Scene) -> BuiltScene:
+def build(scene: Scene) -> Model:
     """Build ``scene`` into a system ready for a solver; raise SceneError with every problem."""
     # Valid but absurd numbers (a mass of 1e308 under gravity) overflow here; as in the run loop,
     # a non-finite value is reported by the first step with a name, not by numpy warnings.
@@ -281,8 +282,8 @@ def build(scene: Scene) -> BuiltScene:
         return _build(scene)
 
 
-def _build(scene: Scene) -> BuiltScene:
-    from pbmsim.engine.forces.build import build_forces
+def _build(scene: Scene) -> Model:
+    from pbmsim.model.forces_build import build_forces
     from pbmsim.engine.system import ParticleSystem
 
     b = _Builder(scene)
@@ -306,14 +307,14 @@ def _build(scene: Scene) -> BuiltScene:
         b.problem(("solver", "dt"), too_long)
     timeline = None
     if scene.spec.events and not b.problems:
-        from pbmsim.engine.timeline import Timeline, World
+        from pbmsim.model.timeline import Timeline, World
 
         world = World(builder=b, names=names, x0=x, mass=mass, fixed=fixed.copy())
         timeline = Timeline.checked(world)
     if b.problems:
         raise SceneError(capped(list(dict.fromkeys(b.problems)), b.limits.problems))  # one message per mistake
     system = ParticleSystem(names=b.names, x=x, v=v, mass=mass, fixed=fixed, forces=forces, walls=walls)
-    return BuiltScene(scene=scene, system=system, names=names, spring_count=spring_count, timeline=timeline)
+    return Model(scene=scene, system=system, names=names, spring_count=spring_count, timeline=timeline)
 
 
 def _check_solver(b: _Builder) -> None:

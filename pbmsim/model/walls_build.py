@@ -13,7 +13,7 @@ from pbmsim.scene.selectors import Names
 
 def build_walls(b, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs=None, sides=True):
     """The scene's walls (or ``specs``) as one ``WallSet``, or None, their problems added to the
-    builder ``b`` (:mod:`pbmsim.engine.build`); particles at ``x`` [m] must start on the free side
+    builder ``b`` (:mod:`pbmsim.model.build`); particles at ``x`` [m] must start on the free side
     (checked when ``sides``)."""
     scene = b.scene
     specs = scene.spec.walls if specs is None else specs

@@ -18,18 +18,18 @@ Where only the run can know (a free particle that a `set` at t > 0 moves a wall 
 particle is put back onto the wall's plane when the event is applied, its velocity into the wall
 removed, and the event's log record lists it under ``projected``.
 
-What each event does is in pbmsim/engine/events.py; the world it changes, and the system rebuilt
-from it, in pbmsim/engine/world.py.
+What each event does is in pbmsim/model/events.py; the world it changes, and the system rebuilt
+from it, in pbmsim/model/world.py.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.engine import events
-from pbmsim.engine.events import Change, behind_walls, select_rows
-from pbmsim.engine.world import TimelineError
-from pbmsim.engine.world import World
+from pbmsim.model import events
+from pbmsim.model.events import Change, behind_walls, select_rows
+from pbmsim.model.world import TimelineError
+from pbmsim.model.world import World
 from pbmsim.errors import shown
 from pbmsim.scene import spec as S
 from pbmsim.scene.selectors import Names, SelectorError, resolve_one
@@ -142,8 +142,8 @@ class Timeline:
         """Build the entry a `set` changed as the run will (the checks that need the scene: vector
         lengths against dim, selectors, spring ends, expressions, a wall's normal), and report what
         is wrong at the event's values."""
-        from pbmsim.engine.walls_build import build_walls
-        from pbmsim.engine.forces.build import build_forces
+        from pbmsim.model.walls_build import build_walls
+        from pbmsim.model.forces_build import build_forces
 
         event = change.event
         known = len(b.problems)

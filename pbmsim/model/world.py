@@ -25,7 +25,7 @@ class TimelineError(ValueError):
 class World:
     """What events may change, and everything needed to rebuild the system from it."""
 
-    builder: object  # the scene's builder (pbmsim/engine/build.py) after the particles were laid out
+    builder: object  # the scene's builder (pbmsim/model/build.py) after the particles were laid out
     names: Names
     x0: np.ndarray  # initial positions [m]: default rest lengths come from them
     mass: np.ndarray
@@ -82,9 +82,9 @@ class World:
     def system(self, x: np.ndarray, v: np.ndarray, previous=None):
         """A ParticleSystem of this world with state (x, v) at ``previous.time`` (the system it
         replaces; time 0 without one); resting contacts carry over."""
-        from pbmsim.engine.walls_build import build_walls
+        from pbmsim.model.walls_build import build_walls
         from pbmsim.engine.forces.mouse import MouseSprings
-        from pbmsim.engine.forces.build import build_forces
+        from pbmsim.model.forces_build import build_forces
         from pbmsim.engine.system import ParticleSystem
 
         b = self.builder

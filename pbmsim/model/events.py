@@ -3,7 +3,7 @@
 ``apply`` takes one ``Change`` (an event of the file, or a drag starting or ending) and hands it
 to the function for its kind; each returns what the event's log record adds. At run time a `set`
 or a `release` that leaves a free particle behind a wall puts it back onto the wall's plane
-(``project_onto_walls``); at build time the dry run (pbmsim/engine/timeline.py) refuses that
+(``project_onto_walls``); at build time the dry run (pbmsim/model/timeline.py) refuses that
 instead wherever it knows the particle's position.
 """
 
@@ -18,7 +18,7 @@ from pydantic import ValidationError
 from pbmsim.errors import did_you_mean, shown
 from pbmsim.scene import spec as S
 from pbmsim.scene.selectors import Names, resolve, resolve_one
-from pbmsim.engine.world import TimelineError, World
+from pbmsim.model.world import TimelineError, World
 
 
 
@@ -147,7 +147,7 @@ _BY_KIND = {
 def behind_walls(world: World, x: np.ndarray):
     """The world's walls as built, and (wall, row, distance [m]) for every particle behind one
     that stops it, by more than the wall's ε."""
-    from pbmsim.engine.walls_build import build_walls
+    from pbmsim.model.walls_build import build_walls
 
     b = world.builder
     # `build_walls` gives up when the builder holds any problem: hide those it has, and drop the ones
