@@ -25,7 +25,7 @@ class TimelineError(ValueError):
 class World:
     """What events may change, and everything needed to rebuild the system from it."""
 
-    builder: object  # the scene's builder (pbmsim/model/build.py) after the particles were laid out
+    builder: object  # the scene's SceneLayout (pbmsim/model/layout.py) after the particles were laid out
     names: Names
     x0: np.ndarray  # initial positions [m]: default rest lengths come from them
     mass: np.ndarray

@@ -22,8 +22,8 @@ class _Bounded:
     """Composing with bounds checked as the nodes arrive, at the place they start: nesting (the
     composer recurses once per level, so it is kept well below the interpreter's stack; a scene
     needs about 6 levels) and the number of nodes, keys included (so an oversized document is
-    refused before all of it is composed). Composing costs about 4 µs a node, which is what
-    ``yaml_nodes`` bounds; the resolver is cut to what the walk needs, for speed."""
+    refused before all of it is composed). Composing costs time per node, which is what
+    ``yaml_nodes`` bounds; the resolver is cut to what the walk needs."""
 
     depth = 0
     nodes = 0
@@ -65,7 +65,7 @@ class PythonComposer(_Bounded, yaml.SafeLoader):
     """PyYAML's safe composer with our resolver: no YAML 1.1 implicit types."""
 
 
-try:  # libyaml's parser, when PyYAML has it, makes the events ~20 times faster
+try:  # libyaml's parser, when PyYAML has it, makes the events much faster than PyYAML's own
     from yaml.cyaml import CParser as _CParser
 except ImportError:  # pragma: no cover - PyYAML built without libyaml
     _CParser = None
