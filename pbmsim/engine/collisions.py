@@ -223,6 +223,8 @@ class CollidingStepper:
         (release, stick) and whether ``y1`` or a contact changed."""
         x1, v1 = self.system.split(y1)
         walls = self.walls
+        # What the contacts did in the step's last evaluation (None: there were none then).
+        done = self.system.contact_forces or walls.no_contact_forces()
         d = walls.distances(x1)
         pending: list = []
         changed = False
@@ -235,15 +237,15 @@ class CollidingStepper:
             # it sticks when its tangential velocity reversed, or when it is smaller than what
             # friction's net braking removes in one step, provided static friction then holds it.
             speed1 = np.sqrt(row_dot(vt1, vt1))
-            brake = walls.braking[w, index] * self.system.particle_inv_mass[index] * h
+            brake = done.braking[w, index] * self.system.particle_inv_mass[index] * h
             moving = row_dot(vt0, vt0) > 0.0
             reversed_ = moving & (row_dot(vt0, vt1) <= 0.0)
-            stops = moving & (speed1 <= brake) & walls.holds[w, index]
+            stops = moving & (speed1 <= brake) & done.holds[w, index]
             stuck = index[(reversed_ | stops) & (walls.mu_kinetic[w] > 0)]
             v1[stuck] = 0.0
             # Leave when pulled off (the force at the step's last evaluation pointed away and the
             # particle moves away) or when clearly off the plane; round-off alone never releases.
-            leaving = (d[w, index] > walls.epsilon[w]) | ((rows_dot(v1[index], n) > 0.0) & walls.pulled[w, index])
+            leaving = (d[w, index] > walls.epsilon[w]) | ((rows_dot(v1[index], n) > 0.0) & done.pulled[w, index])
             pending += [(t, "release", w, i) for i in index[leaving]]
             staying = index[~leaving]
             staying = staying[np.abs(d[w, staying]) > drift * walls.epsilon[w]] if drift else staying

@@ -61,6 +61,9 @@ class ParticleSystem:
         self.velocity_dependent = any(f.velocity_dependent for f in self.forces) or bool(
             walls is not None and np.any(walls.mu_kinetic > 0)
         )
+        #: What the walls' resting contacts did in the last derivative evaluation (a
+        #: ``walls.ContactForces``, or None), which the collision stepper decides by at the step's end.
+        self.contact_forces = None
         #: The force accumulator [N], reused by every evaluation.
         self.particle_f = np.zeros((n, d))
         #: The compiled backend's kernels (``pbmsim.engine.backends.compiled.attach``), or None for numpy.
@@ -76,6 +79,7 @@ class ParticleSystem:
         run._state = self._state.copy()
         run.compiled = None
         run.walls = None if self.walls is None else self.walls.for_run()
+        run.contact_forces = None
         return run
 
     # -- the solver interface ------------------------------------------------------------------
@@ -118,7 +122,7 @@ class ParticleSystem:
         x, v = self.split(y)
         f = self.accumulate(t, x, v)
         if self.walls is not None:
-            self.walls.apply_contacts(x, v, f)
+            self.contact_forces = self.walls.apply_contacts(x, v, f)
         a = np.multiply(f.reshape(-1), self._inv_mass_flat, out)  # out positionally: see spring.py
         if self._fixed_entries is not None:
             a[self._fixed_entries] = 0.0  # exactly, even when a force there is inf (0·inf is NaN)

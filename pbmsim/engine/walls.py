@@ -8,7 +8,8 @@ at X with velocity V, d = (X − P)·N is its signed distance and V_N = (N·V)N,
 * Resting contact (on the wall, not moving across it, pushed into it): the wall cancels the normal
   part of the force, F' = F_T, and Coulomb friction acts: kinetic −μ_k |F_N| V_T/|V_T| while
   sliding; while stuck (V_T = 0) the tangential force is cancelled if |F_T| ≤ μ_s |F_N|.
-  ``apply_contacts`` does this inside every derivative evaluation, so every solver stage sees it.
+  ``apply_contacts`` does this inside every derivative evaluation, so every solver stage sees it;
+  the system keeps what it did (``ContactForces``) as ``ParticleSystem.contact_forces``.
 """
 
 from __future__ import annotations
@@ -18,6 +19,21 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from pbmsim.engine.forces.base import planes_dot, row_dot, rows_dot
+
+
+@dataclass
+class ContactForces:
+    """What the walls' contacts did in one derivative evaluation, per (wall, particle) at rest:
+    the force pulled it off the wall (``pulled``), the net braking force friction could give [N]
+    (``braking``: μ_k|F_N| − |F_T|), static friction holds it (``holds``)."""
+
+    pulled: np.ndarray
+    braking: np.ndarray
+    holds: np.ndarray
+
+    @classmethod
+    def none(cls, shape: tuple[int, int]) -> "ContactForces":
+        return cls(np.zeros(shape, bool), np.zeros(shape), np.zeros(shape, bool))
 
 
 @dataclass
@@ -39,20 +55,14 @@ class WallSet:
     #: applies[w, i]: wall w stops particle i.
     applies: np.ndarray
     contact: np.ndarray
-    #: From the last derivative evaluation, per resting particle: the force pulled it off the
-    #: wall; the net braking force friction can give [N] (μ_k|F_N| − |F_T|); static friction holds.
-    pulled: np.ndarray | None = None
-    braking: np.ndarray | None = None
-    holds: np.ndarray | None = None
-
-    def __post_init__(self):
-        self.pulled = np.zeros_like(self.contact)
-        self.braking = np.zeros(self.contact.shape)
-        self.holds = np.zeros_like(self.contact)
 
     def for_run(self) -> "WallSet":
         """The walls with contacts of their own (as this set holds them), for one run."""
         return replace(self, contact=self.contact.copy())
+
+    def no_contact_forces(self) -> ContactForces:
+        """What contacts did before any evaluation: nothing."""
+        return ContactForces.none(self.contact.shape)
 
     @property
     def count(self) -> int:
@@ -62,16 +72,19 @@ class WallSet:
         """Signed distances d[w, i] = (x_i − P_w)·N_w [m]."""
         return planes_dot(self.normal, x) - row_dot(self.point, self.normal)[:, None]
 
-    def apply_contacts(self, x: np.ndarray, v: np.ndarray, f: np.ndarray) -> None:
-        """Replace the force on resting particles by F_T plus friction (in place)."""
+    def apply_contacts(self, x: np.ndarray, v: np.ndarray, f: np.ndarray) -> "ContactForces | None":
+        """Replace the force on resting particles by F_T plus friction (in place); return what the
+        contacts did, for the collision stepper's decisions at the step's end (None: no contacts)."""
         if not self.contact.any():
-            return
+            return None
+        done = ContactForces.none(self.contact.shape)
         for w in np.flatnonzero(self.contact.any(axis=1)):
             pressure, ft_size = self._contact_forces(w, v, f)
             on = self.contact[w]
-            self.pulled[w, on] = pressure == 0.0
-            self.braking[w, on] = self.mu_kinetic[w] * pressure - ft_size
-            self.holds[w, on] = (ft_size <= self.mu_static[w] * pressure) & (pressure > 0.0)
+            done.pulled[w, on] = pressure == 0.0
+            done.braking[w, on] = self.mu_kinetic[w] * pressure - ft_size
+            done.holds[w, on] = (ft_size <= self.mu_static[w] * pressure) & (pressure > 0.0)
+        return done
 
     def _contact_forces(self, w: int, v: np.ndarray, f: np.ndarray) -> np.ndarray:
         """Apply wall w's contact and friction to its resting particles; return their |F_N| [N]
