@@ -18,17 +18,34 @@ import sys
 
 import typer
 
+from pbmsim.cli.help_text import PlainGroup
 from pbmsim.errors import Terminated, UserError, one_line
 
 #: The environment variable a shell's completion script sets (click's naming: _<PROG>_COMPLETE).
 COMPLETE_VAR = "_PBMSIM_COMPLETE"
 
 app = typer.Typer(
+    cls=PlainGroup,
     add_completion=True,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
     help="Simulate Witkin & Baraff particle systems from YAML scene files and log them to MCAP.",
 )
+
+
+def _print_version(asked: bool) -> None:
+    if asked:
+        from pbmsim.fingerprint import package_version
+
+        typer.echo(f"pbmsim {package_version('pbmsim')}")
+        raise typer.Exit(0)
+
+
+@app.callback()
+def _options(version: bool = typer.Option(False, "--version", callback=_print_version, is_eager=True,
+                                          help="Print pbmsim's version and exit.")) -> None:
+    """Simulate Witkin & Baraff particle systems from YAML scene files and log them to MCAP."""
 
 
 def fail(error: UserError) -> None:

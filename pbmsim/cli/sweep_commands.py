@@ -20,12 +20,12 @@ from pbmsim.errors import CommandError, Position, Terminated, UserError
 def sweep(
     scene: Path = typer.Argument(..., help="The scene file (YAML) to sweep."),
     set_: Optional[list[str]] = typer.Option(
-        None, "--set", help="KEY=V1,V2,...: values of a scene field, by dotted path (repeatable; docs/sweep.md)."),
+        None, "--set", metavar="KEY=V1,V2", help="KEY=V1,V2,...: values of a scene field, by dotted path (repeatable; docs/sweep.md)."),
     solver: Optional[str] = typer.Option(None, "--solver", help="Comma-separated solvers to sweep too, e.g. rk4,verlet."),
     jobs: Optional[int] = typer.Option(None, "-j", "--jobs", help="Runs at once; default: the number of CPUs."),
     scheduler: str = typer.Option(
         "pool", "--scheduler", help="pool (processes here), dask (a local Dask cluster) or a Dask address tcp://HOST:PORT."),
-    output: Optional[Path] = typer.Option(None, "-o", "--output", help="Directory for the logs and sweep.csv; default `<scene name>-sweep`."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", metavar="DIR", help="Directory for the logs and sweep.csv; default `<scene name>-sweep`."),
     reference: Optional[Path] = typer.Option(
         None, "--reference", help="A log to measure each run against: the CSV gets error_final [m] at the last common frame."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing logs and sweep.csv."),

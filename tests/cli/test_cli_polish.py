@@ -89,7 +89,7 @@ def test_the_readme_exit_code_table_names_every_code_the_commands_use():
     "args, expected",
     [
         (["run", "--bogus", "x.yaml"], "pbmsim run: No such option: --bogus; see 'pbmsim run --help'"),
-        (["run"], "pbmsim run: Missing argument 'scene'; see 'pbmsim run --help'"),
+        (["run"], "pbmsim run: Missing argument 'SCENE'; see 'pbmsim run --help'"),
         (["run", "x.yaml", "--dt", "abc"], "pbmsim run: Invalid value for '--dt'"),
         (["frobnicate"], "pbmsim: No such command 'frobnicate'; see 'pbmsim --help'"),
     ],
