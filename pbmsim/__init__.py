@@ -16,3 +16,8 @@ def __getattr__(name):
 
         return getattr(api, name)
     raise AttributeError(f"module 'pbmsim' has no attribute {name!r}")
+
+
+def __dir__():
+    """The lazy API too, for dir() and tab completion."""
+    return sorted(set(globals()) | set(__all__))

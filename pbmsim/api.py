@@ -20,13 +20,13 @@ import numpy as np
 
 from pbmsim.model.build import Model, build
 from pbmsim.limits import Limits, current
-from pbmsim.log.arrays import LogData, stack_frames
+from pbmsim.log.arrays import LogData, frames_summary, stack_frames
 from pbmsim.run import pipeline
 from pbmsim.run.loop import Recorder, RunResult
 from pbmsim.scene.scene_file import Scene, load_scene, parse_scene
 
 
-@dataclass
+@dataclass(repr=False)
 class Result:
     """Frames of one run: times [s], positions x [m] and velocities v [m/s] per particle.
 
@@ -39,6 +39,9 @@ class Result:
     v: np.ndarray
     diagnostics: list[dict]
     run: RunResult
+
+    def __repr__(self) -> str:
+        return frames_summary("Result", self.names, self.times, self.x, self.run.status)
 
     def particle(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(x, v) trajectories of one particle, shape (frames, d) each."""
@@ -80,8 +83,14 @@ def simulate(
     log: str | Path | None = None,
     force: bool = False,
     viz: bool | None = None,
+    set: dict | None = None,
 ) -> Result:
     """Run a scene (a path, a loaded Scene or a built one) and return its frames as arrays.
+
+    ``set`` changes values of the scene before it runs, keyed as ``pbmsim sweep --set`` keys them
+    (``{"forces.spring.ks": 10.0, "particles[0].x": [0, 1]}``); the scene run, and logged, is the
+    changed one, so ``pbmsim replay --verify`` of the log re-runs it. (A loaded scene's spec is
+    immutable: this is the way to change it.)
 
     ``solver``, ``dt`` [s], ``duration`` [s], ``rtol``, ``atol`` and ``backend`` ("auto", "numpy"
     or "compiled") override the scene's ``solver`` and ``duration`` entries. With ``log``, the run
@@ -90,6 +99,10 @@ def simulate(
     non-finite raises ``pbmsim.errors.SimulationFailure``; its log, if any, is kept, marked failed."""
     if isinstance(scene, (str, Path)):
         scene = load_scene(scene)
+    if set:
+        from pbmsim.scene.overrides import with_values
+
+        scene = with_values(scene.scene if isinstance(scene, Model) else scene, set, by="pbmsim.simulate")
     built = scene if isinstance(scene, Model) else build(scene)
     overrides = pipeline.Overrides(method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol, backend=backend)
     settings, _ = pipeline.settings(built, overrides, names=pipeline.KEYWORDS)

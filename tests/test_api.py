@@ -82,3 +82,67 @@ def test_read_log_of_a_file_that_is_not_a_log_raises_the_clis_error(tmp_path):
     notes.write_text("hello\n")
     with pytest.raises(LogError, match=r"notes.txt: not an MCAP file"):
         pbmsim.read_log(notes)
+
+
+# --- changing a scene: set= ------------------------------------------------------------------------
+
+PENDULUM = Path(__file__).resolve().parents[1] / "scenes" / "spring_pendulum.yaml"
+
+
+def test_simulate_with_set_runs_the_changed_scene_to_the_bits_of_that_scene_written_out():
+    changed = pbmsim.simulate(PENDULUM, set={"forces.spring.ks": 40.0, "duration": 0.5})
+    text = PENDULUM.read_text()
+    assert "ks: 40.0" not in text
+    scene = pbmsim.load(PENDULUM)
+    spring = next(i for i, f in enumerate(scene.spec.forces) if f.type == "spring")
+    written = pbmsim.simulate(pbmsim.loads(text), set={f"forces[{spring}].ks": 40, "duration": 0.5})
+    assert changed.x.tobytes() == written.x.tobytes() and changed.times[-1] == 0.5
+    assert changed.x.tobytes() != pbmsim.simulate(PENDULUM, duration=0.5).x.tobytes()
+
+
+def test_the_log_of_a_changed_scene_carries_it_so_verify_re_runs_the_same_bits(tmp_path):
+    from pbmsim.tools.verify import verify
+
+    log = tmp_path / "changed.mcap"
+    pbmsim.simulate(PENDULUM, set={"forces.spring.ks": 40.0, "duration": 0.3}, log=log)
+    data = pbmsim.read_log(log)
+    assert "ks: 40.0" in data.scene_text and data.scene_text.startswith("# pbmsim.simulate of spring_pendulum.yaml")
+    from pbmsim.log.reader import read_log as read_raw
+
+    outcome = verify(read_raw(log))
+    assert outcome.ok and outcome.compared == len(data.times), outcome.mismatch
+
+
+def test_a_loaded_scene_cannot_be_changed_in_place():
+    scene = pbmsim.load(PENDULUM)
+    with pytest.raises(Exception, match="frozen"):
+        scene.spec.duration = 3.0
+    with pytest.raises(Exception, match="frozen"):
+        scene.spec.solver.dt = 0.5
+
+
+@pytest.mark.parametrize(("values", "message"), [
+    ({"forces.spring.kss": 1.0}, "set= forces.spring.kss=1.0: unknown field 'kss' (did you mean 'ks'?)"),
+    ({"forces.spring.ks": -1}, "set= forces.spring.ks=-1: 'ks' must be at least 0; got -1"),
+    ({"forcez.ks": 1}, "set= forcez.ks: the scene has no 'forcez' (did you mean 'forces'?)"),
+])
+def test_a_wrong_key_or_value_in_set_is_the_clis_error_at_the_key(values, message):
+    with pytest.raises(pbmsim.errors.UserError) as caught:
+        pbmsim.simulate(PENDULUM, set=values)
+    assert str(caught.value.problems[0]).startswith(message)
+
+
+# --- looking at the API ----------------------------------------------------------------------------
+
+def test_dir_shows_the_lazy_api():
+    assert {"load", "loads", "simulate", "read_log"} <= set(dir(pbmsim))
+
+
+def test_reprs_say_shapes_not_arrays(tmp_path):
+    scene = pbmsim.load(PENDULUM)
+    result = pbmsim.simulate(scene, duration=0.2, log=tmp_path / "p.mcap")
+    from pbmsim.model.build import build
+
+    shown = [repr(scene), repr(build(scene)), repr(result), repr(pbmsim.read_log(tmp_path / "p.mcap"))]
+    assert all(len(text) < 200 and "array(" not in text and "\n" not in text for text in shown), shown
+    assert "2 particles in 3-D" in shown[2] and "frames, t = 0 … 0.2 s, status ok" in shown[2]

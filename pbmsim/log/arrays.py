@@ -27,7 +27,14 @@ def stack_frames(flat: list[np.ndarray], n: int, d: int) -> np.ndarray:
     return out
 
 
-@dataclass
+def frames_summary(kind: str, names, times, x, status: str) -> str:
+    """A short repr of frames of a run: what, how many, over which times, not the arrays."""
+    span = f"t = {times[0]:g} … {times[-1]:g} s" if len(times) else "no frames"
+    d = x.shape[-1] if x.ndim == 3 else 0
+    return f"<{kind}: {len(names)} particles in {d}-D, {len(times)} frames, {span}, status {status}>"
+
+
+@dataclass(repr=False)
 class LogData:
     """Everything in a pbmsim log, as arrays.
 
@@ -57,6 +64,9 @@ class LogData:
     def dim(self) -> int:
         """Number of spatial dimensions (2 or 3)."""
         return self.x.shape[2]
+
+    def __repr__(self) -> str:
+        return frames_summary(f"LogData {self.path.name}", self.names, self.times, self.x, self.status)
 
     def particle(self, name: str) -> tuple[np.ndarray, np.ndarray]:
         """(x [m], v [m/s]) of one particle over every frame, shape (frames, d) each; NaN

@@ -39,6 +39,11 @@ class Model:
     spring_count: int
     timeline: "Timeline | None" = None
 
+    def __repr__(self) -> str:
+        events = 0 if self.timeline is None else len(self.timeline.changes)
+        return (f"<Model {self.scene.spec.name!r}: {self.system.n_particles} particles in {self.system.space_dim}-D, "
+                f"{self.spring_count} springs, {len(self.system.forces)} force types, {events} timeline changes>")
+
 
 def build(scene: Scene) -> Model:
     """Build ``scene`` into a system ready for a solver; raise SceneError with every problem."""

@@ -69,7 +69,7 @@ class DragEvent(Spec):
     target moving along a path (linear between keys, held before the first and after the last),
     active from `from` until `until`."""
 
-    model_config = ConfigDict(extra="forbid", strict=True, populate_by_name=True)
+    model_config = ConfigDict(extra="forbid", strict=True, populate_by_name=True, frozen=True)
 
     kind: Literal["drag"]
     start: Annotated[float, Field(ge=0, allow_inf_nan=False)] = Field(alias="from", description="Start [s].")

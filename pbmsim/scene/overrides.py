@@ -6,7 +6,7 @@ A KEY is a dotted path into the scene as written:
 
 * mapping keys by name: ``solver.dt``, ``output.interval``, ``duration``; the last key may be one
   the file does not give (``solver.rtol``), the others must be there;
-* list entries by index (``forces.0.ks``, ``particles.-1.mass``), by their ``name``
+* list entries by index (``forces.0.ks`` or ``forces[0].ks``, ``particles.-1.mass``), by their ``name``
   (``forces.tie.ks``, ``walls.floor.restitution``, ``generators.cloth.nx``) or by their
   ``type`` / ``kind`` when exactly one entry has it (``forces.gravity.g``, ``forces.spring.ks``).
 
@@ -20,6 +20,7 @@ attaches to its log, so ``pbmsim replay --verify`` re-runs exactly the overridde
 from __future__ import annotations
 
 import copy
+import re
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,10 +43,12 @@ class Override:
     path: tuple
     text: str
     value: Any
+    #: How the user gave it, for messages: ``--set`` on the command line, ``set=`` in Python.
+    option: str = "--set"
 
     @property
     def label(self) -> str:
-        return f"--set {self.key}={self.text}"
+        return f"{self.option} {self.key}={self.text}"
 
 
 def split_set(option: str) -> tuple[str, list[str]]:
@@ -75,11 +78,11 @@ def split_set(option: str) -> tuple[str, list[str]]:
     return key, parts
 
 
-def resolve(data: Any, key: str) -> tuple:
+def resolve(data: Any, key: str, option: str = "--set") -> tuple:
     """The path of ``key`` in the scene data (list entries as indices); CommandError naming the
     key and what is there instead."""
-    segments = key.split(".")
-    where = Position(f"--set {shown(key, 80)}")
+    segments = re.sub(r"\[([^\]]*)\]", r".\1", key).split(".")  # forces[1].ks is forces.1.ks
+    where = Position(f"{option} {shown(key, 80)}")
     path: list = []
     node = data
     for depth, segment in enumerate(segments):
@@ -186,3 +189,39 @@ def scene_yaml(data: Any, *, header: str) -> str:
     """The scene data as YAML text after a comment ``header``."""
     comment = "".join(f"# {line}\n" for line in header.splitlines())
     return comment + yaml.dump(data, Dumper=_Dumper, sort_keys=False, allow_unicode=True, width=100)
+
+
+def validated(base, document: LoadedDocument, source: bytes, limits):
+    """The overridden scene ``document`` of the scene ``base``, as a ``Scene`` whose bytes are
+    ``source`` (the YAML a log will carry), validated with the positions of ``document`` (the
+    file's, and the overrides' for the values they set)."""
+    from pydantic import ValidationError
+
+    from pbmsim.scene.messages import problems_from_validation
+    from pbmsim.scene.scene_file import Scene, parse_scene
+    from pbmsim.scene.spec import SceneSpec
+
+    try:
+        spec = SceneSpec.model_validate(document.data)
+    except ValidationError as exc:
+        raise SceneError(problems_from_validation(exc, document, SceneSpec)) from None
+    # The YAML the log will carry must read back as the same scene, or --verify would differ.
+    again = parse_scene(source, base.path.name, limits=limits)
+    if again.spec.model_dump_json() != spec.model_dump_json():
+        raise RuntimeError(f"the overridden scene does not read back as written:\n{source.decode()}")
+    return Scene(path=base.path, source=source, document=document, spec=spec, limits=limits)
+
+
+def with_values(base, values: dict[str, Any], *, by: str):
+    """``base`` (a ``Scene``) with ``values`` (KEY → a Python value, KEY as for ``--set``) set,
+    as a new Scene whose bytes say what was set (a header comment naming ``by`` and the keys):
+    a run of it logs the scene it ran."""
+    if not isinstance(values, dict):
+        raise TypeError(f"set= takes a dict of KEY: value, got {type(values).__name__}")
+    plain = {key: value.tolist() if hasattr(value, "tolist") else value for key, value in values.items()}  # numpy
+    chosen = [Override(key, resolve(base.document.data, key, "set="), repr(value), value, "set=")
+              for key, value in plain.items()]
+    document = apply(base.document, chosen)
+    changes = ", ".join(f"{o.key}={o.text}" for o in chosen)
+    body = scene_yaml(document.data, header=f"{by} of {base.path.name}: {changes}")
+    return validated(base, document, body.encode("utf-8"), base.limits)

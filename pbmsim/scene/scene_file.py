@@ -28,6 +28,12 @@ class Scene:
     spec: SceneSpec
     limits: Limits = field(default_factory=current)
 
+    def __repr__(self) -> str:
+        spec = self.spec
+        return (f"<Scene {spec.name!r} from {self.path.name}: dim {spec.dim}, {len(spec.particles)} particles, "
+                f"{len(spec.generators)} generators, {len(spec.forces)} forces, {len(spec.walls)} walls, "
+                f"{len(spec.events)} events, {spec.solver.method}>")
+
     @property
     def sha256(self) -> str:
         return hashlib.sha256(self.source).hexdigest()

@@ -98,6 +98,7 @@ class SceneSpec(Spec):
     model_config = ConfigDict(
         extra="forbid",
         strict=True,
+        frozen=True,  # a loaded scene is what its bytes say: change it by `set=` or --set, not in place
         title="pbmsim scene",
         json_schema_extra={"additionalProperties": False},
     )

@@ -52,4 +52,4 @@ WholeNumber = BeforeValidator(_whole_number)
 
 
 class Spec(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(extra="forbid", strict=True, frozen=True)

@@ -133,7 +133,7 @@ class Plan:
         try:
             document = O.apply(self.base.document, chosen)
             body = O.scene_yaml(document.data, header="")
-            build(_validated(self.base, document, body.encode("utf-8"), self.limits))
+            build(O.validated(self.base, document, body.encode("utf-8"), self.limits))
         except UserError as error:
             return error.problems
         return body
@@ -255,26 +255,6 @@ def _check_solvers(solvers: list[str]) -> list[Problem]:
 
     return [Problem(Position("--solver"), f"unknown solver '{s}'{did_you_mean(s, SOLVERS)}; choose one of: {', '.join(SOLVERS)}")
             for s in solvers if s not in SOLVERS]
-
-
-def _validated(base, document, source: bytes, limits: Limits):
-    """The overridden scene, validated with the positions of ``document`` (the file's, and the
-    options' for the values they set)."""
-    from pydantic import ValidationError
-
-    from pbmsim.scene.scene_file import Scene, parse_scene
-    from pbmsim.scene.messages import problems_from_validation
-    from pbmsim.scene.spec import SceneSpec
-
-    try:
-        spec = SceneSpec.model_validate(document.data)
-    except ValidationError as exc:
-        raise SceneError(problems_from_validation(exc, document, SceneSpec)) from None
-    # The YAML the log will carry must read back as the same scene, or --verify would differ.
-    again = parse_scene(source, base.path.name, limits=limits)
-    if again.spec.model_dump_json() != spec.model_dump_json():
-        raise RuntimeError(f"the overridden scene does not read back as written:\n{source.decode()}")
-    return Scene(path=base.path, source=source, document=document, spec=spec, limits=limits)
 
 
 def _header(file: str, chosen, index: int) -> str:
