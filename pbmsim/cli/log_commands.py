@@ -1,4 +1,4 @@
-"""Commands that read logs: replay, diff, check.
+"""Commands that read logs: replay, export, diff, check.
 
 Exit codes: 0 success or equal, 1 a difference was found (``replay --verify``, ``diff``,
 ``check``), 2 bad input (an unreadable log, a bad scene, a bad option). The heavy modules
@@ -35,7 +35,8 @@ def replay(
     log: Path = typer.Argument(..., help="A log written by `pbmsim run` (the .partial of a killed run works too)."),
     at: Optional[list[float]] = typer.Option(None, "--at", help="Print the state at this frame time [s]; repeatable."),
     particle: Optional[str] = typer.Option(None, "--particle", help="Print this particle's trajectory."),
-    fmt: Format = typer.Option(Format.table, "--format", help="Output format of --at and --particle."),
+    fmt: Format = typer.Option(Format.table, "--format", help=(
+        "Output format of --at and --particle; csv or json without them: every frame.")),
     verify: bool = typer.Option(
         False, "--verify", help="Re-run the attached scene and check that every frame is bit-identical."
     ),
@@ -61,7 +62,7 @@ def replay(
                 if not result.ok:
                     raise typer.Exit(1)
                 return
-            if not at and particle is None:
+            if not at and particle is None and fmt is Format.table:
                 _echo(show.format_summary(opened), nl=False)
                 return
             frames = show.frames_at(opened, at) if at else opened.frames
@@ -75,6 +76,42 @@ def replay(
     if note:  # on stderr, so that CSV and JSON on stdout stay clean
         _echo(note, err=True)
     _echo(text, nl=False)
+
+
+class ExportFormat(str, Enum):
+    csv = "csv"
+    parquet = "parquet"
+
+
+@app.command("export")
+def export_log(
+    log: Path = typer.Argument(..., help="A log written by `pbmsim run` (the .partial of a killed run works too)."),
+    to: ExportFormat = typer.Option(..., "--to", help="csv, or parquet (the export extra: pip install \"pbmsim[export]\")."),
+    output: Optional[Path] = typer.Option(None, "-o", "--output", help="The file to write; default LOG with the format's suffix."),
+    force: bool = typer.Option(False, "--force", help="Overwrite an existing file."),
+    limit: list[str] = limit_option(),
+) -> None:
+    """Write every frame of LOG as a table: one row per (frame, particle), positions [m] and velocities [m/s] exact.
+
+    Example: pbmsim export cloth.mcap --to csv -o cloth.csv
+    """
+    from pbmsim.api import read_log
+    from pbmsim.cli.outputs import check_output, write_output
+    from pbmsim.tools.export import FORMATS, export
+
+    target = output if output is not None else log.with_suffix(FORMATS[to.value])
+    try:
+        with using(limits_from(limit)):
+            check_output(target, force=force, what="table", example=f"run{FORMATS[to.value]}", inputs=[(log, "the log")])
+            data = read_log(log)
+            try:
+                table = export(data, to.value)
+            except ModuleNotFoundError as missing:
+                raise CommandError.at(Position("--to"), str(missing)) from None
+            write_output(target, table, force=force, what="table")
+    except UserError as error:
+        _fail(error)
+    _echo(f"wrote {target}: {len(data.times)} frames of {len(data.names)} particles")
 
 
 @app.command("diff")

@@ -44,7 +44,8 @@ class LogData:
     ``t`` [s]; energies [J], momentum [kg·m/s], solver counts), ``events`` (dicts with ``t`` [s]
     and ``kind``, in the order written), ``run`` and ``run_end`` (the ``pbmsim.run`` and
     ``pbmsim.run_end`` metadata, strings), ``status`` (ok, failed, interrupted or truncated),
-    ``scene_name`` and ``scene_text`` (the attached scene file)."""
+    ``scene_name`` and ``scene_text`` (the attached scene file), ``groups``. ``to_xarray()`` and
+    ``to_pandas()`` give the frames as a Dataset or a long DataFrame (the ``notebook`` extra)."""
 
     path: Path
     names: list[str]
@@ -59,6 +60,8 @@ class LogData:
     status: str = "ok"
     scene_name: str = ""
     scene_text: str = ""
+    #: The generators' groups of the last layout: name -> {"start": row, "shape": [nx] or [nx, ny]}.
+    groups: dict[str, dict] = field(default_factory=dict)
 
     @property
     def dim(self) -> int:
@@ -78,6 +81,18 @@ class LogData:
             raise ValueError(f"no particle '{name}' in the log{did_you_mean(name, self.names)}; it has: {listing}")
         i = self.names.index(name)
         return self.x[:, i], self.v[:, i]
+
+    def to_xarray(self):
+        """The frames as an ``xarray.Dataset`` (dims time, particle, axis; ``pbmsim[notebook]``)."""
+        from pbmsim.log.dataframes import to_xarray
+
+        return to_xarray(self)
+
+    def to_pandas(self):
+        """The frames as a long ``pandas.DataFrame``, a row per (frame, particle) (``pbmsim[notebook]``)."""
+        from pbmsim.log.dataframes import to_pandas
+
+        return to_pandas(self)
 
     def diagnostic(self, key: str) -> tuple[np.ndarray, np.ndarray]:
         """(times [s], values) of one diagnostics entry, e.g. ``"total"`` [J] or ``"nfev"``; NaN
@@ -113,4 +128,5 @@ def read_log(path: str | Path) -> LogData:
         status=log.status,
         scene_name=log.scene_name,
         scene_text=log.scene_bytes.decode("utf-8", errors="replace"),
+        groups=dict(layouts.tables[-1].groups),
     )
