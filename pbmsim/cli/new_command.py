@@ -19,9 +19,12 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$")  # the scene format's `nam
 
 
 def template_text(template: str, name: str) -> str:
-    """The template's text with ``name:`` set to ``name``."""
+    """The template's text with ``name:`` set to ``name``, after the schema modeline (so that an
+    editor with the YAML language server checks and completes it as it is typed)."""
+    from pbmsim.scene.schema import modeline
+
     text = resources.files("pbmsim").joinpath("templates", f"{template}.yaml").read_text(encoding="utf-8")
-    return re.sub(r"(?m)^name: .*$", f"name: {name}", text, count=1)
+    return modeline() + re.sub(r"(?m)^name: .*$", f"name: {name}", text, count=1)
 
 
 @app.command()

@@ -144,14 +144,18 @@ def validate(
 def schema(
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Write to this file instead of stdout."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing file."),
+    path: bool = typer.Option(False, "--path", help="Print where the schema installed with pbmsim is (for an editor's $schema)."),
 ) -> None:
     """Print the scene format's JSON Schema (draft-07).
 
     Example: pbmsim schema -o schemas/scene.schema.json --force
     """
     from pbmsim.cli.outputs import check_output, write_output
-    from pbmsim.scene.schema import schema_text
+    from pbmsim.scene.schema import installed_path, schema_text
 
+    if path:
+        typer.echo(str(installed_path()))
+        return
     try:
         if output is not None:
             check_output(output, force=force, what="schema", example="scene.schema.json")

@@ -1,11 +1,14 @@
 """The scene format's JSON Schema (draft-07), generated from the pydantic models.
 
 pydantic writes 2020-12 style ``$defs``; draft-07 tools (and the YAML language server) expect
-``definitions``, so references are moved there. ``schemas/scene.schema.json`` is this output."""
+``definitions``, so references are moved there. ``schemas/scene.schema.json`` is this output, and
+so is the copy installed with the package (``installed_path``), which editors can point at
+outside a checkout."""
 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 from pbmsim.scene.spec import SceneSpec
 
@@ -35,3 +38,13 @@ def scene_schema() -> dict:
 
 def schema_text() -> str:
     return json.dumps(scene_schema(), indent=2, ensure_ascii=False) + "\n"
+
+
+def installed_path() -> Path:
+    """The scene schema installed with pbmsim (``pbmsim/scene/scene.schema.json``)."""
+    return Path(__file__).resolve().with_name("scene.schema.json")
+
+
+def modeline() -> str:
+    """The first line that lets the YAML language server check a scene against the schema."""
+    return f"# yaml-language-server: $schema={installed_path().as_uri()}\n"

@@ -28,7 +28,7 @@ def test_every_template_writes_a_commented_scene_that_validates_and_runs(templat
     assert result.exit_code == 0, result.output
     assert result.stdout == f"wrote {path} (template {template}); next: pbmsim run {path}\n"
     text = path.read_text()
-    assert text.startswith("# A starter scene made by `pbmsim new`") and "\nname: my_scene\n" in text
+    assert text.splitlines()[1].startswith("# A starter scene made by `pbmsim new`") and "\nname: my_scene\n" in text
     scene = pbmsim.load(path)
     assert scene.spec.name == "my_scene"
     result = pbmsim.simulate(build(scene), duration=0.05)
@@ -69,3 +69,12 @@ def test_a_bad_template_or_name_is_one_message_and_exit_2(tmp_path, monkeypatch,
     result = pbmsim_cli("new", *args)
     assert result.exit_code == 2 and result.stderr == message + "\n"
     assert not list(tmp_path.iterdir())
+
+
+def test_a_new_scene_starts_with_the_modeline_of_the_installed_schema(tmp_path):
+    from pbmsim.scene.schema import installed_path
+
+    result = CliRunner().invoke(app, ["new", "flag", "-t", "cloth", "-o", str(tmp_path / "flag.yaml")])
+    assert result.exit_code == 0, result.output
+    first = (tmp_path / "flag.yaml").read_text().splitlines()[0]
+    assert first == f"# yaml-language-server: $schema={installed_path().as_uri()}"

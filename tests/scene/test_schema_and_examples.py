@@ -21,6 +21,18 @@ def test_the_committed_schema_is_what_pbmsim_schema_prints_now():
     assert committed == schema_text(), "regenerate it: pbmsim schema -o schemas/scene.schema.json"
 
 
+def test_the_schema_installed_with_the_package_is_the_same_and_pbmsim_schema_path_names_it():
+    from typer.testing import CliRunner
+
+    from pbmsim.cli.app import app
+    from pbmsim.scene.schema import installed_path
+
+    assert installed_path().read_text(encoding="utf-8") == schema_text()
+    assert installed_path().parent == ROOT / "pbmsim" / "scene"  # inside the package, so it is installed with it
+    result = CliRunner().invoke(app, ["schema", "--path"])
+    assert (result.exit_code, result.output) == (0, f"{installed_path()}\n")
+
+
 def test_the_schema_is_draft_07_with_definitions_and_an_id():
     schema = json.loads(schema_text())
     assert schema["$schema"] == "http://json-schema.org/draft-07/schema#"
