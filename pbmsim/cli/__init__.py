@@ -10,6 +10,6 @@ signals.install()
 
 from pbmsim.cli.app import app, main  # noqa: E402
 from pbmsim.cli import scene_commands, log_commands, bench_commands  # noqa: E402,F401  (register the commands)
-from pbmsim.cli import new_command, plot_commands, sweep_commands  # noqa: E402,F401
+from pbmsim.cli import new_command, plot_commands, render_command, sweep_commands  # noqa: E402,F401
 
 __all__ = ["app", "main"]
