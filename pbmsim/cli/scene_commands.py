@@ -170,8 +170,19 @@ def schema(
 
 
 
+def remaining_text(elapsed: float, t: float, duration: float) -> str:
+    """What the progress bar says of the time left [s]: the run's average rate so far applied to
+    the simulated time still to go, once there is a rate to go by (a second of wall time and 1 %
+    of the run), else "estimating"."""
+    if elapsed < 1.0 or t < 0.01 * duration or t <= 0.0:
+        return "estimating"
+    left = elapsed * (duration - t) / t
+    return f"about {left:.0f} s left" if left >= 1.0 else "under 1 s left"
+
+
 class _progress:
-    """A rich progress bar on a terminal; nothing otherwise (rich is imported only then)."""
+    """A rich progress bar on a terminal: simulated time reached, wall time so far and an estimate
+    of the time left; nothing otherwise (rich is imported only then)."""
 
     def __init__(self, duration: float, *, enabled: bool):
         self.duration = duration
@@ -181,12 +192,20 @@ class _progress:
     def __enter__(self):
         if not self.enabled:
             return None
-        from rich.progress import Progress
+        import time
 
-        self.bar = Progress(transient=True)
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+        self.bar = Progress(TextColumn("simulating"), BarColumn(), TextColumn("t = {task.fields[t]} / {task.total:g} s"),
+                            TimeElapsedColumn(), TextColumn("{task.fields[left]}"), transient=True)
         self.bar.start()
-        task = self.bar.add_task("simulating", total=self.duration)
-        return lambda t: self.bar.update(task, completed=t)
+        task = self.bar.add_task("simulating", total=self.duration, t="0", left="estimating")
+        started = time.perf_counter()
+
+        def show(t: float) -> None:
+            left = remaining_text(time.perf_counter() - started, t, self.duration)
+            self.bar.update(task, completed=t, t=f"{t:.4g}", left=left)
+        return show
 
     def __exit__(self, *exc):
         if self.bar is not None:

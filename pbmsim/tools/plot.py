@@ -28,6 +28,11 @@ _NOT_STATS = {"step", "resting_contacts"}
 _SIZE = (8.0, 5.0)  # [in] at 100 dpi: 800 × 500 pixels
 
 
+#: matplotlib's ten "tab" colours, in its order.
+PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
+           "#17becf"]
+
+
 def default_output(source: Path, quantity: str | None) -> Path:
     """``LOG-QUANTITY.png`` next to the log (``BENCH.png`` next to a bench CSV)."""
     stem = source.name.removesuffix(".partial").rsplit(".", 1)[0]
@@ -116,14 +121,15 @@ def trajectory_figure(data, names: list[str], axes: str = "xy"):
     i, j = (dims.index(a) for a in axes)
     fig = _figure()
     ax = fig.add_subplot()
-    for name, x in paths.items():
-        line, = ax.plot(x[:, i], x[:, j], label=_text(name), linewidth=1.2)
+    for k, (name, x) in enumerate(paths.items()):
+        # Ten colours, then the same ten dashed: every particle of the MAX_TRAJECTORIES its own line.
+        colour, dashes = PALETTE[k % len(PALETTE)], ("-", "--")[(k // len(PALETTE)) % 2]
+        line, = ax.plot(x[:, i], x[:, j], dashes, color=colour, label=_text(name), linewidth=1.2)
         first = np.flatnonzero(np.isfinite(x[:, i]))
         if first.size:
             ax.plot(x[first[0], i], x[first[0], j], "o", color=line.get_color(), markersize=4)
     ax.set(xlabel=f"{axes[0]} [m]", ylabel=f"{axes[1]} [m]", title=_title(data), aspect="equal", adjustable="datalim")
-    if len(paths) <= 12:
-        ax.legend(fontsize="small")
+    ax.legend(fontsize="small" if len(paths) <= 12 else "x-small", ncol=1 if len(paths) <= 12 else 2)
     ax.grid(alpha=0.3)
     return fig
 
@@ -138,6 +144,7 @@ def stats_figure(data):
     for key in counters:
         ax.plot(*data.diagnostic(key), label=_text(key), drawstyle="steps-post")
     ax.set(xlabel="t [s]", ylabel="count so far", title=_title(data))
+    ax.set_yscale("log")  # counters differ by orders of magnitude (steps against evaluations); 0 is not drawn
     ax.legend()
     ax.grid(alpha=0.3)
     return fig

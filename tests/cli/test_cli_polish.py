@@ -103,3 +103,15 @@ def test_a_command_line_usage_mistake_is_one_line_and_exit_2(args, expected, tmp
     assert result.returncode == 2
     assert result.stderr.startswith(expected) and result.stderr.count("\n") == 1, result.stderr
     assert "Traceback" not in result.stderr and "╭" not in result.stderr
+
+
+def test_the_progress_bar_shows_simulated_time_and_estimates_only_from_a_rate(tmp_path):
+    from pbmsim.cli.scene_commands import remaining_text
+
+    assert remaining_text(0.5, 5.0, 10.0) == "estimating"  # under a second of wall time
+    assert remaining_text(3.0, 0.05, 10.0) == "estimating"  # under 1 % of the run
+    assert remaining_text(10.0, 2.5, 10.0) == "about 30 s left"  # the average rate so far
+    assert remaining_text(10.0, 9.99, 10.0) == "under 1 s left"
+    scene = Path(__file__).resolve().parents[2] / "scenes" / "hanging_cloth.yaml"
+    shown = on_a_terminal(["run", str(scene), "-o", str(tmp_path / "c.mcap"), "--duration", "6"], {"COLUMNS": "160"})
+    assert re.search(rb"t = [0-9.]+ / 6 s", shown), shown[-400:]

@@ -117,3 +117,15 @@ def test_blowups_and_skipped_points_are_listed_in_the_panel_legend_not_dropped()
     names = [t.get_text() for t in fig.legends[0].get_texts()]
     assert names == ["rk4", "euler", "dop853 (rtol)", "Pareto front"]
     assert ball.has_data()
+
+
+def test_a_solver_has_the_same_colour_and_marker_whichever_solvers_it_is_plotted_with():
+    def drawn(solvers):
+        rows = [at("ball", s, "dt", dt, 0.1 * dt, dt) for s in solvers for dt in (0.01, 0.005)]
+        ax = next(a for a in figure(rows).axes if a.get_visible())
+        return {line.get_color(): line.get_marker() for line in ax.get_lines() if line.get_label() != "_nolegend_"
+                and line.get_linestyle() != "None"}
+
+    alone = drawn(["rk4"])
+    with_others = drawn(["euler", "verlet", "rk4"])
+    assert alone and set(alone.items()) <= set(with_others.items())
