@@ -31,6 +31,10 @@ def run(
     viz: bool = typer.Option(
         False, "--viz", help="Add Foxglove channels (particles, springs, walls, mouse springs; docs/logs.md)."),
     viz_every: int = typer.Option(1, "--viz-every", help="With --viz: draw every Nth frame only."),
+    live: bool = typer.Option(False, "--live", help="Also stream the Foxglove channels over WebSocket while the run goes (pbmsim[live])."),
+    port: int = typer.Option(8765, "--port", help="With --live: the port to listen on."),
+    host: str = typer.Option("127.0.0.1", "--host", help="With --live: the address to listen on; loopback unless given."),
+    pace: str = typer.Option("1.0", "--pace", metavar="FACTOR|max", help="With --live: frames at FACTOR times real time, or max: as fast as the run goes."),
     limit: list[str] = limit_option(),
 ) -> None:
     """Simulate SCENE and write an MCAP log.
@@ -46,6 +50,7 @@ def run(
         _check_run_options(solver, backend, {"--dt": dt, "--duration": duration, "--rtol": rtol, "--atol": atol})
         if viz_every < 1:
             raise CommandError.at(Position("--viz-every"), f"must be a whole number >= 1 (1 draws every frame); got {viz_every}")
+        speed = _pace(pace, port)
         limits = limits_from(limit)
         loaded = load_scene(scene, limits=limits)
         path = output if output is not None else Path.cwd() / f"{loaded.spec.name}.mcap"
@@ -64,7 +69,8 @@ def run(
         if isinstance(error, UserError):
             fail(error)
         raise
-    result = _execute(built, settings, writer, quiet=quiet, viz=viz, viz_every=viz_every, scene=scene)
+    streams = _live(built, writer, host, port, speed, viz_every) if live else None
+    result = _execute(built, settings, writer, quiet=quiet, viz=viz, viz_every=viz_every, scene=scene, live=streams)
     if not quiet:
         typer.echo(
             f"wrote {writer.path}: {result.frames} frames, {result.steps} steps of {settings.method}, "
@@ -72,7 +78,40 @@ def run(
         )
 
 
-def _execute(built, settings, writer, *, quiet: bool, viz: bool, viz_every: int, scene: Path):
+def _pace(pace: str, port: int) -> float | None:
+    """--pace as a factor of real time, None for max; CommandError when it is neither."""
+    if not 0 <= port <= 65535:
+        raise CommandError.at(Position("--port"), f"must be a port number from 0 to 65535; got {port}")
+    if pace == "max":
+        return None
+    try:
+        factor = float(pace)
+    except ValueError:
+        factor = float("nan")
+    if not 0 < factor < float("inf"):
+        raise CommandError.at(Position("--pace"), f"give a factor of real time above 0 (1.0: real time) or max; got '{pace}'")
+    return factor
+
+
+def _live(built, writer, host: str, port: int, pace: float | None, every: int):
+    """The live stream's sink, listening; one message and exit 2 if it cannot be."""
+    from pbmsim.run.live_sink import LiveSink
+
+    try:
+        try:
+            streams = LiveSink(built, host=host, port=port, pace=pace, every=every)
+        except ModuleNotFoundError as missing:
+            raise CommandError.at(Position("--live"), str(missing)) from None
+        except Exception as error:  # the SDK's own error types: a port in use, an address not ours
+            raise CommandError.at(Position(f"--host {host} --port {port}"), f"cannot listen there: {error}") from None
+    except UserError as error:
+        writer.abort()
+        fail(error)
+    typer.echo(f"live: ws://{host}:{streams.port} (open it in Foxglove)", err=True)
+    return streams
+
+
+def _execute(built, settings, writer, *, quiet: bool, viz: bool, viz_every: int, scene: Path, live=None):
     """The run into its log, with a progress bar; a failed run exits 3, a stopped one 130/143,
     each with one line saying the log is kept."""
     from pbmsim.run import pipeline
@@ -82,7 +121,7 @@ def _execute(built, settings, writer, *, quiet: bool, viz: bool, viz_every: int,
     try:
         with _progress(settings.duration, enabled=not quiet) as on_progress:
             result = pipeline.execute(built, settings, log=writer, command=default_command(), on_progress=on_progress,
-                                      viz=viz or None, viz_every=viz_every)
+                                      viz=viz or None, viz_every=viz_every, sinks=[live] if live else [])
     except SimulationFailure as failure:
         typer.echo(f"{scene}: simulation failed: {failure.reason}; the log {path} is kept, marked failed", err=True)
         raise typer.Exit(3)
@@ -91,6 +130,9 @@ def _execute(built, settings, writer, *, quiet: bool, viz: bool, viz_every: int,
         raise typer.Exit(143 if isinstance(stop, Terminated) else 130)
     except UserError as error:
         fail(error)
+    finally:
+        if live is not None:
+            live.close()
     return result
 
 
