@@ -99,6 +99,15 @@ def main() -> None:
     sys.exit(code)
 
 
+def _option_meant(name: str, options: list[str]) -> str:
+    """`` (did you mean --x?)`` for an option close to ``name`` by its letters, else ""."""
+    from pbmsim.errors import did_you_mean
+
+    words = {option.lstrip("-"): option for option in options}
+    close = did_you_mean(name.lstrip("-"), list(words))
+    return f" (did you mean {words[close.split(chr(39))[1]]}?)" if close else ""
+
+
 def _command_code(args: list[str]) -> int:
     """Run the command of ``args``; its exit code, with user errors said in one line each."""
     click = _click_exceptions()
@@ -111,6 +120,8 @@ def _command_code(args: list[str]) -> int:
     except click.UsageError as error:
         command = error.ctx.command_path if error.ctx is not None else "pbmsim"
         message = error.format_message().rstrip(".")
+        if isinstance(error, click.NoSuchOption):  # click's suggestion counts the dashes alike: --bogus ~ --host
+            message = f"No such option: {error.option_name}{_option_meant(error.option_name, error.possibilities or [])}"
         print(f"{command}: {message}; see '{command} --help'", file=sys.stderr)
         return 2
     except click.ClickException as error:  # e.g. a file option that cannot be opened

@@ -47,9 +47,8 @@ def run(
     from pbmsim.scene.scene_file import load_scene
 
     try:
-        _check_run_options(solver, backend, {"--dt": dt, "--duration": duration, "--rtol": rtol, "--atol": atol})
-        if viz_every < 1:
-            raise CommandError.at(Position("--viz-every"), f"must be a whole number >= 1 (1 draws every frame); got {viz_every}")
+        _check_run_options(solver, backend, {"--dt": dt, "--duration": duration, "--rtol": rtol, "--atol": atol},
+                           viz_every=viz_every)
         speed = _pace(pace, port)
         limits = limits_from(limit)
         loaded = load_scene(scene, limits=limits)
@@ -136,9 +135,12 @@ def _execute(built, settings, writer, *, quiet: bool, viz: bool, viz_every: int,
     return result
 
 
-def _check_run_options(solver: str | None, backend: str | None, values: dict[str, float | None]) -> None:
-    """Refuse an unknown --solver or --backend, and a --dt, --duration, --rtol or --atol that is
-    not a positive finite number."""
+def _check_run_options(solver: str | None, backend: str | None, values: dict[str, float | None], *,
+                       viz_every: int = 1) -> None:
+    """Refuse an unknown --solver or --backend, a --dt, --duration, --rtol or --atol that is not
+    a positive finite number, and a --viz-every below 1."""
+    if viz_every < 1:
+        raise CommandError.at(Position("--viz-every"), f"must be a whole number >= 1 (1 draws every frame); got {viz_every}")
     from pbmsim.solvers import SOLVERS
 
     if solver is not None and solver not in SOLVERS:

@@ -104,7 +104,13 @@ def trajectory_figure(data, names: list[str], axes: str = "xy"):
     if len(axes) != 2 or axes[0] == axes[1] or not set(axes) <= set(dims):
         pairs = ", ".join(a + b for a in dims for b in dims if a != b)
         raise CommandError.at(Position("--axes"), f"'{axes}' is not two different axes of this {data.dim}-D log; give one of: {pairs}")
-    if not names:
+    if names:  # names or scene selectors (cloth[9,*], cloth[-1,-1])
+        from pbmsim.tools.selection import select_particles
+
+        names = select_particles(data.names, data.groups, list(names))
+        if len(names) > MAX_TRAJECTORIES:
+            raise CommandError.at(Position("--particle"), f"selects {len(names)} particles; choose up to {MAX_TRAJECTORIES}")
+    else:
         if len(data.names) > MAX_TRAJECTORIES:
             raise CommandError.at(
                 Position("--particle"),

@@ -10,6 +10,7 @@ covers the frames in which the particle exists. Every name and metadata value sh
 from __future__ import annotations
 
 import csv
+import json
 import io
 import math
 
@@ -157,7 +158,7 @@ def _no_frame_at(log: Log, frame_times: list[float], t: float) -> str:
         message = f"no frame at t = {format_time(t)} s; the nearest frame time is {near} s"
     if log.truncated and t > frame_times[-1]:
         message += f" (the log is truncated after t = {format_time(frame_times[-1])} s)"
-    return message
+    return message + "; replay shows logged frames only, it does not interpolate between them"
 
 
 def particle_row(particles: Particles | Layouts, name: str) -> int:
@@ -264,6 +265,33 @@ def trajectory(log: Log, frames: list[StateFrame], name: str, fmt: str, *, at: b
     if len(present) < len(frames):
         since = f" (it exists from t = {format_time(present[0].t)} s)"
     return f"particle '{plain(name)}', {count}{since}\n" + _table(header, body)
+
+
+def trajectories(log: Log, frames: list[StateFrame], selector: str, fmt: str) -> str:
+    """The trajectories of the particles ``selector`` picks (a name or a scene selector such as
+    ``cloth[-1,*]``): one as ``trajectory`` gives it; several as tables one after another, one
+    CSV with a ``particle`` column first, or a JSON list."""
+    from pbmsim.tools.selection import select_particles
+
+    layouts = layouts_of(log)
+    names = select_particles(layouts.all_names(), layouts.tables[-1].groups, [selector])
+    if len(names) == 1:
+        return trajectory(log, frames, names[0], fmt)
+    parts = [trajectory(log, frames, name, fmt) for name in names]
+    if fmt == "table":
+        return "\n".join(parts)
+    if fmt == "json":
+        return pretty_json([json.loads(part) for part in parts])
+    lines = [f"particle,{parts[0].splitlines()[0]}"]
+    for name, part in zip(names, parts):
+        lines += [f"{_csv_field(name)},{line}" for line in part.splitlines()[1:]]
+    return "\n".join(lines) + "\n"
+
+
+def _csv_field(text: str) -> str:
+    out = io.StringIO()
+    csv.writer(out, lineterminator="").writerow([text])
+    return out.getvalue()
 
 
 def _values(x, v) -> list[str]:

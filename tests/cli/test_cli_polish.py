@@ -88,7 +88,8 @@ def test_the_readme_exit_code_table_names_every_code_the_commands_use():
 @pytest.mark.parametrize(
     "args, expected",
     [
-        (["run", "--bogus", "x.yaml"], "pbmsim run: No such option: --bogus; see 'pbmsim run --help'"),
+        (["run", "--bogus", "x.yaml"], "pbmsim run: No such option: --bogus; see 'pbmsim run --help'"),  # not --host
+        (["run", "--forse", "x.yaml"], "pbmsim run: No such option: --forse (did you mean --force?); see"),
         (["run"], "pbmsim run: Missing argument 'SCENE'; see 'pbmsim run --help'"),
         (["run", "x.yaml", "--dt", "abc"], "pbmsim run: Invalid value for '--dt'"),
         (["frobnicate"], "pbmsim: No such command 'frobnicate'; see 'pbmsim --help'"),

@@ -83,13 +83,14 @@ def test_replay_particle_prints_a_trajectory_as_json():
 def test_replay_at_a_time_that_is_not_a_frame_time_lists_the_nearest_frame_times():
     result = pbmsim("replay", PENDULUM, "--at", "0.51")
     assert result.exit_code == 2
-    assert result.stderr == "--at: no frame at t = 0.51 s; the nearest frame times are 0.5 and 0.52 s\n"
+    assert result.stderr == ("--at: no frame at t = 0.51 s; the nearest frame times are 0.5 and 0.52 s; replay shows "
+                             "logged frames only, it does not interpolate between them\n")
 
 
 def test_replay_of_an_unknown_particle_suggests_the_nearest_name():
     result = pbmsim("replay", PENDULUM, "--particle", "bbo")
     assert result.exit_code == 2
-    assert result.stderr == "--particle: no particle 'bbo' in the log (did you mean 'bob'?); it has: nail, bob\n"
+    assert result.stderr == "--particle: unknown particle or group 'bbo' (did you mean 'bob'?); it has: nail, bob\n"
 
 
 def test_replay_verify_re_runs_the_scene_and_reports_bit_identical_frames():

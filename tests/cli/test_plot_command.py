@@ -88,7 +88,7 @@ def test_plot_never_overwrites_a_png_without_force(log):
     ("args", "message"),
     [
         (["--quantity", "energi"], "--quantity: unknown quantity 'energi' (did you mean 'energy'?); choose one of: energy, trajectory, stats"),
-        (["--quantity", "trajectory", "-p", "bobb"], "--particle: no particle 'bobb' in the log (did you mean 'bob'?); it has: nail, bob"),
+        (["--quantity", "trajectory", "-p", "bobb"], "--particle: unknown particle or group 'bobb' (did you mean 'bob'?); it has: nail, bob"),
         (["--quantity", "trajectory", "--axes", "xz"], "--axes: 'xz' is not two different axes of this 2-D log; give one of: xy, yx"),
         (["-o", "plot.jpg"], "plot.jpg: pbmsim plot writes a PNG; give a file name ending in .png"),
     ],

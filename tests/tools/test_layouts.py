@@ -251,11 +251,13 @@ def test_replay_particle_at_a_time_before_it_exists_says_from_when_it_exists(gro
     assert pbmsim_cli("replay", grown, "--particle", "g[0]", "--at", "0.4").exit_code == 0
 
 
-def test_replay_of_a_particle_that_never_exists_suggests_a_name_of_any_layout(grown):
+def test_replay_of_a_particle_that_never_exists_names_what_any_layout_has(grown):
     result = pbmsim_cli("replay", grown, "--particle", "g[2]")
     assert result.exit_code == 2
-    assert result.stderr.startswith("--particle: no particle 'g[2]' in the log (did you mean 'g[")
-    assert result.stderr.endswith("it has: a, b, c, g[0], g[1]\n")
+    assert result.stderr == "--particle: index 2 in 'g[2]' is out of range: valid are 0 … 1 (or -2 … -1)\n"
+    unknown = pbmsim_cli("replay", grown, "--particle", "h")
+    assert unknown.stderr.startswith("--particle: unknown particle or group 'h'")
+    assert unknown.stderr.endswith("it has: a, b, c, g[0], g[1]\n")
 
 
 def test_a_particle_created_after_the_last_frame_is_named_with_its_creation_time(tmp_path):

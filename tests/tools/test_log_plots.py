@@ -33,3 +33,8 @@ def test_every_trajectory_of_twenty_has_its_own_colour_and_line_style(log):
 
 def test_solver_counters_are_on_a_log_scale(log):
     assert log_figure(log, "stats").axes[0].get_yscale() == "log"
+
+
+def test_trajectories_are_chosen_by_scene_selectors(log):
+    ax = log_figure(log, "trajectory", particles=["p1", "p2"]).axes[0]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == ["p1", "p2"]

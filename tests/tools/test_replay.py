@@ -141,9 +141,9 @@ def test_a_trajectory_lists_one_particle_at_every_frame(log_path):
 def test_a_time_that_is_not_a_frame_time_names_the_nearest_frame_times(log_path):
     log = read_log(log_path)
     assert frames_at(log, [0.5 * (1 + 1e-12)])[0].t == 0.5  # last-bit noise still finds the frame
-    with pytest.raises(CommandError, match=r"^--at: no frame at t = 0.3 s; the nearest frame times are 0.25 and 0.375 s$"):
+    with pytest.raises(CommandError, match=r"^--at: no frame at t = 0.3 s; the nearest frame times are 0.25 and 0.375 s; replay shows logged frames only, it does not interpolate between them$"):
         frames_at(log, [0.3])
-    with pytest.raises(CommandError, match="the nearest frame time is 1 s$"):
+    with pytest.raises(CommandError, match="the nearest frame time is 1 s; replay shows logged frames only"):
         frames_at(log, [7])
     with pytest.raises(CommandError, match="must be a finite time"):
         frames_at(log, [float("nan")])
@@ -222,3 +222,26 @@ def test_verify_with_a_tolerance_still_fails_beyond_it(tmp_path, monkeypatch):
     log = read_log(run_to_log(b, tmp_path / "chain.mcap", command=["t"]))
     nudge_gravity(monkeypatch)
     assert not verify(log).ok
+
+
+def test_a_particle_is_chosen_by_a_scene_selector_and_a_wrong_one_is_said_as_the_scene_loader_says_it(tmp_path):
+    from pbmsim.tools.replay import trajectories
+
+    text = scene_text("""
+generators:
+  - {type: grid, name: cloth, nx: 3, ny: 2, origin: [0, 0], along_i: [1, 0], along_j: [0, 1], pin: ["cloth[0,0]"]}
+forces:
+  - {type: gravity}
+""", dim=2, duration=0.25)
+    path = tmp_path / "grid.mcap"
+    pbmsim.simulate(pbmsim.loads(text), log=path)
+    log = read_log(path)
+    assert trajectories(log, log.frames, "cloth[-1,-1]", "table").startswith("particle 'cloth[2,1]'")
+    rows = list(csv.reader(io.StringIO(trajectories(log, log.frames, "cloth[1,*]", "csv"))))
+    assert rows[0][0] == "particle" and {r[0] for r in rows[1:]} == {"cloth[1,0]", "cloth[1,1]"}
+    assert [d["particle"] for d in json.loads(trajectories(log, log.frames, "cloth[*,0]", "json"))] == \
+        ["cloth[0,0]", "cloth[1,0]", "cloth[2,0]"]
+    with pytest.raises(CommandError, match=r"index 3 in 'cloth\[3,0\]' is out of range"):
+        trajectories(log, log.frames, "cloth[3,0]", "table")
+    with pytest.raises(CommandError, match=r"unknown particle or group 'clth' \(did you mean 'cloth'\?\)"):
+        trajectories(log, log.frames, "clth[0,0]", "table")
