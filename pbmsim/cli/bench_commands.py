@@ -18,9 +18,9 @@ def bench(
     scene: Optional[Path] = typer.Argument(
         None, help="A scene to benchmark against a DOP853 reference (rtol = atol = 1e-12) of itself."),
     problem: Optional[list[str]] = typer.Option(
-        None, "--problem", "-p", help="A built-in problem (repeatable); default: all of them unless SCENE is given."),
+        None, "--problem", "-p", help="A built-in problem (repeatable, or a comma list); default: all of them unless SCENE is given."),
     solver: Optional[list[str]] = typer.Option(
-        None, "--solver", "-s", help="A solver (repeatable); default: every registered one."),
+        None, "--solver", "-s", help="A solver (repeatable, or a comma list); default: every registered one."),
     csv: Optional[Path] = typer.Option(None, "--csv", help="Also write every point to this CSV file."),
     plot: Optional[Path] = typer.Option(
         None, "--plot", help="Also draw the work-precision plot to this PNG file (needs matplotlib: the 'plot' extra)."),
@@ -41,7 +41,9 @@ def bench(
     from pbmsim.tools.bench.sweep import sweep
 
     try:
-        problem_names, solver_names = list(problem or []), list(solver or [])
+        from pbmsim.cli.option_lists import names_given
+
+        problem_names, solver_names = names_given(problem), names_given(solver)
         _check_names(problem_names, solver_names)
         _check_outputs(scene, csv, plot, force=force)
         chosen, solvers = _choices(scene, problem_names, solver_names)

@@ -78,6 +78,11 @@ def replay(
     _echo(text, nl=False)
 
 
+class DiffFormat(str, Enum):
+    text = "text"
+    json = "json"
+
+
 class ExportFormat(str, Enum):
     csv = "csv"
     parquet = "parquet"
@@ -120,7 +125,8 @@ def diff_logs(
     b: Path = typer.Argument(..., help="The reference log (|b| scales --rtol)."),
     atol: float = typer.Option(0.0, "--atol", help="Absolute tolerance [m for positions, m/s for velocities]."),
     rtol: float = typer.Option(0.0, "--rtol", help="Relative tolerance (dimensionless)."),
-    as_json: bool = typer.Option(False, "--json", help="Print one JSON object instead of text."),
+    fmt: DiffFormat = typer.Option(DiffFormat.text, "--format", help="text, or json: one JSON object."),
+    as_json: bool = typer.Option(False, "--json", hidden=True, help="The same as --format json."),
     limit: list[str] = limit_option(),
 ) -> None:
     """Compare the state frames of two logs at their common frame times.
@@ -149,7 +155,7 @@ def diff_logs(
             result = compare(*logs, atol=atol, rtol=rtol)
     except UserError as error:
         _fail(error)
-    _echo(format_json(result) if as_json else format_text(result), nl=False)
+    _echo(format_json(result) if as_json or fmt is DiffFormat.json else format_text(result), nl=False)
     if not result.equal:
         raise typer.Exit(1)
 

@@ -21,7 +21,8 @@ def sweep(
     scene: Path = typer.Argument(..., help="The scene file (YAML) to sweep."),
     set_: Optional[list[str]] = typer.Option(
         None, "--set", metavar="KEY=V1,V2", help="KEY=V1,V2,...: values of a scene field, by dotted path (repeatable; docs/sweep.md)."),
-    solver: Optional[str] = typer.Option(None, "--solver", help="Comma-separated solvers to sweep too, e.g. rk4,verlet."),
+    solver: Optional[list[str]] = typer.Option(
+        None, "--solver", help="Solvers to sweep too: repeatable, or a comma list, e.g. rk4,verlet."),
     jobs: Optional[int] = typer.Option(None, "-j", "--jobs", help="Runs at once; default: the number of CPUs."),
     scheduler: str = typer.Option(
         "pool", "--scheduler", help="pool (processes here), dask (a local Dask cluster) or a Dask address tcp://HOST:PORT."),
@@ -112,7 +113,7 @@ def _default_dir(scene: Path, limits) -> Path:
     return Path(f"{load_scene(scene, limits=limits).spec.name}-sweep")
 
 
-def _plan(scene: Path, sets, solver: str | None, out_dir: Path, *, force: bool, limits, reference: Path | None):
+def _plan(scene: Path, sets, solver: list[str] | None, out_dir: Path, *, force: bool, limits, reference: Path | None):
     """The checked plan of the sweep; CommandError for a bad directory, an unreadable reference or
     outputs that exist (without ``force``)."""
     from pbmsim.tools import sweep_plan
@@ -126,7 +127,9 @@ def _plan(scene: Path, sets, solver: str | None, out_dir: Path, *, force: bool, 
 
         with using(limits):
             read_log(reference)  # unreadable: say so before running anything
-    solvers = [s.strip() for s in solver.split(",")] if solver else []
+    from pbmsim.cli.option_lists import names_given
+
+    solvers = names_given(solver)
     plan = sweep_plan.prepare(scene, list(sets or []), solvers, out_dir, force=force, limits=limits)
     existing = sweep_plan.existing_outputs(plan, out_dir)
     if existing and not force:

@@ -130,8 +130,9 @@ def test_diff_exits_1_and_names_the_first_divergence(tmp_path, monkeypatch):
     result = pbmsim("diff", changed, PROJECTILE)
     assert result.exit_code == 1
     assert "first divergence: t = " in result.stdout and "particle 'ball'" in result.stdout
-    doc = json.loads(pbmsim("diff", changed, PROJECTILE, "--json").stdout)
+    doc = json.loads(pbmsim("diff", changed, PROJECTILE, "--format", "json").stdout)
     assert doc["outcome"] == "differ" and doc["first_divergence"]["particle"] == "ball"
+    assert json.loads(pbmsim("diff", changed, PROJECTILE, "--json").stdout) == doc  # the older spelling
     assert pbmsim("diff", changed, PROJECTILE, "--atol", "1e-9").exit_code == 0
 
 

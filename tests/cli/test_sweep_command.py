@@ -75,8 +75,10 @@ def test_the_process_pool_gives_the_same_bits_as_a_sequential_sweep(scene, tmp_p
         assert (tmp_path / "1" / name).read_bytes() == (tmp_path / "2" / name).read_bytes(), name
 
 
-def test_solvers_are_swept_as_the_last_dimension(scene, tmp_path):
-    result = pbmsim("sweep", scene, "--set", "solver.dt=0.01", "--solver", "rk4,verlet", "-j", "1", "-o", tmp_path / "o")
+@pytest.mark.parametrize("solvers", [["--solver", "rk4,verlet"], ["--solver", "rk4", "--solver", "verlet"]],
+                         ids=["comma-list", "repeated"])
+def test_solvers_are_swept_as_the_last_dimension(scene, tmp_path, solvers):
+    result = pbmsim("sweep", scene, "--set", "solver.dt=0.01", *solvers, "-j", "1", "-o", tmp_path / "o")
     assert result.exit_code == 0, result.output
     assert [(r["log"], r["method"]) for r in rows(tmp_path / "o")] == [
         ("swing-0_solver.dt=0.01_rk4.mcap", "rk4"),
