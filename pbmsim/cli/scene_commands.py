@@ -162,12 +162,11 @@ def validate(
     scenes: list[Path] = typer.Argument(..., help="Scene files to check."),
     limit: list[str] = limit_option(),
 ) -> None:
-    """Check scenes without running them; print every problem as file:line:col: message.
+    """Check scenes without running them; print every problem as file:line:col: message, all in one round.
 
     Example: pbmsim validate scenes/*.yaml --limit particles=5000000
     """
-    from pbmsim.model.build import build
-    from pbmsim.scene.scene_file import load_scene
+    from pbmsim.model.every_problem import every_problem
 
     try:
         limits = limits_from(limit)
@@ -175,10 +174,7 @@ def validate(
         fail(error)
     problems = []
     for path in scenes:
-        try:
-            build(load_scene(path, limits=limits))
-        except UserError as error:
-            problems.extend(error.problems)
+        problems.extend(every_problem(path, limits))
     if problems:
         fail(UserError(capped(problems, limits.problems)))
     typer.echo(f"{len(scenes)} scene{'s' if len(scenes) != 1 else ''} valid")
