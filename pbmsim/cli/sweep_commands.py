@@ -3,6 +3,7 @@ summarize them in a CSV (docs/sweep.md)."""
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from contextlib import suppress
 from pathlib import Path
@@ -10,7 +11,7 @@ from typing import Optional
 
 import typer
 
-from pbmsim.cli.app import app, fail
+from pbmsim.cli.app import app, check_backend_option, fail
 from pbmsim.cli.limit_option import limit_option, limits_from
 from pbmsim.limits import using
 from pbmsim.errors import CommandError, Position, Terminated, UserError
@@ -30,6 +31,7 @@ def sweep(
     reference: Optional[Path] = typer.Option(
         None, "--reference", help="A log to measure each run against: the CSV gets error_final [m] at the last common frame."),
     force: bool = typer.Option(False, "--force", help="Overwrite existing logs and sweep.csv."),
+    backend: Optional[str] = typer.Option(None, "--backend", help="Run every run on this backend (auto, numpy, compiled)."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="Print only the summary line."),
     limit: list[str] = limit_option(),
 ) -> None:
@@ -48,6 +50,7 @@ def sweep(
         _check_options(jobs, scheduler)
         limits = limits_from(limit)
         out_dir = output if output is not None else _default_dir(scene, limits)
+        check_backend_option(backend)
         plan = _plan(scene, set_, solver, out_dir, force=force, limits=limits, reference=reference)
         if scheduler.startswith("tcp://"):
             from pbmsim.tools import sweep_cluster
@@ -59,11 +62,13 @@ def sweep(
     except UserError as error:
         fail(error)
 
-    rows = _execute(plan, summary, jobs=jobs, scheduler=scheduler, quiet=quiet, scene=scene, created=created)
+    rows = _execute(plan, summary, jobs=jobs, scheduler=scheduler, quiet=quiet, scene=scene, created=created,
+                    backend=backend)
     _report(rows, plan.total, summary.path)
 
 
-def _execute(plan, summary, *, jobs: int | None, scheduler: str, quiet: bool, scene: Path, created: bool):
+def _execute(plan, summary, *, jobs: int | None, scheduler: str, quiet: bool, scene: Path, created: bool,
+             backend: str | None = None):
     """Run the plan, each row into the summary as it comes; a stop (exit 130/143) keeps what ran,
     a scheduler that fails before anything ran removes what the sweep made."""
     from pbmsim.tools import sweep as runs
@@ -77,7 +82,8 @@ def _execute(plan, summary, *, jobs: int | None, scheduler: str, quiet: bool, sc
             typer.echo(f"run {row.task.index + 1}/{plan.total} {row.status}: {Path(row.task.log).name} ({detail})")
 
     try:
-        rows = runs.execute(plan.tasks(), jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, on_row=show,
+        tasks = (dataclasses.replace(task, backend=backend) for task in plan.tasks())
+        rows = runs.execute(tasks, jobs=jobs or os.cpu_count() or 1, scheduler=scheduler, on_row=show,
                             total=plan.total)
     except (KeyboardInterrupt, Terminated) as stop:
         summary.close()

@@ -47,7 +47,7 @@ def run_task(task: Task) -> Row:
         return Row(task=task, method=method, status="error", reason="; ".join(str(p) for p in task.problems))
     try:
         built = build(parse_scene(task.source, task.scene_file, path=Path(task.scene_file), limits=task.limits))
-        settings, _ = pipeline.settings(built, pipeline.Overrides(method=task.method))
+        settings, _ = pipeline.settings(built, pipeline.Overrides(method=task.method, backend=task.backend))
         method = settings.method
         writer = LogWriter(Path(task.log), force=task.force, flush_seconds=task.flush_seconds)
         changes = " ".join(f"{k}={v}" for k, v in task.params)

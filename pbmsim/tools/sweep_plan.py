@@ -43,6 +43,7 @@ class Task:
     force: bool
     flush_seconds: float = math.inf
     limits: Limits | None = None  # the sweep's (--limit, PBMSIM_MAX_*); None: the worker's own
+    backend: str | None = None  # --backend, or None for the scene's own
     #: Why this combination is no valid scene (found when its turn came); it then does not run.
     problems: tuple[Problem, ...] = ()
 

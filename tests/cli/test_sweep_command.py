@@ -209,3 +209,14 @@ def test_an_unreadable_reference_is_one_message_before_anything_runs(scene, tmp_
     assert result.exit_code == 2
     assert result.stderr == f"{tmp_path / 'none.mcap'}: no such file; give the path of a log written by `pbmsim run`\n"
     assert not (tmp_path / "o").exists()
+
+
+def test_every_run_of_a_sweep_takes_the_backend_given_and_a_wrong_one_is_refused_first(scene, tmp_path):
+    from pbmsim.log.reader import read_log
+
+    result = pbmsim("sweep", scene, "--set", "solver.dt=0.01,0.005", "--backend", "numpy", "-j", "1", "-o", tmp_path / "o")
+    assert result.exit_code == 0, result.output
+    assert {read_log(p).run["backend"] for p in (tmp_path / "o").glob("*.mcap")} == {"numpy"}
+    wrong = pbmsim("sweep", scene, "--backend", "numpyy", "-o", tmp_path / "w")
+    assert wrong.exit_code == 2 and "--backend: unknown backend 'numpyy' (did you mean 'numpy'?)" in wrong.output
+    assert not (tmp_path / "w").exists()
