@@ -86,12 +86,13 @@ class DiffFormat(str, Enum):
 class ExportFormat(str, Enum):
     csv = "csv"
     parquet = "parquet"
+    rerun = "rerun"
 
 
 @app.command("export")
 def export_log(
     log: Path = typer.Argument(..., help="A log written by `pbmsim run` (the .partial of a killed run works too)."),
-    to: ExportFormat = typer.Option(..., "--to", help="csv, or parquet (the export extra: pip install \"pbmsim[export]\")."),
+    to: ExportFormat = typer.Option(..., "--to", help="csv; parquet (the export extra); rerun, an .rrd (the rerun extra)."),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="The file to write; default LOG with the format's suffix."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing file."),
     limit: list[str] = limit_option(),
@@ -110,13 +111,22 @@ def export_log(
             check_output(target, force=force, what="table", example=f"run{FORMATS[to.value]}", inputs=[(log, "the log")])
             data = read_log(log)
             try:
-                table = export(data, to.value)
+                table = export(data, to.value, springs=_springs_of(log) if to is ExportFormat.rerun else None)
             except ModuleNotFoundError as missing:
                 raise CommandError.at(Position("--to"), str(missing)) from None
             write_output(target, table, force=force, what="table")
     except UserError as error:
         _fail(error)
     _echo(f"wrote {target}: {len(data.times)} frames of {len(data.names)} particles")
+
+
+def _springs_of(log: Path) -> list:
+    """Per frame, the (a, b) rows of the springs in effect, from the scene attached to the log."""
+    from pbmsim.log.reader import read_log
+    from pbmsim.tools.render.pictures import pictures
+
+    opened = read_log(log)
+    return [(p.a, p.b) for p in pictures(opened, list(range(len(opened.frames))))]
 
 
 @app.command("diff")

@@ -70,3 +70,58 @@ def test_replay_with_a_format_and_no_time_prints_every_frame(log):
     lines = result.output.strip().splitlines()
     data = pbmsim.read_log(log)
     assert len(lines) == 1 + len(data.times) * len(data.names)
+
+
+class _FakeRerun:
+    """Stands in for rerun-sdk (a large install): records what the export logs, as Rerun would."""
+
+    def __init__(self):
+        self.logged, self.saved = [], None
+        outer = self
+
+        class Recording:
+            def __init__(self, application_id, **_):
+                outer.application_id = application_id
+                self.now = None
+
+            def save(self, path):
+                outer.saved = path
+
+            def set_time(self, timeline, *, duration):
+                self.now = (timeline, duration)
+
+            def log(self, entity, value):
+                outer.logged.append((self.now, entity, value))
+
+            def flush(self):
+                pass
+
+            def disconnect(self):
+                from pathlib import Path
+                Path(outer.saved).write_bytes(b"RRF2fake")
+
+        self.RecordingStream = Recording
+        self.Points3D = lambda points, labels: ("points", np.asarray(points).copy(), list(labels))
+        self.LineStrips3D = lambda strips: ("strips", np.asarray(strips).copy())
+
+
+def test_rerun_gets_the_particles_and_springs_of_every_frame_at_its_simulated_time(log, monkeypatch):
+    import sys
+
+    fake = _FakeRerun()
+    monkeypatch.setitem(sys.modules, "rerun", fake)
+    result = CliRunner().invoke(app, ["export", str(log), "--to", "rerun"])
+    assert result.exit_code == 0, result.output
+    assert log.with_suffix(".rrd").read_bytes() == b"RRF2fake" and fake.application_id == "pbmsim_test"
+    data = pbmsim.read_log(log)
+    points = [(now, value) for now, entity, value in fake.logged if entity == "particles"]
+    strips = [value for _, entity, value in fake.logged if entity == "springs"]
+    assert [now for now, _ in points] == [("sim_time", t) for t in data.times.tolist()]
+    assert all(np.array_equal(value[1], data.x[k]) and value[2] == data.names for k, (_, value) in enumerate(points))
+    assert len(strips) == len(data.times) and strips[0][1].shape == (29, 2, 3)  # the 4x3 grid's springs
+
+
+def test_a_real_rerun_recording_has_its_footer(log):
+    bindings = pytest.importorskip("rerun_bindings")
+    assert CliRunner().invoke(app, ["export", str(log), "--to", "rerun"]).exit_code == 0
+    assert bindings.check_for_rrd_footer(str(log.with_suffix(".rrd")))
