@@ -8,7 +8,7 @@ from typing import Optional
 
 import typer
 
-from pbmsim.cli.app import app, fail
+from pbmsim.cli.app import app, check_backend_option, fail
 from pbmsim.cli.outputs import check_output, write_output
 from pbmsim.errors import CommandError, Position, Problem, UserError
 
@@ -26,6 +26,7 @@ def bench(
         None, "--plot", help="Also draw the work-precision plot to this PNG file (needs matplotlib: the 'plot' extra)."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing --csv or --plot file."),
     quick: bool = typer.Option(False, "--quick", help="3 coarse points per solver and 1 timed repeat (a smoke test)."),
+    backend: Optional[str] = typer.Option(None, "--backend", help="Run every point on this backend (auto, numpy, compiled)."),
     markdown: bool = typer.Option(False, "--markdown", help="Print Markdown tables instead of plain text."),
 ) -> None:
     """Sweep solvers over dt = T/2^k (rtol for adaptive ones) and report error against cost.
@@ -45,12 +46,13 @@ def bench(
 
         problem_names, solver_names = names_given(problem), names_given(solver)
         _check_names(problem_names, solver_names)
+        check_backend_option(backend)
         _check_outputs(scene, csv, plot, force=force)
         chosen, solvers = _choices(scene, problem_names, solver_names)
     except UserError as error:
         fail(error)
     env = environment()
-    rows = sweep(chosen, solvers, quick=quick, on_row=_progress() if sys.stderr.isatty() else None)
+    rows = sweep(chosen, solvers, quick=quick, on_row=_progress() if sys.stderr.isatty() else None, backend=backend)
     try:
         # Whole files or none, and again never over a file that appeared while the benchmark ran.
         if csv is not None:

@@ -127,24 +127,26 @@ def sweep(
     repeats: int | None = None,
     on_row: Callable[[Row], None] | None = None,
     rtols: Mapping[str, Sequence[float]] | None = None,
+    backend: str | None = None,
 ) -> list[Row]:
     """Every row of every problem × solver sweep, in that order.
 
-    ``rtols``: adaptive rtol values by problem name, for the problems named (see ``sweep_one``)."""
+    ``rtols``: adaptive rtol values by problem name, for the problems named (see ``sweep_one``);
+    ``backend``: what every point runs on (None: each scene's own)."""
     rows: list[Row] = []
     solvers = list(solvers)
     for problem in problems:
         for name in solvers:
             rows.extend(sweep_one(problem, name, quick=quick, max_steps=max_steps,
                                   point_budget_s=point_budget_s, repeats=repeats, on_row=on_row,
-                                  rtols=(rtols or {}).get(problem.name)))
+                                  rtols=(rtols or {}).get(problem.name), backend=backend))
     return rows
 
 
 def sweep_one(problem: Problem, solver: str, *, quick: bool = False, max_steps: int = MAX_STEPS,
               point_budget_s: float = POINT_BUDGET_S, repeats: int | None = None,
               on_row: Callable[[Row], None] | None = None,
-              rtols: Sequence[float] | None = None) -> list[Row]:
+              rtols: Sequence[float] | None = None, backend: str | None = None) -> list[Row]:
     """The rows of one problem × solver sweep, with the observed orders filled in.
 
     ``repeats``: timed runs after the warm-up (default 3, or 1 with ``quick``); fewer for slow
@@ -176,7 +178,7 @@ def sweep_one(problem: Problem, solver: str, *, quick: bool = False, max_steps: 
             row = Row(problem.name, solver, knob, value,
                       note=f"skipped: predicted {predicted:.0f} s > budget {point_budget_s:g} s")
         else:
-            row, warm = run_point(problem, solver, knob, value, target, repeats=repeats)
+            row, warm = run_point(problem, solver, knob, value, target, repeats=repeats, backend=backend)
             last = (value, warm)
         rows.append(row)
         emit(row)
@@ -208,7 +210,7 @@ class _Target:
 
 
 def run_point(problem: Problem, solver: str, knob: str, value: float, target: _Target, *,
-              repeats: int = 3) -> tuple[Row, float]:
+              repeats: int = 3, backend: str | None = None) -> tuple[Row, float]:
     """One measured point and its warm-up wall time [s]."""
     import pbmsim
     from pbmsim.errors import SimulationFailure, UserError
@@ -219,7 +221,7 @@ def run_point(problem: Problem, solver: str, knob: str, value: float, target: _T
     def once():
         built = problem.build()  # a run changes its system's state: a fresh one each time
         started = time.perf_counter()
-        result = pbmsim.simulate(built, solver=solver, **kwargs)
+        result = pbmsim.simulate(built, solver=solver, backend=backend, **kwargs)
         return result, time.perf_counter() - started
 
     started = time.perf_counter()
