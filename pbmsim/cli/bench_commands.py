@@ -18,7 +18,7 @@ def bench(
     scene: Optional[Path] = typer.Argument(
         None, help="A scene to benchmark against a DOP853 reference (rtol = atol = 1e-12) of itself."),
     problem: Optional[list[str]] = typer.Option(
-        None, "--problem", "-p", help="A built-in problem (repeatable, or a comma list); default: all of them unless SCENE is given."),
+        None, "--problem", help="A built-in problem (repeatable, or a comma list); default: all of them unless SCENE is given."),
     solver: Optional[list[str]] = typer.Option(
         None, "--solver", "-s", help="A solver (repeatable, or a comma list); default: every registered one."),
     csv: Optional[Path] = typer.Option(None, "--csv", help="Also write every point to this CSV file."),
@@ -36,7 +36,7 @@ def bench(
     point (* = on the problem's Pareto front of time and error), the observed
     orders, and the cost to reach L2 error 1e-3 and 1e-6 (* = cheapest solver).
 
-    Example: pbmsim bench -p kepler -s rk4 -s verlet --csv kepler.csv --plot kepler.png
+    Example: pbmsim bench --problem kepler -s rk4,verlet --csv kepler.csv --plot kepler.png
     """
     from pbmsim.tools.bench.report import csv_text, environment, text_report
     from pbmsim.tools.bench.sweep import sweep

@@ -34,7 +34,7 @@ class Format(str, Enum):
 def replay(
     log: Path = typer.Argument(..., help="A log written by `pbmsim run` (the .partial of a killed run works too)."),
     at: Optional[list[float]] = typer.Option(None, "--at", help="Print the state at this frame time [s]; repeatable."),
-    particle: Optional[str] = typer.Option(None, "--particle", help="Print the trajectory of this particle, or of those a selector picks (cloth[-1,*])."),
+    particle: Optional[str] = typer.Option(None, "--particle", "-p", help="Print the trajectory of this particle, or of those a selector picks (cloth[-1,*])."),
     fmt: Format = typer.Option(Format.table, "--format", help=(
         "Output format of --at and --particle; csv or json without them: every frame.")),
     verify: bool = typer.Option(

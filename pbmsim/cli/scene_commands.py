@@ -18,7 +18,7 @@ from pbmsim.limits import capped
 def run(
     scene: Path = typer.Argument(..., help="The scene file (YAML)."),
     output: Optional[Path] = typer.Option(None, "-o", "--output", help="Log file; default `<scene name>.mcap` here."),
-    solver: Optional[str] = typer.Option(None, "--solver", help="Override solver.method."),
+    solver: Optional[str] = typer.Option(None, "--solver", "-s", help="Override solver.method."),
     dt: Optional[float] = typer.Option(None, "--dt", help="Override solver.dt [s]."),
     duration: Optional[float] = typer.Option(None, "--duration", help="Override duration [s]."),
     rtol: Optional[float] = typer.Option(None, "--rtol", help="Override solver.rtol (adaptive methods)."),

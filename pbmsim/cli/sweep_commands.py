@@ -23,7 +23,7 @@ def sweep(
     set_: Optional[list[str]] = typer.Option(
         None, "--set", metavar="KEY=V1,V2", help="KEY=V1,V2,...: values of a scene field, by dotted path (repeatable; docs/sweep.md)."),
     solver: Optional[list[str]] = typer.Option(
-        None, "--solver", help="Solvers to sweep too: repeatable, or a comma list, e.g. rk4,verlet."),
+        None, "--solver", "-s", help="Solvers to sweep too: repeatable, or a comma list, e.g. rk4,verlet."),
     jobs: Optional[int] = typer.Option(None, "-j", "--jobs", help="Runs at once; default: the number of CPUs."),
     scheduler: str = typer.Option(
         "pool", "--scheduler", help="pool (processes here), dask (a local Dask cluster) or a Dask address tcp://HOST:PORT."),

@@ -63,3 +63,15 @@ def test_dash_h_is_help(command):
 def test_version_prints_pbmsims_version_and_exits_0():
     result = CliRunner().invoke(app, ["--version"])
     assert (result.exit_code, result.output) == (0, f"pbmsim {package_version('pbmsim')}\n")
+
+
+def test_short_options_mean_one_thing_on_every_command():
+    meanings: dict[str, set[str]] = {}
+    for name, command in typer.main.get_command(app).commands.items():
+        for param in command.params:
+            for opt in param.opts:
+                if len(opt) == 2:
+                    long = next((o for o in param.opts if o.startswith("--")), opt)
+                    meanings.setdefault(opt, set()).add(long)
+    assert all(len(longs) == 1 for longs in meanings.values()), meanings
+    assert meanings["-p"] == {"--particle"} and meanings["-s"] == {"--solver"} and meanings["-o"] == {"--output"}

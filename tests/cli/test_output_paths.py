@@ -119,7 +119,7 @@ class TestNeverOverwriteWithoutForce:
         out = tmp_path / "points.csv"
         out.write_text("mine")
         assert "already exists; pass --force" in one_message(
-            pbmsim("bench", "-p", "kepler", "-s", "rk4", "--quick", "--csv", out))
+            pbmsim("bench", "--problem", "kepler", "-s", "rk4", "--quick", "--csv", out))
         assert out.read_text() == "mine"
 
 

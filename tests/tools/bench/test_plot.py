@@ -40,7 +40,7 @@ def at(problem, solver, knob, value, seconds, err, note=""):
 
 def test_a_quick_sweep_writes_a_valid_png(tmp_path):
     out = tmp_path / "wp.png"
-    result = bench("--quick", "-p", "damped_oscillator", "-p", "kepler", "-s", "rk4", "-s", "verlet",
+    result = bench("--quick", "--problem", "damped_oscillator", "--problem", "kepler", "-s", "rk4", "-s", "verlet",
                    "-s", "dop853", "--plot", out)
     assert result.exit_code == 0, result.output
     data = out.read_bytes()
@@ -52,10 +52,10 @@ def test_a_quick_sweep_writes_a_valid_png(tmp_path):
 def test_the_plot_never_overwrites_an_existing_png_without_force(tmp_path):
     out = tmp_path / "wp.png"
     out.write_bytes(b"keep me")
-    result = bench("--quick", "-p", "drag_projectile", "-s", "rk4", "--plot", out)
+    result = bench("--quick", "--problem", "drag_projectile", "-s", "rk4", "--plot", out)
     assert result.exit_code == 2 and "--force" in result.output and str(out) in result.output
     assert out.read_bytes() == b"keep me"
-    result = bench("--quick", "-p", "drag_projectile", "-s", "rk4", "--plot", out, "--force")
+    result = bench("--quick", "--problem", "drag_projectile", "-s", "rk4", "--plot", out, "--force")
     assert result.exit_code == 0, result.output
     assert out.read_bytes()[:8] == PNG_SIGNATURE
 
@@ -69,9 +69,9 @@ def test_write_plot_refuses_an_existing_file_itself(tmp_path):
 
 
 def test_the_plot_must_be_a_png_and_its_directory_must_exist(tmp_path):
-    result = bench("--quick", "-p", "drag_projectile", "-s", "rk4", "--plot", tmp_path / "wp.pdf")
+    result = bench("--quick", "--problem", "drag_projectile", "-s", "rk4", "--plot", tmp_path / "wp.pdf")
     assert result.exit_code == 2 and ".png" in result.output
-    result = bench("--quick", "-p", "drag_projectile", "-s", "rk4", "--plot", tmp_path / "nowhere" / "wp.png")
+    result = bench("--quick", "--problem", "drag_projectile", "-s", "rk4", "--plot", tmp_path / "nowhere" / "wp.png")
     assert result.exit_code == 2 and "does not exist" in result.output
     assert list(tmp_path.iterdir()) == []
 
@@ -90,7 +90,7 @@ def test_without_matplotlib_the_plot_is_one_message_and_exit_2_before_any_sweep(
     monkeypatch.setattr(builtins, "__import__", no_matplotlib)
     monkeypatch.setattr("pbmsim.tools.bench.sweep.sweep", no_sweep)
     out = tmp_path / "wp.png"
-    result = bench("--quick", "-p", "damped_oscillator", "-s", "rk4", "--plot", out)
+    result = bench("--quick", "--problem", "damped_oscillator", "-s", "rk4", "--plot", out)
     assert result.exit_code == 2
     assert result.output.strip() == MISSING == '--plot needs matplotlib: pip install "pbmsim[plot]"'
     assert not out.exists()
