@@ -12,6 +12,7 @@ variables applied); a scene keeps its limits for building and running it.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -112,7 +113,8 @@ def simulate(
         from pbmsim.log.writer import LogWriter
 
         writer = LogWriter(Path(log), force=force, flush_seconds=math.inf)
-    outcome = pipeline.execute(built, settings, sinks=[recorder], log=writer, command=["pbmsim.simulate"], viz=viz)
+    with writer if writer is not None else contextlib.nullcontext():  # a stop before the log starts: no partial
+        outcome = pipeline.execute(built, settings, sinks=[recorder], log=writer, command=["pbmsim.simulate"], viz=viz)
     d = built.system.space_dim
     n = max(s.size for s in recorder.states) // (2 * d)
     # Layouts only append, so a frame fills the first rows.

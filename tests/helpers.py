@@ -62,6 +62,12 @@ def adaptive_text(body: str, method: str, *, rtol: float = 1e-10, atol: float = 
                         f"solver: {{method: {method}, rtol: {rtol!r}, atol: {atol!r}}}")
 
 
+def logged(text: str, path):
+    """Simulate a complete scene text into the log ``path`` (as pbmsim run writes it); the path."""
+    pbmsim.simulate(pbmsim.loads(text), log=path)
+    return path
+
+
 def run_recorded(text: str):
     """Run a complete scene text; return the Recorder (frames, diagnostics, events)."""
     from pbmsim.run.loop import Recorder, RunSettings, run

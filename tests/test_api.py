@@ -146,3 +146,21 @@ def test_reprs_say_shapes_not_arrays(tmp_path):
     shown = [repr(scene), repr(build(scene)), repr(result), repr(pbmsim.read_log(tmp_path / "p.mcap"))]
     assert all(len(text) < 200 and "array(" not in text and "\n" not in text for text in shown), shown
     assert "2 particles in 3-D" in shown[2] and "frames, t = 0 … 0.2 s, status ok" in shown[2]
+
+
+@pytest.mark.parametrize("stop", [KeyboardInterrupt, pbmsim.errors.Terminated])
+def test_a_stop_before_the_run_writes_its_log_leaves_no_partial_file(tmp_path, monkeypatch, stop):
+    from pbmsim.run import pipeline
+    from pbmsim.tools import sweep
+    from pbmsim.tools.sweep_plan import Task
+
+    def stopped(*args, **kwargs):
+        raise stop()
+
+    monkeypatch.setattr(pipeline, "execute", stopped)
+    with pytest.raises(stop):
+        pbmsim.simulate(PENDULUM, log=tmp_path / "api.mcap")
+    task = Task(index=0, params=(), method=None, source=PENDULUM.read_bytes(), scene_file="p.yaml",
+                log=str(tmp_path / "sweep.mcap"), force=False)
+    assert sweep.run_task(task).status == "interrupted"
+    assert list(tmp_path.iterdir()) == []

@@ -68,8 +68,9 @@ def run(
         if isinstance(error, UserError):
             fail(error)
         raise
-    streams = _live(built, writer, host, port, speed, viz_every) if live else None
-    result = _execute(built, settings, writer, quiet=quiet, viz=viz, viz_every=viz_every, scene=scene, live=streams)
+    with writer:  # a stop before the run starts the log: the empty partial file goes
+        streams = _live(built, writer, host, port, speed, viz_every) if live else None
+        result = _execute(built, settings, writer, quiet=quiet, viz=viz, viz_every=viz_every, scene=scene, live=streams)
     if not quiet:
         typer.echo(
             f"wrote {writer.path}: {result.frames} frames, {result.steps} steps of {settings.method}, "

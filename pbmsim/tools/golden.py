@@ -69,9 +69,9 @@ def run_to_log(built, path: Path, *, command: list[str], backend: str | None = N
     from pbmsim.run import pipeline
 
     settings, _ = pipeline.settings(built, pipeline.Overrides(backend=backend))
-    writer = LogWriter(path, force=True, flush_seconds=math.inf)
     try:
-        pipeline.execute(built, settings, log=writer, command=command)
+        with LogWriter(path, force=True, flush_seconds=math.inf) as writer:  # a stop before the log starts: no partial
+            pipeline.execute(built, settings, log=writer, command=command)
     except SimulationFailure:
         pass
     return path

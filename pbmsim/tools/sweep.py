@@ -49,11 +49,12 @@ def run_task(task: Task) -> Row:
         built = build(parse_scene(task.source, task.scene_file, path=Path(task.scene_file), limits=task.limits))
         settings, _ = pipeline.settings(built, pipeline.Overrides(method=task.method, backend=task.backend))
         method = settings.method
-        writer = LogWriter(Path(task.log), force=task.force, flush_seconds=task.flush_seconds)
         changes = " ".join(f"{k}={v}" for k, v in task.params)
         command = ["pbmsim", "sweep", task.scene_file, f"(run {task.index}: {changes or 'no overrides'}"
                    + (f", --solver {task.method}" if task.method else "") + ")"]
-        result = pipeline.execute(built, settings, log=writer, command=command, sinks=[energies])
+        # As a context: a stop before the run starts the log removes the empty partial file.
+        with LogWriter(Path(task.log), force=task.force, flush_seconds=task.flush_seconds) as writer:
+            result = pipeline.execute(built, settings, log=writer, command=command, sinks=[energies])
         status, reason = "ok", ""
     except SimulationFailure as failure:
         result, status, reason = failure.result, "failed", failure.reason

@@ -10,7 +10,7 @@ import pytest
 
 import pbmsim
 
-from helpers import scene_text
+from helpers import logged, scene_text
 
 GROWING = scene_text("""
 generators:
@@ -26,9 +26,7 @@ events:
 
 @pytest.fixture(scope="module")
 def log(tmp_path_factory):
-    path = tmp_path_factory.mktemp("frames") / "growing.mcap"
-    pbmsim.simulate(pbmsim.loads(GROWING), log=path)
-    return pbmsim.read_log(path)
+    return pbmsim.read_log(logged(GROWING, tmp_path_factory.mktemp("frames") / "growing.mcap"))
 
 
 def test_the_dataset_holds_the_logged_values_with_names_groups_and_grid_indices(log):

@@ -7,7 +7,7 @@ import pytest
 import pbmsim
 from pbmsim.tools.plot import log_figure
 
-from helpers import scene_text
+from helpers import logged, scene_text
 
 pytest.importorskip("matplotlib")
 
@@ -18,9 +18,7 @@ DROPS = scene_text("particles:\n" + "".join(f"  - {{name: p{k}, x: [{k}, 0], v: 
 
 @pytest.fixture(scope="module")
 def log(tmp_path_factory):
-    path = tmp_path_factory.mktemp("plots") / "drops.mcap"
-    pbmsim.simulate(pbmsim.loads(DROPS), log=path)
-    return pbmsim.read_log(path)
+    return pbmsim.read_log(logged(DROPS, tmp_path_factory.mktemp("plots") / "drops.mcap"))
 
 
 def test_every_trajectory_of_twenty_has_its_own_colour_and_line_style(log):
