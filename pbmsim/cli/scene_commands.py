@@ -72,10 +72,8 @@ def run(
         streams = _live(built, writer, host, port, speed, viz_every) if live else None
         result = _execute(built, settings, writer, quiet=quiet, viz=viz, viz_every=viz_every, scene=scene, live=streams)
     if not quiet:
-        typer.echo(
-            f"wrote {writer.path}: {result.frames} frames, {result.steps} steps of {settings.method}, "
-            f"{result.nfev} derivative evaluations, {result.wall_seconds:.3f} s"
-        )
+        typer.echo(f"wrote {writer.path}: {result.frames} frames, {result.steps} steps of {settings.method}, "
+                   f"{result.nfev} derivative evaluations, {result.wall_seconds:.3f} s")
 
 
 def _pace(pace: str, port: int) -> float | None:

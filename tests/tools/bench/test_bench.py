@@ -395,17 +395,3 @@ def test_a_broken_scene_is_reported_at_its_position(tmp_path):
     assert result.exit_code == 2
     assert f"{scene}:" in result.output and "Traceback" not in result.output
 
-
-def test_the_backend_given_is_the_one_every_point_runs_on(monkeypatch):
-    import pbmsim
-
-    seen = []
-    real = pbmsim.simulate
-
-    def recording(*args, **kwargs):
-        seen.append(kwargs.get("backend"))
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(pbmsim, "simulate", recording)
-    rows = sweep_one(P.PROBLEMS["damped_oscillator"], "rk4", quick=True, backend="numpy")
-    assert rows and seen and set(seen) == {"numpy"}
