@@ -38,6 +38,16 @@
     const f = data.frames[frame], top = data.topologies[f.topology], b = box();
     g.clearRect(0, 0, view.width, view.height);
     const xy = f.x.map(p => pixels(p, b));
+    g.strokeStyle = "rgb(150,150,150)"; g.lineWidth = 4;
+    for (const [point, normal] of top.walls) {  // a plane as the line where it crosses the view
+      const m = project(normal), len = Math.hypot(m[0], m[1]);
+      if (len < 0.3) continue;  // seen face-on
+      const q = project(point), reach = 4 * Math.max(view.width, view.height) / (b.s * zoom);
+      const along = [-m[1] / len * reach, m[0] / len * reach];
+      const ends = [[q[0] - along[0], q[1] - along[1]], [q[0] + along[0], q[1] + along[1]]].map(
+        e => [view.width / 2 + (e[0] - b.cx) * b.s * zoom, view.height / 2 - (e[1] - b.cy) * b.s * zoom]);
+      g.beginPath(); g.moveTo(...ends[0]); g.lineTo(...ends[1]); g.stroke();
+    }
     g.lineWidth = 1.5;
     for (let s = 0; s < top.a.length; s++) {
       const pa = f.x[top.a[s]], pb = f.x[top.b[s]], r = top.rest[s];

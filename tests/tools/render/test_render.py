@@ -128,6 +128,8 @@ def test_the_html_player_loads_offline_and_its_slider_shows_the_logged_frame(log
         k = 9
         page.eval_on_selector("#slider", f"s => {{ s.value = {k}; s.dispatchEvent(new Event('input')); }}")
         assert page.evaluate("window.pbmsim.frame") == k
+        walls = page.evaluate("window.pbmsim.data.topologies.map(t => t.walls.length)")
+        assert len(walls) >= 2 and set(walls) == {1}  # the rod comes and goes, the floor stays
         shown = np.array(page.evaluate(f"window.pbmsim.data.frames[{k}].x"))
         logged = np.asarray(log.frames[chosen[k]].x).reshape(-1, 2)
         np.testing.assert_allclose(shown, logged, atol=1e-5)
