@@ -3,7 +3,8 @@
 Writing one message into a log is several steps inside the mcap writer (count it, add it to the
 open chunk, maybe end the chunk and index it): stopped between two of them, the log's summary
 would count a message or index a chunk that its data does not hold, and the log would read as
-corrupt. ``with critical():`` around such steps makes a stop that arrives inside wait until the
+corrupt. Importing a library with C extensions (matplotlib) is another: stopped inside an
+extension's initialization, the import fails as if the library were missing. ``with critical():`` around such steps makes a stop that arrives inside wait until the
 section ends; the command line's signal handling (``pbmsim.cli.signals``) asks ``deferred()``
 before it raises, and the stop is raised when the outermost section exits.
 """

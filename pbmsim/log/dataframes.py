@@ -13,8 +13,11 @@ AXES = "xyz"
 
 
 def _needs(module: str, what: str):
+    from pbmsim.interrupts import critical
+
     try:
-        return __import__(module)
+        with critical():  # whole: a stop inside a C extension's initialization would fail it as missing
+            return __import__(module)
     except ImportError:
         raise ModuleNotFoundError(f"{what} needs {module}, which is not installed: {EXTRA}") from None
 

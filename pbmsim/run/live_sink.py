@@ -37,8 +37,11 @@ class LiveSink(Sink):
     ``close()`` it when the run ends."""
 
     def __init__(self, built, *, host: str = "127.0.0.1", port: int = 8765, pace: float | None = 1.0, every: int = 1):
+        from pbmsim.interrupts import critical
+
         try:
-            import foxglove
+            with critical():  # whole: a stop inside its extension's initialization would fail it as missing
+                import foxglove
         except ImportError:
             raise ModuleNotFoundError(f"--live needs foxglove-sdk, which is not installed: {EXTRA}") from None
         from pbmsim.run.viz_sink import VizChannels

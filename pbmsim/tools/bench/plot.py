@@ -38,10 +38,16 @@ class PlotUnavailable(RuntimeError):
 
 def load_matplotlib():
     """(Figure, FigureCanvasAgg, Line2D), or PlotUnavailable when matplotlib is not installed."""
+    from pbmsim.interrupts import critical
+
+    # Whole, with a Ctrl-C waiting for its end: a stop inside a C extension's initialization
+    # would fail the import as if matplotlib were missing, and can leave the interpreter unable
+    # to shut down cleanly.
     try:
-        from matplotlib.backends.backend_agg import FigureCanvasAgg
-        from matplotlib.figure import Figure
-        from matplotlib.lines import Line2D
+        with critical():
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
+            from matplotlib.lines import Line2D
     except ImportError as error:
         raise PlotUnavailable() from error
     return Figure, FigureCanvasAgg, Line2D

@@ -29,8 +29,11 @@ class RenderSettings:
 
 
 def _needs(module: str, suffix: str):
+    from pbmsim.interrupts import critical
+
     try:
-        return __import__(module)
+        with critical():  # whole: a stop inside a C extension's initialization would fail it as missing
+            return __import__(module)
     except ImportError:
         raise ModuleNotFoundError(f"rendering {suffix} needs {module}, which is not installed: {EXTRA}") from None
 
