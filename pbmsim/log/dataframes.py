@@ -7,19 +7,9 @@ import math
 
 import numpy as np
 
-#: What the optional libraries come with.
-EXTRA = 'pip install "pbmsim[notebook]"'
+from pbmsim.optional import load
+
 AXES = "xyz"
-
-
-def _needs(module: str, what: str):
-    from pbmsim.interrupts import critical
-
-    try:
-        with critical():  # whole: a stop inside a C extension's initialization would fail it as missing
-            return __import__(module)
-    except ImportError:
-        raise ModuleNotFoundError(f"{what} needs {module}, which is not installed: {EXTRA}") from None
 
 
 def particle_coords(names: list[str], groups: dict[str, dict]) -> dict[str, np.ndarray]:
@@ -55,7 +45,7 @@ def to_xarray(data):
     particle, axis), the per-frame diagnostics over time, coordinates ``time`` [s], ``particle``
     (names), ``axis``, ``group``, ``i``, ``j`` and ``step``; the units, the scene (its text) and
     the run's metadata as attributes."""
-    xr = _needs("xarray", "to_xarray()")
+    xr = load("xarray", what="to_xarray()", extra="notebook")
     dims = ("time", "particle", "axis")
     coords = {"time": ("time", data.times, {"units": "s"}), "particle": ("particle", list(data.names)),
               "axis": ("axis", list(AXES[: data.dim])), "step": ("time", data.steps)}
@@ -73,7 +63,7 @@ def to_pandas(data):
     ``time`` [s], ``step``, ``particle``, ``group``, ``i``, ``j``, the positions ``x``, ``y``
     (, ``z``) [m] and velocities ``vx``, ``vy`` (, ``vz``) [m/s]; rows before a particle is
     created are left out."""
-    pd = _needs("pandas", "to_pandas()")
+    pd = load("pandas", what="to_pandas()", extra="notebook")
     frames, n, d = data.x.shape
     exists = ~np.isnan(data.x).all(axis=2).reshape(-1)
     columns = {"time": np.repeat(data.times, n), "step": np.repeat(data.steps, n),

@@ -12,8 +12,6 @@ import time
 from pbmsim.log.layout import DIAGNOSTICS_SCHEMA, DIAGNOSTICS_SCHEMA_NAME, DIAGNOSTICS_TOPIC, encode, with_time
 from pbmsim.run.loop import Sink
 
-EXTRA = 'pip install "pbmsim[live]"'
-
 
 class LiveChannels:
     """What the viz channels write to, as a log's JSON channels would be: each a channel of the
@@ -37,13 +35,9 @@ class LiveSink(Sink):
     ``close()`` it when the run ends."""
 
     def __init__(self, built, *, host: str = "127.0.0.1", port: int = 8765, pace: float | None = 1.0, every: int = 1):
-        from pbmsim.interrupts import critical
+        from pbmsim.optional import load
 
-        try:
-            with critical():  # whole: a stop inside its extension's initialization would fail it as missing
-                import foxglove
-        except ImportError:
-            raise ModuleNotFoundError(f"--live needs foxglove-sdk, which is not installed: {EXTRA}") from None
+        foxglove = load("foxglove", what="--live", extra="live")
         from pbmsim.run.viz_sink import VizChannels
 
         self.server = foxglove.start_server(name=f"pbmsim {built.scene.spec.name}", host=host, port=port)

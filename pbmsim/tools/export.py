@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from pbmsim.log.dataframes import AXES, particle_coords
+from pbmsim.optional import load
 
 #: The formats ``pbmsim export --to`` writes, with their file suffixes.
 FORMATS = {"csv": ".csv", "parquet": ".parquet", "rerun": ".rrd"}
@@ -43,10 +44,7 @@ def to_csv(data) -> bytes:
 
 def to_parquet(data) -> bytes:
     """The same rows and columns as ``to_csv``, as Parquet (float64 kept as float64)."""
-    try:
-        import pyarrow  # noqa: F401  (pandas writes Parquet through it)
-    except ImportError:
-        raise ModuleNotFoundError('export --to parquet needs pyarrow, which is not installed: pip install "pbmsim[export]"') from None
+    load("pyarrow", what="export --to parquet", extra="export")  # pandas writes Parquet through it
     out = io.BytesIO()
     data.to_pandas()[columns(data)].to_parquet(out, index=False)
     return out.getvalue()
@@ -56,10 +54,7 @@ def to_rerun(data, springs=None) -> bytes:
     """A Rerun recording of ``data``: each frame's particles (``particles``, with their names as
     labels) and, given ``springs`` ((a, b) rows per frame), the springs (``springs``), at the
     frame's simulated time on the timeline ``sim_time``."""
-    try:
-        import rerun as rr
-    except ImportError:
-        raise ModuleNotFoundError('export --to rerun needs rerun-sdk, which is not installed: pip install "pbmsim[rerun]"') from None
+    rr = load("rerun", what="export --to rerun", extra="rerun")
     import tempfile
 
     import re

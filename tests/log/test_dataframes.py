@@ -3,8 +3,6 @@ with names, groups and grid indices as coordinates, and a clear message without 
 
 from __future__ import annotations
 
-import builtins
-
 import numpy as np
 import pytest
 
@@ -58,13 +56,8 @@ def test_the_long_table_has_a_row_per_frame_and_existing_particle(log):
 
 @pytest.mark.parametrize(("method", "module"), [("to_xarray", "xarray"), ("to_pandas", "pandas")])
 def test_without_the_library_the_message_says_how_to_install_it(log, monkeypatch, method, module):
-    real = builtins.__import__
+    import sys
 
-    def without(name, *args, **kwargs):
-        if name == module:
-            raise ImportError(f"No module named '{module}'")
-        return real(name, *args, **kwargs)
-
-    monkeypatch.setattr(builtins, "__import__", without)
+    monkeypatch.setitem(sys.modules, module, None)  # as if it were not installed: importing it fails
     with pytest.raises(ModuleNotFoundError, match=rf'needs {module}, which is not installed: pip install "pbmsim\[notebook\]"'):
         getattr(log, method)()

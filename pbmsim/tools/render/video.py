@@ -11,11 +11,11 @@ from typing import Callable
 
 import numpy as np
 
+from pbmsim.optional import load
 from pbmsim.tools.render import pictures as P
 from pbmsim.tools.render import raster
 
 SUFFIXES = (".mp4", ".gif", ".png", ".html")
-EXTRA = 'pip install "pbmsim[render]"'
 
 
 @dataclass(frozen=True)
@@ -28,23 +28,13 @@ class RenderSettings:
     at: float | None = None  # for .png: the frame at or after this time [s]; None: the last
 
 
-def _needs(module: str, suffix: str):
-    from pbmsim.interrupts import critical
-
-    try:
-        with critical():  # whole: a stop inside a C extension's initialization would fail it as missing
-            return __import__(module)
-    except ImportError:
-        raise ModuleNotFoundError(f"rendering {suffix} needs {module}, which is not installed: {EXTRA}") from None
-
-
 def render(log, suffix: str, settings: RenderSettings, on_picture: Callable[[int, int], None] | None = None) -> bytes:
     """The bytes of ``log`` (a ``pbmsim.log.reader.Log``) rendered as ``suffix``."""
     if suffix == ".html":
         from pbmsim.tools.render.html_player import player
 
         return player(log, settings)
-    _needs("PIL", suffix)
+    load("PIL", what=f"rendering {suffix}", extra="render")
     times = [f.t for f in log.frames]
     if suffix == ".png":
         at = times[-1] if settings.at is None else settings.at
@@ -75,7 +65,7 @@ def _encode(images: list, suffix: str, fps: float) -> bytes:
         out = io.BytesIO()
         images[0].save(out, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
         return out.getvalue()
-    ffmpeg = _needs("imageio_ffmpeg", suffix)
+    ffmpeg = load("imageio_ffmpeg", what=f"rendering {suffix}", extra="render")
     width, height = images[0].size
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "video.mp4"

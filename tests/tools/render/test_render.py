@@ -95,11 +95,9 @@ def test_a_mistake_is_one_line_and_exit_2(log_path, tmp_path, args, message):
 
 
 def test_without_pillow_the_message_says_how_to_install_it(log_path, tmp_path, monkeypatch):
-    import builtins
+    import sys
 
-    real = builtins.__import__
-    monkeypatch.setattr(builtins, "__import__", lambda name, *a, **k: (_ for _ in ()).throw(ImportError(name))
-                        if name == "PIL" else real(name, *a, **k))
+    monkeypatch.setitem(sys.modules, "PIL", None)  # as if Pillow were not installed
     result = CliRunner().invoke(app, ["render", str(log_path), "-o", str(tmp_path / "r.gif")])
     assert result.exit_code == 2 and 'needs PIL, which is not installed: pip install "pbmsim[render]"' in result.output
 
