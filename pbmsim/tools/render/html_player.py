@@ -1,11 +1,12 @@
 """A run as one self-contained HTML page (no network: its script and style are inline): play and
 pause, a time slider, the speed, rotation (drag) and zoom (wheel), the energy plot beside the
 picture, and a particle's name and state under the pointer. Frames are decimated to the chosen
-pictures per second of simulated time, and the page says so; positions are rounded to a
-millionth of the scene's size, so the page stays small."""
+pictures per second of simulated time, and the page says so; positions and velocities are
+float32 (about 7 digits), packed as base64, so the page stays small."""
 
 from __future__ import annotations
 
+import base64
 import html
 import json
 from importlib import resources
@@ -17,6 +18,12 @@ from pbmsim.tools.render import pictures as P
 
 def _rounded(values: np.ndarray, decimals: int) -> list:
     return np.round(np.asarray(values, float), decimals).tolist()
+
+
+def _packed(values: np.ndarray) -> str:
+    """An (n, d) array as base64 of little-endian float32, row after row: about half the bytes of
+    decimal text, and plenty for drawing (the page decodes it once)."""
+    return base64.b64encode(np.ascontiguousarray(values, "<f4").tobytes()).decode("ascii")
 
 
 def _energies(log, times: list[float]) -> dict[str, list]:
@@ -43,7 +50,7 @@ def page_data(log, settings) -> dict:
             topologies.append({"a": picture.a.tolist(), "b": picture.b.tolist(), "rest": _rounded(picture.rest, decimals + 2),
                                "walls": [[_rounded(p, decimals), _rounded(n, 9)] for p, n in picture.walls]})
         x, v = P.frame_state(log, k)
-        frames.append({"t": log.frames[k].t, "x": _rounded(x, decimals), "v": _rounded(v, decimals),
+        frames.append({"t": log.frames[k].t, "x": _packed(x), "v": _packed(v),
                        "topology": keys[key], "mouse": [[row, _rounded(target, decimals)] for row, target in picture.mouse]})
     return {"scene": log.run.get("scene_name", log.scene_name), "dim": int(log.run["dim"]),
             "names": _all_names(log), "frames": frames, "topologies": topologies, "fps": settings.fps,
@@ -64,7 +71,7 @@ def player(log, settings) -> bytes:
     style = folder.joinpath("player.css").read_text(encoding="utf-8")
     title = html.escape(data["scene"])
     note = (f"{len(data['frames'])} of the log's {data['logged_frames']} frames, decimated to {settings.fps:g} "
-            "per second of simulated time; positions rounded to a millionth of the scene's size.")
+            "per second of simulated time; positions and velocities to float32 precision.")
     payload = json.dumps(data, separators=(",", ":"), allow_nan=False).replace("</", "<\\/")
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{title} — pbmsim</title><style>{style}</style></head>

@@ -2,6 +2,13 @@
 // The pbmsim run player: draws the frames embedded in #data on a canvas.
 (function () {
   const data = JSON.parse(document.getElementById("data").textContent);
+  function unpack(text) {  // base64 of float32 rows → [[x, y(, z)], …]
+    const bytes = Uint8Array.from(atob(text), c => c.charCodeAt(0));
+    const values = new Float32Array(bytes.buffer), rows = [];
+    for (let k = 0; k < values.length; k += data.dim) rows.push(Array.from(values.subarray(k, k + data.dim)));
+    return rows;
+  }
+  for (const f of data.frames) { f.x = unpack(f.x); f.v = unpack(f.v); }
   const view = document.getElementById("view"), energy = document.getElementById("energy");
   const g = view.getContext("2d"), e = energy.getContext("2d");
   const slider = document.getElementById("slider"), clock = document.getElementById("clock");
@@ -103,7 +110,7 @@
     const r = view.getBoundingClientRect(), u = ev.clientX - r.left, w = ev.clientY - r.top, f = data.frames[frame];
     let best = -1, dist = 64;
     screenPositions(frame).forEach(([a, b], k) => { const d = (a - u) ** 2 + (b - w) ** 2; if (d < dist) { dist = d; best = k; } });
-    hover.textContent = best < 0 ? "" : data.names[best] + ": x = [" + f.x[best].join(", ") + "] m, v = [" + f.v[best].join(", ") + "] m/s";
+    hover.textContent = best < 0 ? "" : data.names[best] + ": x = [" + f.x[best].map(c => c.toPrecision(6)).join(", ") + "] m, v = [" + f.v[best].map(c => c.toPrecision(6)).join(", ") + "] m/s";
   };
   view.onwheel = ev => { ev.preventDefault(); zoom *= ev.deltaY < 0 ? 1.1 : 1 / 1.1; draw(); };
   window.pbmsim = { data, setFrame, screenPositions, get frame() { return frame; } };

@@ -132,6 +132,10 @@ def test_the_html_player_loads_offline_and_its_slider_shows_the_logged_frame(log
         logged = np.asarray(log.frames[chosen[k]].x).reshape(-1, 2)
         np.testing.assert_allclose(shown, logged, atol=1e-5)
         assert page.evaluate("document.getElementById('clock').textContent") == f"t = {log.frames[chosen[k]].t:.3f} s"
+        u, w = page.evaluate(f"window.pbmsim.screenPositions({k})[1]")  # bob, on the canvas
+        box = page.locator("#view").bounding_box()
+        page.mouse.move(box["x"] + u, box["y"] + w)
+        assert page.evaluate("document.getElementById('hover').textContent").startswith("bob: x = [")
         shot = np.asarray(PIL.open(io.BytesIO(page.locator("#view").screenshot())).convert("L"))
         browser.close()
     assert errors == []
