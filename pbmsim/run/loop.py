@@ -176,7 +176,10 @@ class _Integration:
             from pbmsim.engine.backends.compiled import attach
 
             attach(self.system, s.backend)
-        solver = make_solver(s.method, self.system, rtol=s.rtol, atol=s.atol, max_step=s.max_step, t_bound=s.duration)
+        # Interpolants of every internal step only where walls look between steps for crossings:
+        # DOP853's costs 3 evaluations a step; elsewhere only a step a frame lands inside needs one.
+        solver = make_solver(s.method, self.system, rtol=s.rtol, atol=s.atol, max_step=s.max_step, t_bound=s.duration,
+                             keep_dense=self.system.walls is not None)
         if self.system.walls is not None:
             from pbmsim.engine.adaptive_collisions import AdaptiveCollidingStepper
             from pbmsim.engine.collisions import CollidingStepper

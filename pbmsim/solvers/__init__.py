@@ -82,14 +82,15 @@ def is_adaptive(name: str) -> bool:
 
 
 def make_solver(name: str, system, *, rtol: float = 1e-6, atol: float = 1e-9, max_step: float | None = None,
-                t_bound: float | None = None):
-    """A ready solver for ``system``."""
+                t_bound: float | None = None, keep_dense: bool = True):
+    """A ready solver for ``system``; an adaptive one builds the interpolant of every internal
+    step only with ``keep_dense`` (for collisions between steps), else only where a call lands."""
     cls = SOLVERS[name]
     if not is_adaptive(name):
         return cls(system)
     jacobian = system.jacobians().system_jacobian if name in NEEDS_JACOBIAN else None
     options = {"max_step": max_step} if max_step is not None else {}
-    solver = cls(system, rtol=rtol, atol=atol, jacobian=jacobian, **options)
+    solver = cls(system, rtol=rtol, atol=atol, jacobian=jacobian, keep_dense=keep_dense, **options)
     if t_bound is not None:
         solver.t_bound = t_bound
     return solver
