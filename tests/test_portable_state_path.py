@@ -13,8 +13,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "pbmsim"
 #: What makes the bits of a state, and everything it imports for that.
 STATE_PATH = sorted(
-    [*(PACKAGE / "engine").rglob("*.py"), *(PACKAGE / "solvers").rglob("*.py"),
-     *(PACKAGE / "portable").rglob("*.py"), PACKAGE / "runner.py", PACKAGE / "expressions.py"]
+    [*(PACKAGE / "engine").rglob("*.py"), *(PACKAGE / "solvers").rglob("*.py"), *(PACKAGE / "model").rglob("*.py"),
+     *(PACKAGE / "portable").rglob("*.py"), PACKAGE / "run" / "loop.py", PACKAGE / "expressions.py"]
 )
 #: numpy and math functions whose results are not correctly rounded, or that reach BLAS/LAPACK.
 FORBIDDEN = {
@@ -26,8 +26,6 @@ FORBIDDEN = {
 }
 #: (file, what the scan reports, or "*" for the whole file) → why it is safe there.
 ALLOWED = {
-    ("solvers/adaptive.py", "np.linalg"): "catches LinAlgError, the exception scipy's Radau and BDF raise; "
-                                          "no computation (they are recorded as not bit-portable)",
     ("solvers/implicit.py", "'@' (a BLAS product)"): "scipy.sparse matrix-vector products: C loops in CSR order",
     ("engine/jacobians.py", "'@' (a BLAS product)"): "scipy.sparse products that assemble the sparse Jacobian",
 }
@@ -44,7 +42,7 @@ def _module_names(tree: ast.AST) -> set[str]:
     return names
 
 
-def _offences(path: Path) -> list[str]:
+def _offences(path: Path, allowed: dict | None = None) -> list[str]:
     tree = ast.parse(path.read_text(encoding="utf-8"))
     modules = _module_names(tree)
     found = []
@@ -66,7 +64,8 @@ def _offences(path: Path) -> list[str]:
             found.append(f"{where}: {node.id} (imported from numpy or math)")
     found.sort(key=lambda line: int(line.split(":")[1]))
     name = str(path.relative_to(PACKAGE))
-    return [line for line in found if (name, line.split(": ", 1)[1]) not in ALLOWED]
+    allowed = ALLOWED if allowed is None else allowed
+    return [line for line in found if (name, line.split(": ", 1)[1]) not in allowed]
 
 
 def _allowed(path: Path) -> bool:
@@ -75,9 +74,16 @@ def _allowed(path: Path) -> bool:
 
 @pytest.mark.parametrize("path", STATE_PATH, ids=[str(p.relative_to(PACKAGE)) for p in STATE_PATH])
 def test_the_state_path_uses_only_portable_arithmetic(path):
-    if not path.exists() or _allowed(path):
-        pytest.skip("not in the state path")
-    assert _offences(path) == []
+    assert path.exists()
+    assert _allowed(path) or _offences(path) == []
+
+
+def test_every_allowance_is_still_needed():
+    for (name, what), _ in ALLOWED.items():
+        path = PACKAGE / name
+        assert path in STATE_PATH, name
+        if what != "*":
+            assert what in [line.split(": ", 1)[1] for line in _offences(path, allowed={})], (name, what)
 
 
 def test_the_scan_finds_each_kind_of_non_portable_call(tmp_path):

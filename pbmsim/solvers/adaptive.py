@@ -277,8 +277,8 @@ class AdaptiveSolver:
         self._trial_times, self._calls_in_step = [], 0
         try:
             message = ode.step()
-        except (np.linalg.LinAlgError, RuntimeError) as exc:  # an exception type only: no linear algebra here
-            if isinstance(exc, RuntimeError) and "singular" not in str(exc):
+        except (ValueError, RuntimeError) as exc:  # LAPACK's LinAlgError is a ValueError, SuperLU's a RuntimeError
+            if "singular" not in str(exc).lower():
                 raise
             message = f"the Newton matrix is singular ({exc})"
             ode.status = "failed"

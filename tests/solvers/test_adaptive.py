@@ -348,3 +348,18 @@ def test_the_step_limit_is_the_one_in_force_when_the_solver_is_made():
     with using(DEFAULT_LIMITS.replace(adaptive_steps=7)):
         assert AdaptiveSolver(system, "bdf").max_steps == 7
     assert AdaptiveSolver(system, "rk45", max_steps=9).max_steps == 9
+
+
+@pytest.mark.parametrize("raised", [ValueError("Singular matrix"), RuntimeError("Factor is exactly singular")],
+                         ids=["lapack", "superlu"])
+def test_a_singular_newton_matrix_fails_the_run_with_its_time_and_other_errors_are_not_hidden(monkeypatch, raised):
+    def failing(self):
+        raise raised
+
+    monkeypatch.setattr(scipy.integrate.Radau, "step", failing)
+    system = build_text(oscillator_body(2)).system
+    with pytest.raises(SimulationFailure, match="the Newton matrix is singular"):
+        AdaptiveSolver(system, "radau").step(0.0, system.get_state(), 0.1)
+    monkeypatch.setattr(scipy.integrate.Radau, "step", lambda self: (_ for _ in ()).throw(ValueError("a bug")))
+    with pytest.raises(ValueError, match="a bug"):
+        AdaptiveSolver(system, "radau").step(0.0, system.get_state(), 0.1)
