@@ -191,6 +191,17 @@ class Timeline:
                 return f"; '{name}' is created only at {when:g} s"
         return ""
 
+    def apply_due(self, t: float, world: World, previous, x: np.ndarray, v: np.ndarray):
+        """Apply every change due at ``t`` [s] to ``world`` and the state (x, v) [m, m/s] of the
+        system ``previous``; return (their log records, the system rebuilt from the world, at t)."""
+        records = []
+        for change in self.due(t):
+            record, x, v = self.apply(change, world, x, v)
+            records.append(record)
+        system = world.system(x, v, previous)
+        system.time = t
+        return records, system
+
     def apply(self, change: Change, world: World, x: np.ndarray, v: np.ndarray, *, check: bool = False):
         """Apply one change to ``world`` and the state (x, v); return (log record, x, v) — new
         arrays when particles were created, else the same arrays changed in place."""

@@ -221,14 +221,11 @@ class _Integration:
 
     def apply_events(self, t: float) -> None:
         """Apply the timeline's changes due at ``t`` and rebuild the system and solver."""
-        timeline = self.built.timeline
         x, v = (a.copy() for a in self.system.split(self.y))
-        for change in timeline.due(t):
-            record, x, v = timeline.apply(change, self.world, x, v)
-            self.event(t, record)
         previous = self.system
-        self.system = self.world.system(x, v, previous)
-        self.system.time = t
+        records, self.system = self.built.timeline.apply_due(t, self.world, previous, x, v)
+        for record in records:
+            self.event(t, record)
         self.y = self.system.get_state()
         for sink in self.sinks:
             sink.system(t, self.system)

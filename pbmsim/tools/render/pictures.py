@@ -33,17 +33,14 @@ class Topology:
         self.system = model.system
         self.timeline = model.timeline
         self.world = None if model.timeline is None else model.timeline.world.for_run()
-        self.pending = [] if model.timeline is None else list(model.timeline.changes)
+        self.pending = [] if model.timeline is None else model.timeline.times  # as the run rebuilt it
 
     def at(self, t: float, x: np.ndarray, v: np.ndarray):
         """The system in effect at ``t`` [s], given the frame's state there (x, v) [m, m/s]."""
-        while self.pending and self.pending[0].t <= t:
-            when = self.pending[0].t
+        while self.pending and self.pending[0] <= t:
             n = self.system.n_particles  # created particles are appended: the rows before them
             xs, vs = np.array(x[:n], np.float64), np.array(v[:n], np.float64)
-            while self.pending and self.pending[0].t == when:
-                _, xs, vs = self.timeline.apply(self.pending.pop(0), self.world, xs, vs)
-            self.system = self.world.system(xs, vs, self.system)
+            _, self.system = self.timeline.apply_due(self.pending.pop(0), self.world, self.system, xs, vs)
         return self.system
 
 
