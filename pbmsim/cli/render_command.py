@@ -36,7 +36,7 @@ def render(
     """
     from pbmsim.log.reader import read_log
     from pbmsim.tools.render.raster import VIEWS
-    from pbmsim.tools.render.video import SUFFIXES, RenderSettings, render as draw
+    from pbmsim.tools.render.video import SUFFIXES, render as draw
 
     target = output if output is not None else log.with_suffix(".mp4")
     try:

@@ -3,7 +3,6 @@ ffmpeg), ``.gif`` (Pillow), ``.png`` (one frame), ``.html`` (the player of ``htm
 
 from __future__ import annotations
 
-
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,10 +75,3 @@ def _encode(images: list, suffix: str, fps: float) -> bytes:
             writer.send(np.asarray(image, np.uint8).tobytes())
         writer.close()
         return path.read_bytes()
-
-
-def suffix_of(path: Path) -> str:
-    return path.suffix.lower()
-
-
-
