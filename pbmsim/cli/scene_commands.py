@@ -241,9 +241,15 @@ class _progress:
         task = self.bar.add_task("simulating", total=self.duration, t="0", left="estimating")
         started = time.perf_counter()
 
+        shown = [-1.0]  # wall time of the last redraw [s]
+
         def show(t: float) -> None:
-            left = remaining_text(time.perf_counter() - started, t, self.duration)
-            self.bar.update(task, completed=t, t=f"{t:.4g}", left=left)
+            # Redrawn at most ten times a second: a redraw costs far more than a small scene's frame.
+            now = time.perf_counter()
+            if now - shown[0] < 0.1 and t < self.duration:
+                return
+            shown[0] = now
+            self.bar.update(task, completed=t, t=f"{t:.4g}", left=remaining_text(now - started, t, self.duration))
         return show
 
     def __exit__(self, *exc):
