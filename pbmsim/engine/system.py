@@ -17,7 +17,7 @@ import copy
 
 import numpy as np
 
-from pbmsim.engine.forces.base import Force, row_dot
+from pbmsim.engine.forces.base import Force
 
 
 
@@ -45,6 +45,7 @@ class ParticleSystem:
         self._inv_mass_flat = np.repeat(self.particle_inv_mass, d)
         # Masses with zeros on nails, for the energies and momentum of the free particles [kg].
         self._free_mass = np.where(self.particle_fixed, 0.0, self.particle_mass)
+        self._free_mass_column = self._free_mass[:, None]
         fixed_rows = np.flatnonzero(self.particle_fixed)
         # The nailed particles' entries of the flat acceleration: a slice when they are one run,
         # else their component indices (a 1-D assignment costs less than a fancy assignment of
@@ -141,29 +142,37 @@ class ParticleSystem:
     def energies(self, t: float, y: np.ndarray) -> dict[str, float]:
         """Kinetic, gravitational and spring potential and total energy [J]; momentum [kg·m/s]."""
         x, v = self.split(y)
-        m = self._free_mass
         # Sums in numpy's fixed pairwise order, not BLAS: the diagnostics are logged, and their bits
-        # must not depend on the CPU either.
-        kinetic = 0.5 * float(np.add.reduce(m * row_dot(v, v)))
-        potential = {"gravity": 0.0, "spring": 0.0, "mouse": 0.0}
+        # must not depend on the CPU either. v·v is row_dot's sum of squares, k = 0, 1, … in order.
+        squares = v * v
+        speed2 = squares[:, 0]  # a view into the temporary: summed in place
+        for k in range(1, self.space_dim):
+            speed2 += squares[:, k]
+        kinetic = 0.5 * float(np.add.reduce(self._free_mass * speed2))
+        gravity = spring = mouse = 0.0
         for force in self.forces:
-            if force.kind in potential:
-                potential[force.kind] += force.potential_energy(t, x)
-        mouse = {"potential_mouse": potential["mouse"]} if any(f.kind == "mouse" for f in self.forces) else {}
-        momentum = np.add.reduce(m[:, None] * v, axis=0)
+            kind = force.kind
+            if kind == "gravity":
+                gravity += force.potential_energy(t, x)
+            elif kind == "spring":
+                spring += force.potential_energy(t, x)
+            elif kind == "mouse":
+                mouse += force.potential_energy(t, x)
         contact = {}
         if self.walls is not None:
             count, force = self.walls.contact_summary(v, self.accumulate(t, x, v))
             contact = {"resting_contacts": count, "contact_force": force}
-        return {
+        energies = {
             **contact,
             "kinetic": kinetic,
-            "potential_gravity": potential["gravity"],
-            "potential_spring": potential["spring"],
-            "total": kinetic + potential["gravity"] + potential["spring"] + potential["mouse"],
-            **mouse,
-            "momentum": [float(p) for p in momentum],
+            "potential_gravity": gravity,
+            "potential_spring": spring,
+            "total": kinetic + gravity + spring + mouse,
         }
+        if any(f.kind == "mouse" for f in self.forces):
+            energies["potential_mouse"] = mouse
+        energies["momentum"] = np.add.reduce(self._free_mass_column * v, axis=0).tolist()
+        return energies
 
     def jacobians(self):
         """The forces' Jacobians K = ∂f/∂x [N/m] and D = ∂f/∂v [N·s/m] as sparse matrices on a

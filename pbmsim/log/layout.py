@@ -67,10 +67,12 @@ def write_header(m, run: dict[str, str], scene_name: str, scene_bytes: bytes) ->
 
 
 def time_ns(t: float) -> int:
+    """Simulated time ``t`` [s] as integer nanoseconds, the log's message times (a uint64)."""
     t = float(t)
-    if not math.isfinite(t) or t < 0 or round(t * 1e9) >= 1 << 64:
+    ns = round(t * 1e9) if 0.0 <= t < math.inf else -1  # NaN fails the comparison too
+    if not 0 <= ns < 1 << 64:
         raise ValueError(f"simulated time must be finite, >= 0 and < 584 years [s], got {t!r}")
-    return round(t * 1e9)
+    return ns
 
 
 def check_uint(name: str, value: int, bits: int) -> None:
@@ -85,8 +87,12 @@ def str_dict(name: str, d: dict[str, str]) -> dict[str, str]:
 
 
 def with_time(t: float, values: dict[str, Any], what: str) -> dict[str, Any]:
-    if "t" in values and values["t"] != t:
-        raise ValueError(f"{what} has 't'={values['t']!r} but is written at t={t!r}")
+    """``values`` with ``t`` [s] as its first entry (ValueError for a different ``t`` in it)."""
+    given = values.get("t", t)
+    if given != t:
+        raise ValueError(f"{what} has 't'={given!r} but is written at t={t!r}")
+    if given is t and type(t) is float and next(iter(values), None) == "t":
+        return values  # already so: no copy
     return {"t": float(t), **{k: v for k, v in values.items() if k != "t"}}
 
 
@@ -105,6 +111,14 @@ def plain(value: Any) -> Any:
     raise TypeError(f"cannot write {type(value).__name__} {value!r} to a JSON log channel")
 
 
+#: Compact JSON that refuses NaN and infinity (which JSON cannot hold) and numpy values.
+_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+
+
 def encode(value: Any) -> bytes:
-    # allow_nan=False double-checks that _plain left no NaN (which would not be valid JSON).
-    return json.dumps(plain(value), separators=(",", ":"), allow_nan=False).encode()
+    """``value`` as compact JSON bytes, after :func:`plain` when it holds what JSON cannot: the
+    common case of plain numbers is encoded at once (the same bytes, as plain() would keep them)."""
+    try:
+        return _JSON.encode(value).encode()
+    except (ValueError, TypeError):  # a NaN or infinity, a numpy integer or array
+        return _JSON.encode(plain(value)).encode()

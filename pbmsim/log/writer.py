@@ -205,29 +205,38 @@ class LogWriter:
 
     @contextmanager
     def _io(self, doing: str) -> Iterator[None]:
-        """Turn an OSError into a LogError; on a full disk remove the partial file too."""
+        """Turn an OSError into a LogError (see :meth:`_failed`)."""
         try:
             yield
         except OSError as exc:
-            self._state = "failed"
-            reason = exc.strerror or str(exc)
-            if exc.errno in _DISK_FULL:
-                self._remove_partial()
-                raise self._error(f"disk full or file too large while {doing} ({reason}); the partial log was "
-                                  "removed; free some space or choose another place (-o), then run again") from exc
-            self._close_quietly()
-            raise self._error(f"cannot write the log while {doing} ({reason}); what was written so far is in "
-                              f"{self.partial}; fix the cause and run again") from exc
+            raise self._failed(exc, doing) from exc
+
+    def _failed(self, exc: OSError, doing: str) -> LogError:
+        """The LogError for an OSError while ``doing``; the writer fails, and on a full disk the
+        partial file is removed too."""
+        self._state = "failed"
+        reason = exc.strerror or str(exc)
+        if exc.errno in _DISK_FULL:
+            self._remove_partial()
+            return self._error(f"disk full or file too large while {doing} ({reason}); the partial log was "
+                               "removed; free some space or choose another place (-o), then run again")
+        self._close_quietly()
+        return self._error(f"cannot write the log while {doing} ({reason}); what was written so far is in "
+                           f"{self.partial}; fix the cause and run again")
 
     def _add(self, topic: str, t: float, data: bytes) -> None:
         """Write one message, and end the open chunk if ``flush_seconds`` have passed."""
-        self._require("started", "write")
+        if self._state != "started":
+            self._require("started", "write")
         ns = time_ns(t)
         # One message, and the chunk it may end, whole: a stop waits for the section to end.
-        with self._io(f"writing {topic}"), critical():
-            self._mcap.add_message(self._channels[topic], ns, data, ns, self._sequence[topic])
-            if time.monotonic() - self._last_flush >= self._flush_seconds:
-                self._flush()
+        try:
+            with critical():
+                self._mcap.add_message(self._channels[topic], ns, data, ns, self._sequence[topic])
+                if time.monotonic() - self._last_flush >= self._flush_seconds:
+                    self._flush()
+        except OSError as exc:
+            raise self._failed(exc, f"writing {topic}") from exc
         # MCAP sequence numbers are uint32: wrap rather than fail after 4 billion messages.
         self._sequence[topic] = (self._sequence[topic] + 1) % (1 << 32)
         self._messages += 1
