@@ -7,7 +7,6 @@ The runs go through ``pbmsim.run.pipeline.execute`` into a new log file each tim
 
 from __future__ import annotations
 
-import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -80,5 +79,4 @@ if __name__ == "__main__":
     import tempfile
 
     with tempfile.TemporaryDirectory() as folder:
-        started = time.perf_counter()
         print("\n".join(frames_table(Path(folder), quick=True)))

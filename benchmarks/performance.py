@@ -37,6 +37,7 @@ from pbmsim.model.build import build  # noqa: E402
 from pbmsim.run.loop import RunSettings, run  # noqa: E402
 
 import doc_tables  # noqa: E402
+from perf_frames import frames_table  # noqa: E402
 from perf_runs import (SCENES, CReference, best_of, built_cloth, cloth_text, derivatives,  # noqa: E402
                        interleaved_best, logged_run, naive_cost, numpy_positions, run_loop, run_loop_cost,
                        warp_steps)
@@ -301,6 +302,7 @@ def memory_table(folder: Path, quick: bool) -> list[str]:
 TABLES = {
     "cloth": cloth_table,
     "chain": chain_table,
+    "frames": frames_table,
     "startup": startup,
     "logging": logging_overhead,
     "logging_ab": logging_ab,

@@ -1,6 +1,6 @@
 """Sections of code that a Ctrl-C or SIGTERM must not cut in two.
 
-Writing one message into a log is several steps inside the mcap writer (count it, add it to the
+Writing one message into a log is several steps inside the MCAP writer (count it, add it to the
 open chunk, maybe end the chunk and index it): stopped between two of them, the log's summary
 would count a message or index a chunk that its data does not hold, and the log would read as
 corrupt. Importing a library with C extensions (matplotlib) is another: stopped inside an

@@ -52,7 +52,7 @@ def package_version() -> str:
 
 
 def write_header(m, run: dict[str, str], scene_name: str, scene_bytes: bytes) -> dict[str, int]:
-    """Start the mcap writer ``m``: header, ``pbmsim.run`` metadata, the scene attachment, the
+    """Start the MCAP writer ``m`` (a ``pbmsim.log.mcap_file.McapFile``): header, ``pbmsim.run`` metadata, the scene attachment, the
     schemas and channels; returns the channels' ids by topic."""
     m.start(profile=PROFILE, library=f"pbmsim {package_version()}")
     m.add_metadata(RUN_METADATA, run)

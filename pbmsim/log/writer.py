@@ -23,12 +23,12 @@ from pathlib import Path
 from typing import Any, BinaryIO, Callable, Iterable, Iterator
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 
 from pbmsim import destination
 from pbmsim.errors import LogError, Position
 from pbmsim.interrupts import critical
 from pbmsim.log.cdr import state_parts
+from pbmsim.log.mcap_file import McapFile
 from pbmsim.log.layout import (
     DIAGNOSTICS_TOPIC, EVENTS_TOPIC, RUN_END_METADATA, STATE_TOPIC, check_uint, encode, str_dict, time_ns,
     with_time, write_header)
@@ -38,7 +38,7 @@ from pbmsim.log.layout import (
 _DISK_FULL = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EFBIG}
 
 #: Chunk compressions by name: ``lz4`` (the default), ``zstd``, ``none``.
-COMPRESSIONS = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
+COMPRESSIONS = ("lz4", "zstd", "none")
 
 
 def partial_path(path: Path) -> Path:
@@ -72,6 +72,8 @@ class LogWriter:
     def __init__(self, path: Path, *, force: bool = False, chunk_size: int = 1 << 20, flush_seconds: float = 2.0,
                  compression: str = "lz4", inputs: Iterable[tuple[Path, str]] = (),
                  open_file: Callable[[Path], BinaryIO] = open_exclusive):
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"unknown compression {compression!r}; choose one of {', '.join(COMPRESSIONS)}")
         self.path = Path(path)
         self._force = force
         self._flush_seconds = flush_seconds
@@ -80,10 +82,8 @@ class LogWriter:
         self.partial = partial_path(self.path)  # after the checks: "." or "/" has no file name
         self._file = destination.create_partial(self.partial, force=force, create=open_file,
                                                 refuse=lambda m: self._error(m))
-        # Data-section CRCs let the reader detect a flipped byte anywhere, not only inside chunks.
         # LZ4 by default, not zstd: it costs a fraction of zstd's time for most of its size saving.
-        self._mcap = Writer(self._file, chunk_size=chunk_size, compression=COMPRESSIONS[compression],
-                            enable_data_crcs=True)
+        self._mcap = McapFile(self._file, chunk_size=chunk_size, compression=compression)
         self._state = "open"  # -> started -> finished | aborted | failed | left
         self._channels: dict[str, int] = {}  # topic -> channel id
         self._sequence: dict[str, int] = {}  # topic -> the next message's sequence number
