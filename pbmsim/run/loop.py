@@ -40,6 +40,9 @@ class RunSettings:
     backend: str = "numpy"
     #: Why the requested backend is not the one that runs ("" when it is), for a warning.
     backend_note: str = ""
+    #: Threads of the compiled backend (None: all cores for a large scene, one for a small one;
+    #: see pbmsim.engine.backends.compiled.resolve_threads). The bits do not depend on it.
+    threads: int | None = None
 
     @classmethod
     def from_scene(cls, built: Model, *, method=None, dt=None, duration=None, rtol=None, atol=None,
@@ -175,7 +178,7 @@ class _Integration:
         if s.backend == "compiled" or self.system.compiled is not None:
             from pbmsim.engine.backends.compiled import attach
 
-            attach(self.system, s.backend)
+            attach(self.system, s.backend, threads=s.threads)
         # Interpolants of every internal step only where walls look between steps for crossings:
         # DOP853's costs 3 evaluations a step; elsewhere only a step a frame lands inside needs one.
         solver = make_solver(s.method, self.system, rtol=s.rtol, atol=s.atol, max_step=s.max_step, t_bound=s.duration,

@@ -15,6 +15,11 @@ Optional (``pip install "pbmsim[fast]"``); numba is imported only when a run use
 The compiled kernels reproduce the numpy path's arithmetic operation by operation, so both give
 bit-identical logs (see ``kernels``); only the force types listed in ``COMPILED_KINDS`` are
 compiled, and the others (fields, mouse springs) stay numpy objects evaluated after them.
+
+Threads (``resolve_threads``): a large scene runs its kernels on all of numba's threads
+(``NUMBA_NUM_THREADS``, by default one per core), a small one on one; ``attach(..., threads=n)``
+asks for n. On several threads the kernels of ``threaded`` run, whose sums keep the sequential
+order, so the bits do not depend on the thread count either.
 """
 
 from __future__ import annotations
@@ -39,6 +44,10 @@ FIRST_CALL_WORK = 1e6
 #: Bounds on how the steps per call change: growth per call, and the most (the kernel counts in int64).
 GROWTH = 4
 MAX_CALL_STEPS = 2**40
+#: Particles + springs from which a run uses all of numba's threads unless told otherwise. Each
+#: step of the threaded kernels starts and joins its threads twice (a few µs each, far more when
+#: another process holds a core), so two threads pay only once a step's work is well above that.
+THREADS_WORK = 20_000
 
 
 def available() -> bool:
@@ -82,11 +91,30 @@ def resolve_backend(requested: str, *, particles: int, springs: int, steps: floa
     return BackendChoice("numpy")
 
 
+def max_threads() -> int:
+    """The most threads the compiled kernels can use: numba's ``NUMBA_NUM_THREADS`` (imports numba)."""
+    import numba
+
+    return int(numba.config.NUMBA_NUM_THREADS)
+
+
+def resolve_threads(requested: int | None, *, particles: int, springs: int) -> int:
+    """The threads of a compiled run: ``requested`` (None: all of ``max_threads()`` when
+    particles + springs ≥ ``THREADS_WORK``, else 1), at most ``max_threads()``, since numba
+    starts no more. ValueError for a request below 1."""
+    if requested is not None and requested < 1:
+        raise ValueError(f"threads must be at least 1, not {requested}")
+    most = max_threads()
+    if requested is None:
+        return most if particles + springs >= THREADS_WORK else 1
+    return min(int(requested), most)
+
+
 class CompiledForces:
     """The compiled prefix of a system's force objects: the leading gravity, drag and law
     springs, in the system's order (the order of additions is part of bit-identity)."""
 
-    def __init__(self, system):
+    def __init__(self, system, threads: int | None = None):
         from pbmsim.engine.backends.compiled import kernels
 
         self.kernels = kernels
@@ -119,6 +147,12 @@ class CompiledForces:
         self.fixed = np.ascontiguousarray(system.particle_fixed)
         self.inv_mass = np.ascontiguousarray(system.particle_inv_mass)
         self._args = (self.weight, self.drag, *self.springs, self.damped, self.eps2)
+        #: The threads the kernels run on (``resolve_threads``).
+        self.threads = resolve_threads(threads, particles=system.n_particles, springs=len(self.springs[0]))
+        if self.threads > 1:
+            from pbmsim.engine.backends.compiled import threaded
+
+            self.kernels = _Threaded(threaded, self.threads, system.n_particles, self.springs)
         #: Steps of the next kernel call: at first about FIRST_CALL_WORK, then from measured rates.
         self._budget = max(1, int(FIRST_CALL_WORK / (system.n_particles + len(self.springs[0]) + 1)))
 
@@ -161,6 +195,29 @@ class CompiledForces:
         self._budget = int(max(1, min(rate * CALL_SECONDS, self._budget * GROWTH, MAX_CALL_STEPS)))
 
 
-def attach(system, backend: str) -> None:
-    """Make ``system`` evaluate its forces on ``backend`` ("numpy" or "compiled")."""
-    system.compiled = CompiledForces(system) if backend == "compiled" else None
+class _Threaded:
+    """The threaded kernels behind ``kernels``' calls: the same arguments, plus the particles'
+    parts (``threaded.partition``), on ``threads`` threads of numba's pool."""
+
+    def __init__(self, threaded, threads: int, n: int, springs):
+        self.threaded, self.threads = threaded, threads
+        # As many parts as threads: each thread walks one part (the bits do not depend on it).
+        self.parts = threaded.partition(springs[0], springs[1], n, threads)
+
+    def accumulate(self, x, v, f, *args):
+        import numba
+
+        numba.set_num_threads(self.threads)  # per calling thread: set on every call
+        self.threaded.accumulate(x, v, f, *self.parts, *args)
+
+    def symplectic_euler_steps(self, *args):
+        import numba
+
+        numba.set_num_threads(self.threads)
+        return self.threaded.symplectic_euler_steps(*args[:10], *self.parts, *args[10:])
+
+
+def attach(system, backend: str, threads: int | None = None) -> None:
+    """Make ``system`` evaluate its forces on ``backend`` ("numpy" or "compiled"), the compiled
+    kernels on ``threads`` threads (None: ``resolve_threads``' default; ignored on numpy)."""
+    system.compiled = CompiledForces(system, threads) if backend == "compiled" else None

@@ -1,0 +1,171 @@
+"""The compiled kernels on several threads (numba ``prange``), bit-identical for any thread count.
+
+The sequential kernels (``kernels``) add each spring's force into both ends' accumulator rows,
+spring by spring; on threads, two springs sharing a particle would race. Here the particles are
+cut into contiguous *parts* (``partition``), one a thread, and each part's thread walks the
+spring slots that touch its particles in the sequential loop's order (its *spans*: ranges of
+slots, ascending), computing each slot's force with the same operations as ``kernels`` and
+adding it only into the ends that are its own. A spring across two parts is computed by both
+(the same bits twice). Every particle thus receives gravity, drag and then its springs' ±F in
+exactly the order of the sequential loop, whichever thread runs it and however many run: the
+forces, and so the states, are bit-identical for 1, 2 or more threads, to ``kernels`` and to
+the numpy path. Fillers (slots of ks = kd = 0, force ±0) are walked like any slot: a ±0 can
+change the sign of a zero sum, so they keep their place.
+
+No atomics and no floating-point reduction: the only value combined across threads is the count
+of non-finite particles, an integer. No ``fastmath`` (no FMA, no reassociation); ``cache=True``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _start_part(lo, hi, v, f, weight, drag):
+    """f = gravity, then −= drag, on rows lo..hi−1 (``kernels.accumulate``'s operations)."""
+    d = f.shape[1]
+    for i in range(lo, hi):
+        for c in range(d):
+            f[i, c] = 0.0 + weight[i, c] if weight.shape[0] else 0.0  # 0.0 + (−0.0) is +0.0, as in numpy
+        if drag.shape[0]:
+            for c in range(d):
+                f[i, c] -= drag[i] * v[i, c]
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _springs_3d(lo, hi, first, last, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
+    """``kernels._springs_3d`` on slots first..last−1, adding only into rows lo..hi−1."""
+    for s in range(first, last):
+        i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
+        dx0 = x[i, 0] - x[j, 0]
+        dx1 = x[i, 1] - x[j, 1]
+        dx2 = x[i, 2] - x[j, 2]
+        length2 = (dx0 * dx0 + dx1 * dx1) + dx2 * dx2
+        if length2 <= eps2:
+            scale = 0.0
+        else:
+            inv_length2 = 1.0 / length2
+            inv_length = np.sqrt(inv_length2)
+            scale = ks[s] - ks_rest[s] * inv_length
+            if damped:
+                dvdx = ((v[i, 0] - v[j, 0]) * dx0 + (v[i, 1] - v[j, 1]) * dx1) + (v[i, 2] - v[j, 2]) * dx2
+                scale = scale + (dvdx * inv_length2) * kd[s]
+        f0, f1, f2 = dx0 * scale, dx1 * scale, dx2 * scale
+        if lo <= i < hi:
+            f[i, 0] += -f0
+            f[i, 1] += -f1
+            f[i, 2] += -f2
+        if lo <= j < hi:
+            f[j, 0] += f0
+            f[j, 1] += f1
+            f[j, 2] += f2
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _springs(lo, hi, first, last, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
+    """``kernels.add_springs`` (any dimension) on slots first..last−1, adding only into rows lo..hi−1."""
+    d = x.shape[1]
+    for s in range(first, last):
+        i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
+        length2 = 0.0
+        for c in range(d):
+            dx = x[i, c] - x[j, c]
+            length2 = length2 + dx * dx if c > 0 else dx * dx
+        if length2 <= eps2:
+            scale = 0.0
+        else:
+            inv_length2 = 1.0 / length2
+            inv_length = np.sqrt(inv_length2)
+            scale = ks[s] - ks_rest[s] * inv_length
+            if damped:
+                dvdx = 0.0
+                for c in range(d):
+                    term = (v[i, c] - v[j, c]) * (x[i, c] - x[j, c])
+                    dvdx = dvdx + term if c > 0 else term
+                scale = scale + (dvdx * inv_length2) * kd[s]
+        if lo <= i < hi:
+            for c in range(d):
+                f[i, c] += -((x[i, c] - x[j, c]) * scale)
+        if lo <= j < hi:
+            for c in range(d):
+                f[j, c] += (x[i, c] - x[j, c]) * scale
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
+    """``kernels.accumulate`` with the parts on threads: clear f and add gravity, drag and
+    springs [N]. Part p owns rows bounds[p]..bounds[p+1]−1 and walks the slot ranges
+    spans[span_start[p]:span_start[p+1]] ((first, last) pairs, in slot order)."""
+    for p in prange(bounds.shape[0] - 1):
+        lo, hi = np.uint64(bounds[p]), np.uint64(bounds[p + 1])  # unsigned, as the ends are
+        _start_part(lo, hi, v, f, weight, drag)
+        for q in range(span_start[p], span_start[p + 1]):
+            if x.shape[1] == 3:
+                _springs_3d(lo, hi, spans[q, 0], spans[q, 1], x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
+            else:
+                _springs(lo, hi, spans[q, 0], spans[q, 1], x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
+
+
+@njit(cache=True, nogil=True, parallel=True)
+def _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
+    """The symplectic Euler update of ``kernels.symplectic_euler_steps``, each part's rows on its
+    thread; returns how many particles it left with a non-finite position or velocity."""
+    d = x.shape[1]
+    bad = 0
+    for p in prange(bounds.shape[0] - 1):
+        for i in range(bounds[p], bounds[p + 1]):
+            finite = True
+            for c in range(d):
+                acc = 0.0 if fixed[i] else f[i, c] * inv_mass[i]
+                vel = v[i, c] + h * acc
+                pos = x[i, c] + h * vel
+                v[i, c] = vel
+                x[i, c] = pos
+                finite = finite and np.isfinite(pos) and np.isfinite(vel)
+            bad += 0 if finite else 1  # an integer count: the same whatever the threads' order
+    return bad
+
+
+@njit(cache=True, nogil=True)
+def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_mass, f, bounds, span_start, spans,
+                           weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
+    """``kernels.symplectic_euler_steps`` with both halves of each step on the parts' threads:
+    the same steps, arguments (plus the parts) and result."""
+    n, d = f.shape
+    x = y[: n * d].reshape((n, d))
+    v = y[n * d:].reshape((n, d))
+    steps = 0
+    while t0 + k * dt < target - slack * dt and steps != max_steps:
+        t = t0 + k * dt
+        whole = t0 + (k + 1) * dt <= target + slack * dt
+        h = dt if whole else target - t
+        accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
+        if _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
+            return steps, t0, k, False
+        if whole:
+            k += 1
+        else:
+            t0, k = target, 0
+        steps += 1
+    return steps, t0, k, True
+
+
+def partition(a: np.ndarray, b: np.ndarray, n: int, parts: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The parts of ``accumulate`` for springs (a, b) in evaluation order over n particles:
+    (bounds, span_start, spans). The particles are cut into ``parts`` contiguous ranges of about
+    equal work (a particle's springs, plus one for its own update), and each part's spans are the
+    maximal ranges of consecutive slots with an end in it."""
+    work = np.bincount(a, minlength=n) + np.bincount(b, minlength=n) + 1
+    total = np.cumsum(work)
+    cuts = np.searchsorted(total, total[-1] * np.arange(1, parts) / parts) if n else np.zeros(parts - 1, np.int64)
+    bounds = np.concatenate([[0], cuts, [n]]).astype(np.int64)
+    spans, counts = [], [0]
+    for p in range(parts):
+        lo, hi = bounds[p], bounds[p + 1]
+        touches = ((a >= lo) & (a < hi)) | ((b >= lo) & (b < hi))
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], touches.view(np.int8), [0]])))
+        spans.append(edges.reshape(-1, 2))
+        counts.append(len(edges) // 2)
+    return bounds, np.cumsum(counts).astype(np.int64), np.concatenate(spans).astype(np.int64).reshape(-1, 2)
