@@ -11,6 +11,8 @@ from pathlib import Path
 
 from typer.core import TyperGroup
 
+from pbmsim.cli.lean_typer import false_by_default, light_help_renderer, lightly_drawn
+
 
 class PlainGroup(TyperGroup):
     """The ``pbmsim`` group: every command's placeholders plain (``plain_metavars``), however the
@@ -22,6 +24,10 @@ class PlainGroup(TyperGroup):
             plain_metavars(self)
             self.plain = True
         return super().make_context(*args, **kwargs)
+
+    def format_help(self, ctx, formatter):
+        light_help_renderer()
+        return super().format_help(ctx, formatter)
 
 #: Placeholders by the value's type.
 BY_TYPE = {float: "NUMBER", int: "N", str: "TEXT", Path: "FILE"}
@@ -40,7 +46,10 @@ def plain_metavars(command) -> None:
         plain_metavars(sub)
     command.help = _escaped(command.help)
     command.get_help_option = _flag_shown_as_flag(command.get_help_option)  # made per context
+    if not isinstance(command, PlainGroup):
+        command.format_help = lightly_drawn(command.format_help)
     for param in command.params:
+        false_by_default(param)
         param.help = _escaped(getattr(param, "help", None))
         if getattr(param, "is_flag", False) or _value_type(param) is bool:
             param.display_type_rich = _no_type  # a flag takes no value: no <bool>
@@ -69,6 +78,7 @@ def _flag_shown_as_flag(make_help_option):
         option = make_help_option(ctx)
         if option is not None:
             option.display_type_rich = _no_type
+            false_by_default(option)
         return option
     return help_option
 
