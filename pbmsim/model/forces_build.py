@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from pbmsim.engine.forces import fields as F
 from pbmsim.engine.forces.base import unit_vector, vector_dot
 from pbmsim.errors import Position, Problem, shown
 from pbmsim.limits import how_to_raise
@@ -72,8 +71,10 @@ def build_forces(b, names: Names, x: np.ndarray, mass: np.ndarray, fixed: np.nda
                                    f"use fewer springs, or {how_to_raise('springs')}")
     elif spring_count:
         objects.append(_springs(spring_sets, x))
-    for kind, field_entries in fields.items():
-        objects.append(F.Fields(kind, field_entries))
+    if fields:
+        from pbmsim.engine.forces.fields import Fields
+
+        objects.extend(Fields(kind, field_entries) for kind, field_entries in fields.items())
     objects.extend(extra)
     return objects, spring_count
 
@@ -117,6 +118,8 @@ def _distances(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _field(b, force, path, index, n, mass):
+    from pbmsim.engine.forces import fields as F  # the field laws (and pbmsim.portable): for scenes with fields
+
     everyone = len(index) == n
     sel = None if everyone else index
     m = mass if everyone else mass[index]

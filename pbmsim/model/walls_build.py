@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 
 from pbmsim.engine.forces.base import vector_dot
-from pbmsim.engine.walls import WallSet
 from pbmsim.scene.selectors import Names
 
 
@@ -19,6 +18,7 @@ def build_walls(b, names: Names, x: np.ndarray, fixed: np.ndarray, *, specs=None
     specs = scene.spec.walls if specs is None else specs
     if not specs:
         return None
+    from pbmsim.engine.walls import WallSet  # for a scene with walls only
     points, normals, applies, wall_labels = [], [], [], []
     wall_names: dict[str, tuple] = {}
     for i, wall in enumerate(specs):

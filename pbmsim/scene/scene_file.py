@@ -12,7 +12,6 @@ from pbmsim.errors import Position, SceneError
 from pbmsim.limits import Limits, capped, current, how_to_raise
 from pbmsim.scene.document import LoadedDocument
 from pbmsim.scene.source_text import check_scene_size, decode_scene_text, read_scene_bytes
-from pbmsim.scene.messages import problems_from_validation
 from pbmsim.scene.spec import SceneSpec
 from pbmsim.scene.yaml_data import load_text
 
@@ -62,6 +61,8 @@ def parse_scene(source: bytes, file: str, *, path: Path | None = None, limits: L
     try:
         spec = SceneSpec.model_validate(document.data)
     except ValidationError as exc:
+        from pbmsim.scene.messages import problems_from_validation
+
         raise SceneError(capped(problems_from_validation(exc, document, SceneSpec), limits.problems)) from None
     return Scene(path=path or Path(file), source=source, document=document, spec=spec, limits=limits)
 

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from pbmsim.errors import shown
-from pbmsim.scene.messages import Suggestions
 
 _SELECTOR = re.compile(r"^\s*([A-Za-z_][A-Za-z0-9_\-]*)\s*(?:\[([^\[\]]*)\])?\s*$")
 _INDEX = re.compile(r"^-?\d+$")
@@ -59,6 +58,7 @@ class Names:
     def did_you_mean(self, name: str) -> str:
         if not self.suggestions:
             from pbmsim.limits import current
+            from pbmsim.scene.messages import Suggestions
 
             # Members (`rope[3]`) are not offered: their group is, and they are most of the names.
             known = list(self.groups) + [n for n in self.index if "[" not in n]
