@@ -14,7 +14,7 @@ interpolant of the internal step that reaches or passes it (or that step's own s
 
 * **Continuing.** The ``OdeSolver`` lives on while each call starts where the last ended: the same
   ``t`` within 4 ulps (``h = target − t`` then ``t = target`` can differ from ``t + h`` by an ulp) and
-  ``y`` the very array the last call returned, unchanged (compared with a copy). A continued run
+  ``y`` the very array the last call returned, unchanged (compared bit for bit with a copy). A continued run
   takes exactly the internal steps of one ``solve_ivp`` call over the same span (same ``t_bound``).
 * **Restarting.** Anything else (a new array, one changed in place, another ``t``, ``reset()``) starts
   a new ``OdeSolver`` at ``(t, y)``: step size and BDF history from before a discontinuity are not valid
@@ -31,11 +31,8 @@ interpolant costs 3 evaluations per step (in ``nfev``); ``keep_dense=False`` kee
 
 Jacobians. Radau and BDF get ``jacobian(t, y) → scipy.sparse matrix`` as ``jac``, or else a
 ``jac_sparsity`` pattern (``jacobian_pattern``), so that scipy's finite differences perturb
-independent columns together. The pattern is [[0, I], [C⊗1, C⊗1]] (no ∂a/∂v block when no force
-reads velocities), C from a probe made once per solver: at a randomly perturbed copy of the first
-state (so no coupling vanishes by accident) each particle is perturbed in turn (n + 1 evaluations,
-in ``nfev`` and ``probe_nfev``) and coupled to every particle whose acceleration changes (or
-becomes non-finite). RK45 and DOP853 ignore ``jacobian``.
+independent columns together: ``pbmsim.solvers.sparsity`` probes it once per solver at the first
+state (n + 1 evaluations, in ``nfev`` and ``probe_nfev``). RK45 and DOP853 ignore ``jacobian``.
 
 ``stats()`` (summed over restarts): ``steps`` accepted, ``calls``, ``restarts``, ``nfev`` (every
 evaluation, counted in ``fun``: stages, initial steps, dense output, scipy's finite-difference columns
@@ -57,6 +54,7 @@ deterministic. scipy is imported on first use, not with pbmsim.
 from __future__ import annotations
 
 import importlib
+import math
 from typing import Callable, ClassVar
 
 import numpy as np
@@ -85,7 +83,8 @@ def _ode_class(method: str) -> type:
 
 
 def _same_time(a: float, b: float) -> bool:
-    return abs(a - b) <= _ULPS * np.spacing(max(abs(a), abs(b)))
+    apart = abs(a - b)  # math.ulp, not np.spacing: Python floats, twice a frame
+    return apart <= _ULPS * math.ulp(max(abs(a), abs(b))) and apart != math.inf
 
 
 class AdaptiveSolver:
@@ -167,7 +166,7 @@ class AdaptiveSolver:
 
     def step(self, t: float, y: np.ndarray, h: float) -> np.ndarray:
         t, h = float(t), float(h)
-        if not h >= 0.0 or not np.isfinite(h):
+        if not 0.0 <= h < math.inf:
             raise ValueError(f"an adaptive step needs a finite h >= 0, got {h!r}")
         t_end = t + h
         if t_end > self._t_bound:
@@ -195,7 +194,7 @@ class AdaptiveSolver:
         self._call_span = (t, t_end)
         self._t_last = t_end
         self._y_last = y_new
-        self._y_check = y_new.copy()
+        self._y_check = y_new.tobytes()
         return y_new
 
     def screened(self, y_new: np.ndarray) -> np.ndarray:  # the finiteness screen reads all of it
@@ -241,7 +240,7 @@ class AdaptiveSolver:
             self._ode is not None
             and y is self._y_last
             and _same_time(t, self._t_last)
-            and np.array_equal(y, self._y_check)
+            and y.tobytes() == self._y_check
         )
 
     def _start(self, t: float, y: np.ndarray) -> None:
@@ -344,42 +343,12 @@ class AdaptiveSolver:
 
     def _sparsity(self, t: float, y: np.ndarray):
         if self._pattern is None:
-            self._pattern = self._probe_pattern(t, y)
+            from pbmsim.solvers.sparsity import probe_pattern
+
+            before = self.nfev
+            self._pattern = probe_pattern(self.system, self.fun, t, y)
+            self.probe_nfev += self.nfev - before
         return self._pattern
-
-    def _probe_pattern(self, t: float, y: np.ndarray):
-        """jac_sparsity from per-particle perturbations (see the module doc, "Jacobians")."""
-        import scipy.sparse as sparse
-
-        system = self.system
-        n, d = system.n_particles, system.space_dim
-        half = y.size // 2
-        x, v = y[:half], y[half:]
-        scale = float(np.abs(x).max()) if x.size else 0.0
-        scale = max(scale, float(np.ptp(x)) if x.size else 0.0, 1.0)
-        v_scale = max(float(np.abs(v).max()) if v.size else 0.0, scale)
-        rng = np.random.default_rng(20240611)
-        base = y.copy()
-        base[:half] += 1e-3 * scale * rng.standard_normal(half)
-        base[half:] += 1e-3 * v_scale * rng.standard_normal(half)
-        before = self.nfev
-        with np.errstate(all="ignore"):
-            f0 = self.fun(t, base)[half:]
-            coupled = np.zeros((n, n), bool)
-            for j in range(n):
-                probe = base.copy()
-                probe[j * d:(j + 1) * d] += 1e-4 * scale
-                probe[half + j * d:half + (j + 1) * d] += 1e-4 * v_scale
-                f = self.fun(t, probe)[half:]
-                changed = (f != f0) | ~np.isfinite(f)
-                coupled[changed.reshape(n, d).any(axis=1), j] = True
-        self.probe_nfev += self.nfev - before
-        np.fill_diagonal(coupled, True)
-        block = sparse.kron(sparse.csr_matrix(coupled), np.ones((d, d)), format="csr")
-        identity = sparse.identity(half, format="csr")
-        dv_block = block if system.velocity_dependent else None
-        pattern = sparse.bmat([[None, identity], [block, dv_block]], format="csc")
-        return (pattern != 0).astype(np.int8).tocsc()
 
 
 def _named(method: str, class_name: str) -> type[AdaptiveSolver]:

@@ -38,13 +38,44 @@ def _terms(weights) -> tuple[tuple[int, float], ...]:
     return tuple((i, float(w)) for i, w in enumerate(weights) if w != 0)
 
 
-def _combine(K: np.ndarray, terms) -> np.ndarray:
-    """Σ w·K[i] over ``terms``, added in their fixed order."""
-    (i, w), *rest = terms
-    total = K[i] * w
-    for i, w in rest:
-        total += K[i] * w
-    return total
+class _Sums:
+    """Weighted sums of the rows of K, ``S[r] = Σ w·K[i]`` over the terms ``rows[r]``, built a column
+    at a time as K fills: column j goes into every row that weighs it with one product and one
+    addition per run of consecutive rows (a Runge–Kutta tableau has few runs per column), instead of
+    two operations per term. Each row still gets its terms in index order, starting from −0.0
+    (−0.0 + x is x for every x, ±0 and non-finite x included), so every sum has the bits of the
+    products added one by one in tableau order."""
+
+    def __init__(self, rows, columns: int):
+        self.size = len(rows)
+        plan = []
+        for j in range(columns):
+            runs: list[list] = []
+            for r, terms in enumerate(rows):
+                weight = dict(terms).get(j)
+                if weight is None:
+                    continue
+                if runs and runs[-1][1] == r:
+                    runs[-1][1] += 1
+                    runs[-1][2].append(weight)
+                else:
+                    runs.append([r, r + 1, [weight]])
+            plan.append(tuple((lo, hi, np.array(weights)[:, None]) for lo, hi, weights in runs))
+        self.plan = tuple(plan)
+
+    def start(self, n: int) -> np.ndarray:
+        """Empty sums for states of n elements."""
+        return np.full((self.size, n), -0.0)
+
+    def add(self, S: np.ndarray, j: int, k_j: np.ndarray) -> None:
+        """Add column j, the stage ``k_j``, to the sums that weigh it."""
+        for lo, hi, weights in self.plan[j]:
+            S[lo:hi] += weights * k_j
+
+
+def step_sums(a_terms, b_terms, error_terms, n_stages: int) -> _Sums:
+    """The sums of one step: stages 1 … n_stages − 1 (row s − 1 for stage s), B, the error rows."""
+    return _Sums((*a_terms[1:n_stages], b_terms, *error_terms), n_stages + 1)
 
 
 def _sum_of_squares(x: np.ndarray) -> np.float64:
@@ -76,7 +107,9 @@ class PortableRungeKutta(OdeSolver):
 
     A subclass gives the tableau as nonzero terms: ``A_TERMS[s]`` and ``C[s]`` for every row of K
     (row ``n_stages`` is f(t + h, y_new) and has no terms; DOP853's dense-output stages follow
-    it), ``B_TERMS``, and its error norm and interpolant.
+    it), ``B_TERMS``, ``ERROR_TERMS`` (the rows its error norm weighs K by), its error norm and
+    interpolant. A step's sums are ``STEP_SUMS`` (``step_sums``): row s − 1 feeds stage s, then
+    come B and the error rows.
     """
 
     order: int
@@ -85,6 +118,8 @@ class PortableRungeKutta(OdeSolver):
     C: tuple[float, ...]
     A_TERMS: tuple
     B_TERMS: tuple
+    ERROR_TERMS: tuple
+    STEP_SUMS: _Sums
 
     def __init__(self, fun, t0, y0, t_bound, max_step=np.inf, rtol=1e-3, atol=1e-6,
                  vectorized=False, first_step=None, **extraneous):
@@ -108,6 +143,7 @@ class PortableRungeKutta(OdeSolver):
         else:
             self.h_abs = first_step
         self.K = np.empty((len(self.C), self.n))
+        self.S = self.STEP_SUMS.start(self.n)  # the sums of the step being tried
         self.error_exponent = -1 / (self.error_estimator_order + 1)
 
     @_quiet
@@ -131,11 +167,14 @@ class PortableRungeKutta(OdeSolver):
             h1 = float(power(0.01 / max(d1, d2), 1 / (self.error_estimator_order + 1)))
         return min(100 * h0, h1, interval, self.max_step)
 
-    def _fill(self, rows, t: float, y: np.ndarray, h: float) -> None:
-        """Evaluate the stages ``rows`` of a step of h [s] from (t, y) into K."""
+    def _fill(self, sums: _Sums, S: np.ndarray, first: int, t: float, y: np.ndarray, h: float) -> None:
+        """Add every column of K to ``sums``, evaluating the stages from ``first`` on of a step of
+        h [s] from (t, y) into K first (stage ``first + r`` from row r of the sums)."""
         K = self.K
-        for s in rows:
-            K[s] = self.fun(t + self.C[s] * h, y + _combine(K, self.A_TERMS[s]) * h)
+        for j in range(len(sums.plan)):
+            if j >= first:
+                K[j] = self.fun(t + self.C[j] * h, y + S[j - first] * h)
+            sums.add(S, j, K[j])
 
     @_quiet
     def _step_impl(self):
@@ -157,11 +196,17 @@ class PortableRungeKutta(OdeSolver):
                 t_new = self.t_bound
             h = t_new - t
             h_abs = abs(h)
-            self.K[0] = self.f
-            self._fill(range(1, self.n_stages), t, y, h)
-            y_new = y + h * _combine(self.K, self.B_TERMS)
+            K, S, n_stages = self.K, self.S, self.n_stages
+            K[0] = self.f
+            S.fill(-0.0)
+            for s in range(1, n_stages):
+                self.STEP_SUMS.add(S, s - 1, K[s - 1])
+                K[s] = self.fun(t + self.C[s] * h, y + S[s - 1] * h)
+            self.STEP_SUMS.add(S, n_stages - 1, K[n_stages - 1])
+            y_new = y + h * S[n_stages - 1]
             f_new = self.fun(t + h, y_new)
-            self.K[self.n_stages] = f_new
+            K[n_stages] = f_new
+            self.STEP_SUMS.add(S, n_stages, f_new)
             scale = self.atol + np.maximum(np.abs(y), np.abs(y_new)) * self.rtol
             error = self._error_norm(h, scale)
             if error < 1:
@@ -187,17 +232,20 @@ class PortableRK45(PortableRungeKutta):
     C = (*map(float, RK45.C), 1.0)
     A_TERMS = (*map(_terms, RK45.A), ())
     B_TERMS = _terms(RK45.B)
-    E_TERMS = _terms(RK45.E)
+    ERROR_TERMS = (_terms(RK45.E),)
+    STEP_SUMS = step_sums(A_TERMS, B_TERMS, ERROR_TERMS, n_stages)
     #: Terms of the columns of P: the interpolant's power-series coefficients (Shampine 1986).
     P_TERMS = tuple(map(_terms, RK45.P.T))
+    DENSE_SUMS = _Sums(P_TERMS, n_stages + 1)
 
     def _error_norm(self, h, scale):
-        return _rms(_combine(self.K, self.E_TERMS) * h / scale)
+        return _rms(self.S[self.n_stages] * h / scale)
 
     @_quiet
     def _dense_output_impl(self):
-        Q = [_combine(self.K, terms) for terms in self.P_TERMS]
-        return PowerSeriesDenseOutput(self.t_old, self.t, self.y_old, Q)
+        Q = self.DENSE_SUMS.start(self.n)
+        self._fill(self.DENSE_SUMS, Q, len(self.C), self.t_old, self.y_old, self.h_previous)
+        return PowerSeriesDenseOutput(self.t_old, self.t, self.y_old, list(Q))
 
 
 class PortableDOP853(PortableRungeKutta):
@@ -207,14 +255,16 @@ class PortableDOP853(PortableRungeKutta):
     C = (*map(float, DOP853.C), 1.0, *map(float, DOP853.C_EXTRA))
     A_TERMS = (*map(_terms, DOP853.A), (), *map(_terms, DOP853.A_EXTRA))
     B_TERMS = _terms(DOP853.B)
-    E3_TERMS = _terms(DOP853.E3)
-    E5_TERMS = _terms(DOP853.E5)
+    ERROR_TERMS = (_terms(DOP853.E5), _terms(DOP853.E3))
+    STEP_SUMS = step_sums(A_TERMS, B_TERMS, ERROR_TERMS, n_stages)
     D_TERMS = tuple(map(_terms, DOP853.D))
+    #: The interpolant's sums: its 3 extra stages' rows, then D's.
+    DENSE_SUMS = _Sums(A_TERMS[n_stages + 1:] + D_TERMS, len(C))
 
     def _error_norm(self, h, scale):
         """The 5th-order estimate, damped where the 3rd-order one is much larger (§II.10)."""
-        err5 = _sum_of_squares(_combine(self.K, self.E5_TERMS) / scale)
-        err3 = _sum_of_squares(_combine(self.K, self.E3_TERMS) / scale)
+        err5 = _sum_of_squares(self.S[self.n_stages] / scale)
+        err3 = _sum_of_squares(self.S[self.n_stages + 1] / scale)
         if err5 == 0 and err3 == 0:
             return 0.0
         return abs(h) * err5 / np.sqrt((err5 + 0.01 * err3) * scale.size)
@@ -222,11 +272,12 @@ class PortableDOP853(PortableRungeKutta):
     @_quiet
     def _dense_output_impl(self):
         """The 7th-order interpolant; its 3 extra stages are evaluations counted in ``nfev``."""
-        K, h = self.K, self.h_previous
-        self._fill(range(self.n_stages + 1, len(self.C)), self.t_old, self.y_old, h)
+        K, h, extra = self.K, self.h_previous, self.n_stages + 1
+        S = self.DENSE_SUMS.start(self.n)
+        self._fill(self.DENSE_SUMS, S, extra, self.t_old, self.y_old, h)
         delta_y = self.y - self.y_old
         F = [delta_y, h * K[0] - delta_y, 2 * delta_y - h * (self.f + K[0])]
-        F += [h * _combine(K, terms) for terms in self.D_TERMS]
+        F += [h * d for d in S[len(self.C) - extra:]]
         return NestedDenseOutput(self.t_old, self.t, self.y_old, F)
 
 
@@ -264,10 +315,14 @@ class NestedDenseOutput(DenseOutput):
         if t.ndim:  # one row per time, transposed at the end
             x = x[:, None]
             y = np.zeros((len(x), len(self.y_old)))
-        else:
-            y = np.zeros_like(self.y_old)
-        for i, f in enumerate(reversed(self.F)):
+            y += self.F[-1]
+        else:  # one time (a frame): Python floats, and the sum's start 0.0 + F[-1] in one operation
+            x = float(x)
+            y = self.F[-1] + 0.0
+        y *= x
+        one_minus_x = 1 - x
+        for i, f in enumerate(self.F[-2::-1], start=1):
             y += f
-            y *= x if i % 2 == 0 else 1 - x
+            y *= x if i % 2 == 0 else one_minus_x
         y += self.y_old
         return y.T
