@@ -143,11 +143,9 @@ class ParticleSystem:
         """Kinetic, gravitational and spring potential and total energy [J]; momentum [kg·m/s]."""
         x, v = self.split(y)
         # Sums in numpy's fixed pairwise order, not BLAS: the diagnostics are logged, and their bits
-        # must not depend on the CPU either. v·v is row_dot's sum of squares, k = 0, 1, … in order.
-        squares = v * v
-        speed2 = squares[:, 0]  # a view into the temporary: summed in place
-        for k in range(1, self.space_dim):
-            speed2 += squares[:, k]
+        # must not depend on the CPU either. numpy adds fewer than 8 numbers left to right, so |v|²
+        # summed along a row of d ≤ 3 is row_dot(v, v) to the bit, in two calls instead of 2d.
+        speed2 = np.add.reduce(v * v, axis=1)
         kinetic = 0.5 * float(np.add.reduce(self._free_mass * speed2))
         gravity = spring = mouse = 0.0
         for force in self.forces:

@@ -120,6 +120,21 @@ def test_energies_and_momentum_count_the_free_particles_only():
     assert e["potential_gravity"] == pytest.approx(-0.5 * g * (1.0 + 2.0 + 3.0))
 
 
+@pytest.mark.parametrize("n", [1, 7, 40])
+def test_the_kinetic_energy_sums_each_speed_squared_component_by_component_in_order(n):
+    # The logged energies are part of a golden log's bits: |v|² = (vx² + vy²) + vz², then the
+    # particles in numpy's pairwise order, on every CPU.
+    rng = np.random.default_rng(n)
+    body = "\n".join(["particles:"] + [f"  - {{name: p{i}, x: [0, 0, 0], mass: {rng.uniform(0.1, 3):.6f}}}"
+                                        for i in range(n)])
+    system = build_text(body, dim=3).system
+    y = system.get_state()
+    _, v = system.split(y)
+    v[:] = rng.standard_normal((n, 3)) * 10.0 ** rng.integers(-6, 6, (n, 3))
+    squares = (v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1]) + v[:, 2] * v[:, 2]
+    assert system.energies(0.0, y)["kinetic"] == 0.5 * float(np.add.reduce(system.particle_mass * squares))
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_spring_and_gravity_forces_are_minus_the_gradient_of_the_logged_potential(dim):
     zero = ", 0" if dim == 3 else ""
