@@ -1,7 +1,5 @@
 """The timeline: the notes' interactive operations (create, attach, drag, nail) at exact times."""
 
-from __future__ import annotations
-
 from typing import Annotated, Literal, Union
 
 from pydantic import ConfigDict, Field

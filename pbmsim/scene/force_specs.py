@@ -1,12 +1,10 @@
 """The forces of a scene: gravity, drag, springs and fields (built-in kinds and expressions)."""
 
-from __future__ import annotations
-
 from typing import Annotated, Literal, Union
 
 from pydantic import Field
 
-from pbmsim.scene.spec_base import Finite, Identifier, Name, NonNegative, Selection, Selector, Spec, Vector
+from pbmsim.scene.spec_base import Finite, Identifier, Name, NonNegative, Selection, Selector, Spec, Vector, empty_dict
 
 
 class ForceBase(Spec):
@@ -117,7 +115,7 @@ class ExpressionFieldSpec(FieldBase):
     fy: str = Field("0", description="Force along y [N]; at most 500 characters unless the limit expression_chars is raised.")
     fz: str | None = Field(None, description="Force along z [N] (3-D only); at most 500 characters unless the limit expression_chars is raised.")
     params: dict[Identifier, Finite] = Field(
-        default_factory=dict, description="Named constants the expressions may use."
+        default_factory=empty_dict, description="Named constants the expressions may use."
     )
 
 

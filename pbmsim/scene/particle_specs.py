@@ -1,12 +1,10 @@
 """Particles, the generators that make many at once (chains, grids), and their defaults."""
 
-from __future__ import annotations
-
 from typing import Annotated, Literal, Union
 
 from pydantic import Field
 
-from pbmsim.scene.spec_base import Name, NonNegative, Positive, Selector, Spec, Vector
+from pbmsim.scene.spec_base import Name, NonNegative, Positive, Selector, Spec, Vector, empty_list
 
 
 class SpringDefaultsSpec(Spec):
@@ -59,7 +57,7 @@ class ChainSpec(Spec):
         None, description="Rest length of each spring [m]; the initial spacing when omitted."
     )
     pin: list[Selector] = Field(
-        default_factory=list, description="Members to nail, e.g. `NAME[0]`, `NAME[-1]`."
+        default_factory=empty_list, description="Members to nail, e.g. `NAME[0]`, `NAME[-1]`."
     )
 
 
@@ -82,7 +80,7 @@ class GridSpec(Spec):
     shear: SpringChoice = False
     bend: SpringChoice = False
     pin: list[Selector] = Field(
-        default_factory=list, description="Members to nail, e.g. `NAME[0,-1]`, `NAME[*,-1]`."
+        default_factory=empty_list, description="Members to nail, e.g. `NAME[0,-1]`, `NAME[*,-1]`."
     )
 
 

@@ -1,7 +1,5 @@
 """The run settings of a scene: how to integrate it, what its log records, how it is checked."""
 
-from __future__ import annotations
-
 import sys
 from typing import Annotated, Literal
 

@@ -12,8 +12,6 @@ The models live by topic (``spec_base``: value types; ``run_specs``, ``particle_
 names every model of the format (``__all__``), so callers reach them all as ``spec.X``.
 """
 
-from __future__ import annotations
-
 from typing import Annotated, Literal
 
 from pydantic import ConfigDict, Field
@@ -68,6 +66,7 @@ from pbmsim.scene.spec_base import (
     Spec,
     Vector,
     WholeNumber,
+    empty_list,
 )
 from pbmsim.scene.wall_specs import WallSpec
 
@@ -111,9 +110,9 @@ class SceneSpec(Spec):
     solver: SolverSpec
     output: OutputSpec = Field(default_factory=OutputSpec)
     defaults: DefaultsSpec = Field(default_factory=DefaultsSpec)
-    particles: list[ParticleSpec] = Field(default_factory=list)
-    generators: list[GeneratorSpec] = Field(default_factory=list)
-    forces: list[ForceSpec] = Field(default_factory=list)
-    walls: list[WallSpec] = Field(default_factory=list)
-    events: list[EventSpec] = Field(default_factory=list, description="The timeline, in any order.")
+    particles: list[ParticleSpec] = Field(default_factory=empty_list)
+    generators: list[GeneratorSpec] = Field(default_factory=empty_list)
+    forces: list[ForceSpec] = Field(default_factory=empty_list)
+    walls: list[WallSpec] = Field(default_factory=empty_list)
+    events: list[EventSpec] = Field(default_factory=empty_list, description="The timeline, in any order.")
     check: CheckSpec = Field(default_factory=CheckSpec, description="Tolerances for golden-log checks.")

@@ -1,9 +1,11 @@
 """The value types of the scene format and the strict model every part of it is built on.
 
 Every model forbids unknown keys and is strict (no silent conversion of strings to numbers).
-"""
 
-from __future__ import annotations
+The modules of the models take their annotations as objects, not ``from __future__ import
+annotations`` strings, which pydantic would evaluate one by one when it builds each model (that
+building is most of what loading a scene costs at start-up).
+"""
 
 from typing import Annotated, Union
 
@@ -49,6 +51,19 @@ def _whole_number(value):
 
 
 WholeNumber = BeforeValidator(_whole_number)
+
+
+# Default factories of Python's own: pydantic reads a default factory's signature to learn whether
+# it takes the validated data, and the signature of the builtin ``list`` or ``dict`` is parsed
+# from text (about a millisecond each); a function's is at hand.
+def empty_list() -> list:
+    """A new empty list: the default of a list field."""
+    return []
+
+
+def empty_dict() -> dict:
+    """A new empty mapping: the default of a mapping field."""
+    return {}
 
 
 class Spec(BaseModel):

@@ -1,7 +1,5 @@
 """The walls of a scene: planes particles bounce off and rest on."""
 
-from __future__ import annotations
-
 from typing import Annotated
 
 from pydantic import Field
