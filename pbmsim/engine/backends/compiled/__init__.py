@@ -45,9 +45,12 @@ FIRST_CALL_WORK = 1e6
 GROWTH = 4
 MAX_CALL_STEPS = 2**40
 #: Particles + springs from which a run uses all of numba's threads unless told otherwise. Each
-#: step of the threaded kernels starts and joins its threads twice (a few µs each, far more when
-#: another process holds a core), so two threads pay only once a step's work is well above that.
-THREADS_WORK = 20_000
+#: step of the threaded kernels joins its threads once (about 5 µs on an idle 2-core machine,
+#: milliseconds when another process holds a core), so two threads only pay once a step's work
+#: is well above that: measured on the benchmark cloth, 2 threads break even at about 1,500
+#: (16×16: 0.95×, 20×20: 1.11×) and gain 1.3× at 5,000 (32×32); below that the gain is smaller
+#: than what a busy machine's stalls take back.
+THREADS_WORK = 5_000
 
 
 def available() -> bool:

@@ -12,8 +12,11 @@ forces, and so the states, are bit-identical for 1, 2 or more threads, to ``kern
 the numpy path. Fillers (slots of ks = kd = 0, force ±0) are walked like any slot: a ±0 can
 change the sign of a zero sum, so they keep their place.
 
-No atomics and no floating-point reduction: the only value combined across threads is the count
-of non-finite particles, an integer. No ``fastmath`` (no FMA, no reassociation); ``cache=True``.
+A step of ``symplectic_euler_steps`` is one parallel loop: each part sums its forces and then
+updates its own particles, reading the state from one buffer and writing it into another, so no
+thread waits for another within the step (one join a step). No atomics and no floating-point
+reduction: the only value combined across threads is the count of non-finite particles, an
+integer. No ``fastmath`` (no FMA, no reassociation); ``cache=True``.
 """
 
 from __future__ import annotations
@@ -35,8 +38,9 @@ def _start_part(lo, hi, v, f, weight, drag):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _springs_3d(lo, hi, first, last, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
-    """``kernels._springs_3d`` on slots first..last−1, adding only into rows lo..hi−1."""
+def _springs_3d(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
+    """``kernels._springs_3d`` on slots first..last−1, adding only into rows lo..hi−1 (``own``:
+    every end of these slots is such a row, so no end needs the test)."""
     for s in range(first, last):
         i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
         dx0 = x[i, 0] - x[j, 0]
@@ -53,19 +57,20 @@ def _springs_3d(lo, hi, first, last, x, v, f, a, b, ks, kd, ks_rest, damped, eps
                 dvdx = ((v[i, 0] - v[j, 0]) * dx0 + (v[i, 1] - v[j, 1]) * dx1) + (v[i, 2] - v[j, 2]) * dx2
                 scale = scale + (dvdx * inv_length2) * kd[s]
         f0, f1, f2 = dx0 * scale, dx1 * scale, dx2 * scale
-        if lo <= i < hi:
+        if own or lo <= i < hi:
             f[i, 0] += -f0
             f[i, 1] += -f1
             f[i, 2] += -f2
-        if lo <= j < hi:
+        if own or lo <= j < hi:
             f[j, 0] += f0
             f[j, 1] += f1
             f[j, 2] += f2
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _springs(lo, hi, first, last, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
-    """``kernels.add_springs`` (any dimension) on slots first..last−1, adding only into rows lo..hi−1."""
+def _springs(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
+    """``kernels.add_springs`` (any dimension) on slots first..last−1, adding only into rows
+    lo..hi−1 (``own``: as in ``_springs_3d``)."""
     d = x.shape[1]
     for s in range(first, last):
         i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
@@ -85,44 +90,56 @@ def _springs(lo, hi, first, last, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
                     term = (v[i, c] - v[j, c]) * (x[i, c] - x[j, c])
                     dvdx = dvdx + term if c > 0 else term
                 scale = scale + (dvdx * inv_length2) * kd[s]
-        if lo <= i < hi:
+        if own or lo <= i < hi:
             for c in range(d):
                 f[i, c] += -((x[i, c] - x[j, c]) * scale)
-        if lo <= j < hi:
+        if own or lo <= j < hi:
             for c in range(d):
                 f[j, c] += (x[i, c] - x[j, c]) * scale
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _part_forces(p, x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
+    """Part p's rows of f: gravity, drag and springs [N]. Part p owns rows bounds[p]..bounds[p+1]−1
+    and walks the slot ranges spans[span_start[p]:span_start[p+1]], ascending: (first, last, ends
+    of each slot in the part, 1 or 2)."""
+    lo, hi = np.uint64(bounds[p]), np.uint64(bounds[p + 1])  # unsigned, as the ends are
+    _start_part(lo, hi, v, f, weight, drag)
+    for q in range(span_start[p], span_start[p + 1]):
+        first, last, own = spans[q, 0], spans[q, 1], spans[q, 2] == 2
+        if x.shape[1] == 3:
+            _springs_3d(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
+        else:
+            _springs(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
 
 
 @njit(cache=True, nogil=True, parallel=True)
 def accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
     """``kernels.accumulate`` with the parts on threads: clear f and add gravity, drag and
-    springs [N]. Part p owns rows bounds[p]..bounds[p+1]−1 and walks the slot ranges
-    spans[span_start[p]:span_start[p+1]] ((first, last) pairs, in slot order)."""
+    springs [N] (``_part_forces``)."""
     for p in prange(bounds.shape[0] - 1):
-        lo, hi = np.uint64(bounds[p]), np.uint64(bounds[p + 1])  # unsigned, as the ends are
-        _start_part(lo, hi, v, f, weight, drag)
-        for q in range(span_start[p], span_start[p + 1]):
-            if x.shape[1] == 3:
-                _springs_3d(lo, hi, spans[q, 0], spans[q, 1], x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
-            else:
-                _springs(lo, hi, spans[q, 0], spans[q, 1], x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
+        _part_forces(p, x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
-    """The symplectic Euler update of ``kernels.symplectic_euler_steps``, each part's rows on its
-    thread; returns how many particles it left with a non-finite position or velocity."""
+def _step(x, v, x_new, v_new, h, fixed, inv_mass, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest,
+          damped, eps2):
+    """One symplectic Euler step from (x, v) into (x_new, v_new), each part on its thread: its
+    forces, then its particles' update (``kernels.symplectic_euler_steps``' operations). Writing
+    into other arrays than the threads read lets a part update as soon as its own forces are
+    summed: one join a step. Returns how many particles have a non-finite x or v after it."""
     d = x.shape[1]
     bad = 0
     for p in prange(bounds.shape[0] - 1):
+        _part_forces(p, x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
         for i in range(bounds[p], bounds[p + 1]):
             finite = True
             for c in range(d):
                 acc = 0.0 if fixed[i] else f[i, c] * inv_mass[i]
                 vel = v[i, c] + h * acc
                 pos = x[i, c] + h * vel
-                v[i, c] = vel
-                x[i, c] = pos
+                v_new[i, c] = vel
+                x_new[i, c] = pos
                 finite = finite and np.isfinite(pos) and np.isfinite(vel)
             bad += 0 if finite else 1  # an integer count: the same whatever the threads' order
     return bad
@@ -131,32 +148,38 @@ def _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
 @njit(cache=True, nogil=True)
 def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_mass, f, bounds, span_start, spans,
                            weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
-    """``kernels.symplectic_euler_steps`` with both halves of each step on the parts' threads:
-    the same steps, arguments (plus the parts) and result."""
+    """``kernels.symplectic_euler_steps`` with each step on the parts' threads (``_step``): the
+    same steps, arguments (plus the parts) and result, ``y`` updated in place."""
     n, d = f.shape
-    x = y[: n * d].reshape((n, d))
-    v = y[n * d:].reshape((n, d))
+    states = (y, np.empty_like(y))  # each step reads one and writes the other
     steps = 0
+    ok = True
     while t0 + k * dt < target - slack * dt and steps != max_steps:
         t = t0 + k * dt
         whole = t0 + (k + 1) * dt <= target + slack * dt
         h = dt if whole else target - t
-        accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
-        if _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
-            return steps, t0, k, False
+        old, new = states[steps % 2], states[(steps + 1) % 2]
+        if _step(old[: n * d].reshape((n, d)), old[n * d:].reshape((n, d)), new[: n * d].reshape((n, d)),
+                 new[n * d:].reshape((n, d)), h, fixed, inv_mass, f, bounds, span_start, spans, weight, drag, a, b,
+                 ks, kd, ks_rest, damped, eps2):
+            ok = False  # the non-finite state is returned in y, the step not counted
+            y[:] = new
+            break
         if whole:
             k += 1
         else:
             t0, k = target, 0
         steps += 1
-    return steps, t0, k, True
+    if ok and steps % 2:
+        y[:] = states[1]
+    return steps, t0, k, ok
 
 
 def partition(a: np.ndarray, b: np.ndarray, n: int, parts: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The parts of ``accumulate`` for springs (a, b) in evaluation order over n particles:
     (bounds, span_start, spans). The particles are cut into ``parts`` contiguous ranges of about
-    equal work (a particle's springs, plus one for its own update), and each part's spans are the
-    maximal ranges of consecutive slots with an end in it."""
+    equal work (a particle's springs, plus one for its own update); each part's spans are the
+    maximal ranges of consecutive slots with the same number of ends in it (1 or 2)."""
     work = np.bincount(a, minlength=n) + np.bincount(b, minlength=n) + 1
     total = np.cumsum(work)
     cuts = np.searchsorted(total, total[-1] * np.arange(1, parts) / parts) if n else np.zeros(parts - 1, np.int64)
@@ -164,8 +187,11 @@ def partition(a: np.ndarray, b: np.ndarray, n: int, parts: int) -> tuple[np.ndar
     spans, counts = [], [0]
     for p in range(parts):
         lo, hi = bounds[p], bounds[p + 1]
-        touches = ((a >= lo) & (a < hi)) | ((b >= lo) & (b < hi))
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], touches.view(np.int8), [0]])))
-        spans.append(edges.reshape(-1, 2))
-        counts.append(len(edges) // 2)
-    return bounds, np.cumsum(counts).astype(np.int64), np.concatenate(spans).astype(np.int64).reshape(-1, 2)
+        ends = ((a >= lo) & (a < hi)).view(np.int8) + ((b >= lo) & (b < hi)).view(np.int8)
+        edges = np.flatnonzero(np.diff(ends, prepend=-1, append=-1))  # where a range starts, and m
+        first, last = edges[:-1], edges[1:]
+        kind = ends[first]
+        keep = kind > 0
+        spans.append(np.stack([first[keep], last[keep], kind[keep]], axis=1))
+        counts.append(int(keep.sum()))
+    return bounds, np.cumsum(counts).astype(np.int64), np.concatenate(spans).astype(np.int64).reshape(-1, 3)
