@@ -190,6 +190,11 @@ class _Integration:
             stepper = AdaptiveCollidingStepper if s.adaptive else CollidingStepper
             solver = stepper(solver, self.system.walls, on_event=self.event, dt=s.dt)
             self.y = solver.start(self.system.time, self.y)
+        elif s.adaptive:
+            # The ends t + h of the steps from frame to frame (_Loop.step_to): where frames land
+            # inside one internal step, the solver interpolates them all in one call.
+            frames = frame_times(s.duration, s.interval)
+            solver.landings = frames[:-1] + (frames[1:] - frames[:-1])
         self.solver = solver
         #: What of a step's result the finiteness screen reads (a declared part of every solver).
         self.screened = solver.screened

@@ -25,6 +25,11 @@ interpolant of the internal step that reaches or passes it (or that step's own s
   interpolated back). Setting it drops the live solver; a call ending beyond it raises
   ``ValueError`` (an ulp past it is clipped to it).
 
+* **Landings.** ``landings`` (None, or the ascending times ``t + h`` the caller expects to ask
+  for, as the run loop sets it) lets a call that lands inside an internal step evaluate the step's
+  interpolant at once at every landing inside it, for the calls to come; pbmsim's own RK45 and
+  DOP853 interpolants give the same bits that way (``batched``). Any other time is evaluated alone.
+
 ``dense(τ)`` evaluates, for τ in the last call's span, the interpolants of the internal steps
 overlapping it; ``last_internal_times`` gives their boundaries (first ≤ t, last ≥ t + h). DOP853's
 interpolant costs 3 evaluations per step (in ``nfev``); ``keep_dense=False`` keeps only the one landing needed.
@@ -128,6 +133,9 @@ class AdaptiveSolver:
         self._t_last = np.nan
         self._pattern = None  # jac_sparsity from the probe, kept across restarts
         self._trial_times: list | None = None  # evaluation times inside one OdeSolver.step()
+        #: Times calls are expected to land on (see the module doc, "Landings").
+        self.landings: np.ndarray | None = None
+        self._landed: tuple = (None, {})  # (the interpolant, its states at landings inside its step)
         self._calls_in_step = 0
 
     # -- the solver interface ------------------------------------------------------------------
@@ -187,7 +195,7 @@ class AdaptiveSolver:
             self._advance(t_end)
             if self.keep_dense:
                 segments.append(self._dense_of_last_step())
-        y_new = ode.y.copy() if ode.t == t_end else np.array(self._dense_of_last_step()(t_end), dtype=np.float64)
+        y_new = ode.y.copy() if ode.t == t_end else self._land(t_end)
         if not self.keep_dense:
             segments = [self._interp] if self._interp is not None and self._interp.t_max >= t_end else []
         self._segments = segments
@@ -335,6 +343,19 @@ class AdaptiveSolver:
     def jacobian_pattern(self):
         """The Jacobian's sparsity pattern found by probing (scipy.sparse), or None if not probed."""
         return self._pattern
+
+    def _land(self, t_end: float) -> np.ndarray:
+        """The state at ``t_end`` from the interpolant of the last internal step, which passes it;
+        with ``landings`` evaluated at once at all of them inside that step (module doc)."""
+        interp = self._dense_of_last_step()
+        if self._landed[0] is not interp and self.landings is not None and getattr(interp, "batched", False):
+            landings = self.landings
+            ahead = landings[np.searchsorted(landings, t_end, "right"):np.searchsorted(landings, self._ode.t)]
+            times = np.concatenate(([t_end], ahead))
+            self._landed = (interp, dict(zip(times.tolist(), interp(times).T)))
+        owner, states = self._landed
+        state = states.get(t_end) if owner is interp else None
+        return state.copy() if state is not None else np.array(interp(t_end), dtype=np.float64)
 
     def _dense_of_last_step(self):
         if self._interp is None:

@@ -72,6 +72,16 @@ class _Sums:
         for lo, hi, weights in self.plan[j]:
             S[lo:hi] += weights * k_j
 
+    def bind(self, S: np.ndarray) -> tuple:
+        """Per column, its (rows of S, weights): ``add`` with the views made once, for a step's sums."""
+        return tuple(tuple((S[lo:hi], weights) for lo, hi, weights in runs) for runs in self.plan)
+
+
+def _add(bound, k_j: np.ndarray) -> None:
+    """``_Sums.add`` of one column through its bound views."""
+    for rows, weights in bound:
+        rows += weights * k_j
+
 
 def step_sums(a_terms, b_terms, error_terms, n_stages: int) -> _Sums:
     """The sums of one step: stages 1 … n_stages − 1 (row s − 1 for stage s), B, the error rows."""
@@ -144,6 +154,7 @@ class PortableRungeKutta(OdeSolver):
             self.h_abs = first_step
         self.K = np.empty((len(self.C), self.n))
         self.S = self.STEP_SUMS.start(self.n)  # the sums of the step being tried
+        self._columns, self._rows = self.STEP_SUMS.bind(self.S), list(self.S)
         self.error_exponent = -1 / (self.error_estimator_order + 1)
 
     @_quiet
@@ -196,24 +207,25 @@ class PortableRungeKutta(OdeSolver):
                 t_new = self.t_bound
             h = t_new - t
             h_abs = abs(h)
-            K, S, n_stages = self.K, self.S, self.n_stages
+            K, rows, columns, n_stages = self.K, self._rows, self._columns, self.n_stages
             K[0] = self.f
-            S.fill(-0.0)
+            self.S.fill(-0.0)
             for s in range(1, n_stages):
-                self.STEP_SUMS.add(S, s - 1, K[s - 1])
-                K[s] = self.fun(t + self.C[s] * h, y + S[s - 1] * h)
-            self.STEP_SUMS.add(S, n_stages - 1, K[n_stages - 1])
-            y_new = y + h * S[n_stages - 1]
+                _add(columns[s - 1], K[s - 1])
+                K[s] = self.fun(t + self.C[s] * h, y + rows[s - 1] * h)
+            _add(columns[n_stages - 1], K[n_stages - 1])
+            y_new = y + h * rows[n_stages - 1]
             f_new = self.fun(t + h, y_new)
             K[n_stages] = f_new
-            self.STEP_SUMS.add(S, n_stages, f_new)
+            _add(columns[n_stages], f_new)
             scale = self.atol + np.maximum(np.abs(y), np.abs(y_new)) * self.rtol
             error = self._error_norm(h, scale)
             if error < 1:
                 break
-            h_abs *= max(MIN_FACTOR, SAFETY * power(error, self.error_exponent))
+            h_abs *= max(MIN_FACTOR, SAFETY * power(float(error), self.error_exponent))
             rejected = True
-        factor = MAX_FACTOR if error == 0 else min(MAX_FACTOR, SAFETY * power(error, self.error_exponent))
+        # power of a Python float: its faster path, the same bits
+        factor = MAX_FACTOR if error == 0 else min(MAX_FACTOR, SAFETY * power(float(error), self.error_exponent))
         if rejected:
             factor = min(1, factor)
         self.h_previous, self.y_old = h, y
@@ -284,6 +296,9 @@ class PortableDOP853(PortableRungeKutta):
 class PowerSeriesDenseOutput(DenseOutput):
     """y(t) = y_old + h Σ_j Q[j] x^(j+1), x = (t − t_old)/h: the RK45 interpolant."""
 
+    #: Many times at once give the bits of each time alone (the same operations, element-wise).
+    batched = True
+
     def __init__(self, t_old, t, y_old, Q):
         super().__init__(t_old, t)
         self.h, self.y_old, self.Q = t - t_old, y_old, Q
@@ -304,6 +319,9 @@ class PowerSeriesDenseOutput(DenseOutput):
 
 class NestedDenseOutput(DenseOutput):
     """y(t) = y_old + x(F0 + (1 − x)(F1 + x(F2 + (1 − x)(F3 + …)))): the DOP853 interpolant."""
+
+    #: Many times at once give the bits of each time alone (the same operations, element-wise).
+    batched = True
 
     def __init__(self, t_old, t, y_old, F):
         super().__init__(t_old, t)
