@@ -2,6 +2,10 @@
 
 SIGINT and SIGTERM are taken over first (``pbmsim.cli.signals``), before typer and the commands
 are imported, so that a Ctrl-C during start-up too ends in one line and exit 130, not a traceback.
+
+The modules of commands take their annotations as objects, not ``from __future__ import
+annotations`` strings: typer reads the signature of every command whenever the command line is
+built, and would compile and evaluate each string.
 """
 
 from pbmsim.cli import signals

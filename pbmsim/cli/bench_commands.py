@@ -1,7 +1,5 @@
 """``pbmsim bench``: work-precision sweeps (error against cost) of the solvers."""
 
-from __future__ import annotations
-
 import sys
 from pathlib import Path
 from typing import Optional

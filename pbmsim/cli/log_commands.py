@@ -9,8 +9,6 @@ where it is put into a report, and each report and message passes :func:`_echo` 
 :func:`_fail`, which escape any control character left, so that none reaches the terminal.
 """
 
-from __future__ import annotations
-
 import math
 from enum import Enum
 from pathlib import Path

@@ -1,7 +1,5 @@
 """``pbmsim new``: start a scene from a commented template (``pbmsim/templates/*.yaml``)."""
 
-from __future__ import annotations
-
 import re
 from importlib import resources
 from pathlib import Path

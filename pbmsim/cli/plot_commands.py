@@ -1,8 +1,6 @@
 """``pbmsim plot``: PNG plots of a log (energy, trajectories, solver statistics) or of a
 ``pbmsim bench --csv`` file (the work-precision plot). Needs matplotlib: the ``plot`` extra."""
 
-from __future__ import annotations
-
 from pathlib import Path
 from typing import Optional
 

@@ -1,8 +1,6 @@
 """``pbmsim render``: draw a run from its log as MP4, GIF, PNG or a self-contained HTML player
 (the ``render`` extra for the pictures; the HTML page needs nothing)."""
 
-from __future__ import annotations
-
 import re
 import sys
 from pathlib import Path

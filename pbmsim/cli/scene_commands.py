@@ -1,7 +1,5 @@
 """Commands that read scenes: run, validate, schema."""
 
-from __future__ import annotations
-
 import math
 import sys
 from pathlib import Path

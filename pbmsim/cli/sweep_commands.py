@@ -1,8 +1,6 @@
 """``pbmsim sweep``: run every combination of scene overrides and solvers, one log each, and
 summarize them in a CSV (docs/sweep.md)."""
 
-from __future__ import annotations
-
 import dataclasses
 import os
 from contextlib import suppress
