@@ -1,7 +1,6 @@
 """``pbmsim new``: start a scene from a commented template (``pbmsim/templates/*.yaml``)."""
 
 import re
-from importlib import resources
 from pathlib import Path
 from typing import Optional
 
@@ -19,6 +18,8 @@ _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]{0,63}$")  # the scene format's `nam
 def template_text(template: str, name: str) -> str:
     """The template's text with ``name:`` set to ``name``, after the schema modeline (so that an
     editor with the YAML language server checks and completes it as it is typed)."""
+    from importlib import resources
+
     from pbmsim.scene.schema import modeline
 
     text = resources.files("pbmsim").joinpath("templates", f"{template}.yaml").read_text(encoding="utf-8")

@@ -7,7 +7,6 @@ failed write (a full disk) never leaves a truncated file or harms the one that w
 from __future__ import annotations
 
 import os
-import tempfile
 from contextlib import suppress
 from pathlib import Path
 from typing import Iterable
@@ -36,6 +35,8 @@ def write_output(path: Path, data: bytes, *, force: bool, what: str) -> Path:
     """Write ``data`` to ``path`` whole or not at all; without ``force`` never over a file that
     appeared since the check, with it only over a regular file."""
     check_output(path, force=force, what=what, example=path.name or "out")  # again: things change meanwhile
+    import tempfile  # for the commands that write a file this way only
+
     try:
         fd, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     except OSError as exc:
