@@ -54,7 +54,9 @@ def forces_on(n: int, calls: int, threads: int):
 def threads_row(n: int, quick: bool, rounds: int, most: int) -> tuple[str, float]:
     """One row of the table, and the run loop's speed-up on all threads."""
     springs = built_cloth(n).spring_count
-    steps = max(4, int((4e6 if quick else 2e7) / springs))
+    # Spring-steps per timing: enough that a run's set-up (the spring order, the parts: about
+    # 15 ms at 316×316) is a few percent of it, as the table is about stepping.
+    steps = max(4, int((2e7 if quick else 1e8) / springs))
     best = interleaved_best({"loop 1": loop_on(n, steps, 1), f"loop {most}": loop_on(n, steps, most),
                              "forces 1": forces_on(n, steps, 1), f"forces {most}": forces_on(n, steps, most)},
                             rounds)

@@ -113,6 +113,17 @@ def test_forces_evaluated_on_two_threads_have_the_bits_of_numpy_even_at_rest_wit
     assert forces["numpy"] == forces["compiled"]
 
 
+@pytest.mark.parametrize("body", [
+    "particles:\n  - {name: a, x: [0, 0], v: [1, 2]}\nforces:\n  - {type: gravity}\n",
+    "particles:\n  - {name: a, x: [0, 0]}\n  - {name: b, x: [0, 0], v: [0.5, 0]}\n  - {name: c, x: [1, 0], fixed: true}\n"
+    "forces:\n  - {type: spring, a: a, b: b, ks: 50, kd: 0.2, rest: 0.3}\n"
+    "  - {type: spring, a: b, b: c, ks: 50, kd: 0.2, rest: 0.5}\n  - {type: gravity}\n",
+], ids=["one particle, no springs", "coincident ends"])
+def test_a_scene_of_fewer_particles_than_threads_has_the_bits_of_numpy_on_two_threads(body):
+    text = scene_text(body, dim=2, method="symplectic_euler", dt=0.001, duration=0.2)
+    assert final_bits(text, "compiled", 2) == final_bits(text, "numpy")
+
+
 def test_a_small_scene_runs_on_one_thread_and_a_large_one_on_all_of_numbas_threads_by_default():
     most = compiled.max_threads()
     assert compiled.resolve_threads(None, particles=10, springs=9) == 1
