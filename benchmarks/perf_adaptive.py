@@ -158,11 +158,14 @@ def adaptive_table(folder: Path, quick: bool) -> list[str]:
              "", "| problem | method | particles | rtol | frames | pbmsim [ms] | solve_ivp [ms] | ratio "
              "| nfev pbmsim | nfev solve_ivp | apart |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     ours = theirs = 0.0
+    explicit = [0.0, 0.0]  # RK45 and DOP853 alone: the stiff chain's long runs weigh much in the total
     ratios, more_fev = [], []
     for case in cases(quick):
         row, mine, plain, nfev, plain_nfev = timed_row(case, rounds)
         lines.append(row)
         ours, theirs = ours + mine, theirs + plain
+        if case.method in ("rk45", "dop853"):
+            explicit = [explicit[0] + mine, explicit[1] + plain]
         ratios.append(mine / plain)
         if nfev > plain_nfev:
             more_fev.append(f"{case.name} {case.method}: {nfev} > {plain_nfev}")
@@ -172,7 +175,8 @@ def adaptive_table(folder: Path, quick: bool) -> list[str]:
               "Fixed cost per run (1 ms runs, pbmsim minus solve_ivp): "
               + ", ".join(f"{name} {seconds * 1e3:.2f} ms" for name, seconds in fixed.items()), "",
               doc_tables.verdict(f"total time ≤ {TIME_RATIO}× solve_ivp's", total <= TIME_RATIO,
-                                 f"{total:.2f}×; per problem {min(ratios):.2f}–{max(ratios):.2f}×"),
+                                 f"{total:.2f}×; RK45 and DOP853 alone {explicit[0] / explicit[1]:.2f}×; "
+                                 f"per problem {min(ratios):.2f}–{max(ratios):.2f}×"),
               doc_tables.verdict("force evaluations ≤ solve_ivp's on every problem", not more_fev,
                                  "; ".join(more_fev) or "every problem"),
               doc_tables.verdict(f"fixed cost per run ≤ {FIXED_COST * 1e3:g} ms", max(fixed.values()) <= FIXED_COST,

@@ -129,7 +129,7 @@ class AdaptiveSolver:
         self._segments: list = []  # interpolants of the last call
         self._call_span = (np.nan, np.nan)
         self._y_last = None  # the array the last call returned …
-        self._y_check = None  # … and a private copy of its contents
+        self._y_check = None  # … and the bytes of its contents
         self._t_last = np.nan
         self._pattern = None  # jac_sparsity from the probe, kept across restarts
         self._trial_times: list | None = None  # evaluation times inside one OdeSolver.step()
