@@ -1,6 +1,6 @@
 """The ``pbmsim`` command line: ``app`` is the typer application, ``main`` the console script.
 
-SIGINT and SIGTERM are taken over first (``pbmsim.cli.signals``), before typer and the commands
+``OPENBLAS_NUM_THREADS`` defaults to 1 (see below). SIGINT and SIGTERM are taken over first (``pbmsim.cli.signals``), before typer and the commands
 are imported, so that a Ctrl-C during start-up too ends in one line and exit 130, not a traceback.
 
 The modules of commands take their annotations as objects, not ``from __future__ import
@@ -8,7 +8,14 @@ annotations`` strings: typer reads the signature of every command whenever the c
 built, and would compile and evaluate each string.
 """
 
-from pbmsim.cli import signals
+import os
+
+# One OpenBLAS thread unless the user asks for more: nothing pbmsim steps goes through BLAS (its
+# bits must not depend on a BLAS kernel), and starting OpenBLAS's thread pool when numpy loads
+# costs a small scene's run a noticeable part of its start-up. Set before anything imports numpy.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from pbmsim.cli import signals  # noqa: E402
 
 signals.install()
 
