@@ -81,6 +81,7 @@ def simulate(
     rtol: float | None = None,
     atol: float | None = None,
     backend: str | None = None,
+    threads: int | None = None,
     log: str | Path | None = None,
     force: bool = False,
     viz: bool | None = None,
@@ -94,9 +95,10 @@ def simulate(
     immutable: this is the way to change it.)
 
     ``solver``, ``dt`` [s], ``duration`` [s], ``rtol``, ``atol`` and ``backend`` ("auto", "numpy"
-    or "compiled") override the scene's ``solver`` and ``duration`` entries. With ``log``, the run
-    is also written to that MCAP file (never over an existing one unless ``force``; ``viz`` adds
-    the Foxglove channels, None: as the scene's ``output.viz`` says). A run that becomes
+    or "compiled") override the scene's ``solver`` and ``duration`` entries; ``threads`` are the
+    compiled backend's (None: all cores for a large scene; the results do not depend on it).
+    With ``log``, the run is also written to that MCAP file (never over an existing one unless
+    ``force``; ``viz`` adds the Foxglove channels, None: as the scene's ``output.viz`` says). A run that becomes
     non-finite raises ``pbmsim.errors.SimulationFailure``; its log, if any, is kept, marked failed."""
     if isinstance(scene, (str, Path)):
         scene = load_scene(scene)
@@ -105,7 +107,8 @@ def simulate(
 
         scene = with_values(scene.scene if isinstance(scene, Model) else scene, set, by="pbmsim.simulate")
     built = scene if isinstance(scene, Model) else build(scene)
-    overrides = pipeline.Overrides(method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol, backend=backend)
+    overrides = pipeline.Overrides(method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol, backend=backend,
+                                   threads=threads)
     settings, _ = pipeline.settings(built, overrides, names=pipeline.KEYWORDS)
     recorder = Recorder()
     writer = None

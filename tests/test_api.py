@@ -164,3 +164,10 @@ def test_a_stop_before_the_run_writes_its_log_leaves_no_partial_file(tmp_path, m
                 log=str(tmp_path / "sweep.mcap"), force=False)
     assert sweep.run_task(task).status == "interrupted"
     assert list(tmp_path.iterdir()) == []
+
+
+def test_simulate_refuses_threads_below_one_naming_the_keyword():
+    from pbmsim.errors import CommandError
+
+    with pytest.raises(CommandError, match="threads: must be a whole number >= 1; got 0"):
+        pbmsim.simulate(pbmsim.loads(SCENE), threads=0)

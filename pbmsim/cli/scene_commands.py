@@ -21,9 +21,9 @@ def run(
     duration: Optional[float] = typer.Option(None, "--duration", help="Override duration [s]."),
     rtol: Optional[float] = typer.Option(None, "--rtol", help="Override solver.rtol (adaptive methods)."),
     atol: Optional[float] = typer.Option(None, "--atol", help="Override solver.atol (adaptive methods)."),
-    backend: Optional[str] = typer.Option(
-        None, "--backend", help="Override solver.backend: auto, numpy or compiled (numba, pbmsim[fast])."
-    ),
+    backend: Optional[str] = typer.Option(None, "--backend", help="Override solver.backend: auto, numpy or compiled (numba, pbmsim[fast])."),
+    threads: Optional[int] = typer.Option(None, "--threads", help="Threads of the compiled backend; default: all cores "
+                                          "(NUMBA_NUM_THREADS) for a large scene, one for a small one. The results do not depend on it."),
     force: bool = typer.Option(False, "--force", help="Overwrite an existing log."),
     quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar, no summary."),
     viz: bool = typer.Option(
@@ -57,7 +57,8 @@ def run(
         fail(error)
     try:
         built = build(loaded)
-        overrides = pipeline.Overrides(method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol, backend=backend)
+        overrides = pipeline.Overrides(method=solver, dt=dt, duration=duration, rtol=rtol, atol=atol, backend=backend,
+                                       threads=threads)
         settings, warnings = pipeline.settings(built, overrides, advice=True)
         for warning in warnings:
             typer.echo(f"{scene}: warning: {warning}", err=True)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 from pbmsim.model.build import Model
@@ -26,14 +26,15 @@ from pbmsim.log.writer import LogWriter
 from pbmsim.run.loop import RunResult, RunSettings, run
 
 #: How the overrides are named in messages: options of the command line, or keywords of the API.
-OPTIONS = {"dt": "--dt", "duration": "--duration", "rtol": "--rtol", "atol": "--atol"}
-KEYWORDS = {"dt": "dt", "duration": "duration", "rtol": "rtol", "atol": "atol"}
+OPTIONS = {"dt": "--dt", "duration": "--duration", "rtol": "--rtol", "atol": "--atol", "threads": "--threads"}
+KEYWORDS = {"dt": "dt", "duration": "duration", "rtol": "rtol", "atol": "atol", "threads": "threads"}
 
 
 @dataclass(frozen=True)
 class Overrides:
     """What a user asks for instead of the scene's own ``solver`` and ``duration`` entries (None:
-    the scene's): method, dt [s], duration [s], rtol, atol, backend."""
+    the scene's): method, dt [s], duration [s], rtol, atol, backend; and the compiled backend's
+    threads (None: as ``pbmsim.engine.backends.compiled.resolve_threads`` decides)."""
 
     method: str | None = None
     dt: float | None = None
@@ -41,16 +42,22 @@ class Overrides:
     rtol: float | None = None
     atol: float | None = None
     backend: str | None = None
+    threads: int | None = None
 
 
 def settings(built: Model, overrides: Overrides = Overrides(), *, names: dict[str, str] = OPTIONS,
              advice: bool = False) -> tuple[RunSettings, list[str]]:
-    """The run's settings and its warnings (a backend that cannot run; with ``advice``, a fixed
-    step past the stability limit). CommandError, at ``names``, for a dt given to an adaptive
-    method or overrides past the ``steps`` or ``frames`` limits."""
+    """The run's settings and its warnings (a backend that cannot run, threads for a run not
+    compiled; with ``advice``, a fixed step past the stability limit). CommandError, at
+    ``names``, for a dt given to an adaptive method, threads below 1, or overrides past the
+    ``steps`` or ``frames`` limits."""
     o = overrides
+    if o.threads is not None and not (isinstance(o.threads, int) and o.threads >= 1):
+        raise CommandError.at(Position(names["threads"]), f"must be a whole number >= 1; got {o.threads!r}")
     chosen = RunSettings.from_scene(built, method=o.method, dt=o.dt, duration=o.duration, rtol=o.rtol, atol=o.atol,
                                     backend=o.backend)
+    if o.threads is not None:
+        chosen = replace(chosen, threads=o.threads)
     _check_steps(built, chosen, o, names)
     if chosen.adaptive and o.dt is not None:
         instead = f"give {names['rtol']}/{names['atol']} instead of {names['dt']}"
@@ -59,6 +66,8 @@ def settings(built: Model, overrides: Overrides = Overrides(), *, names: dict[st
     if too_many:
         raise CommandError.at(Position(names["duration"]), too_many)
     warnings = [chosen.backend_note] if chosen.backend_note else []
+    if o.threads is not None and chosen.backend != "compiled":
+        warnings.append(f"{names['threads']} applies to the compiled backend only; this run is on {chosen.backend}")
     if advice and not chosen.adaptive:
         from pbmsim.engine.stability import stability_advice, step_taken
 
