@@ -17,7 +17,7 @@ import copy
 
 import numpy as np
 
-from pbmsim.engine.forces.base import Force
+from pbmsim.engine.forces.base import Force, squared_norms
 
 
 
@@ -143,9 +143,8 @@ class ParticleSystem:
         """Kinetic, gravitational and spring potential and total energy [J]; momentum [kg·m/s]."""
         x, v = self.split(y)
         # Sums in numpy's fixed pairwise order, not BLAS: the diagnostics are logged, and their bits
-        # must not depend on the CPU either. numpy adds fewer than 8 numbers left to right, so |v|²
-        # summed along a row of d ≤ 3 is row_dot(v, v) to the bit, in two calls instead of 2d.
-        speed2 = np.add.reduce(v * v, axis=1)
+        # must not depend on the CPU either.
+        speed2 = squared_norms(v)
         kinetic = 0.5 * float(np.add.reduce(self._free_mass * speed2))
         gravity = spring = mouse = 0.0
         for force in self.forces:

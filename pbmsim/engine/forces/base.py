@@ -49,6 +49,19 @@ def row_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def squared_norms(a: np.ndarray) -> np.ndarray:
+    """Σ_k a[:, k]² for an (m, d) array with d < 8: ``row_dot(a, a)`` to the bit. numpy adds fewer
+    than 8 numbers left to right, so for a few rows one reduction along them is the same sum in
+    two calls instead of 2d; for many rows, row_dot's d passes over whole columns are faster."""
+    if len(a) <= FEW_ROWS:
+        return np.add.reduce(a * a, axis=1)
+    return row_dot(a, a)
+
+
+#: Rows up to which ``squared_norms`` reduces along each row.
+FEW_ROWS = 100
+
+
 def rows_dot(a: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Σ_k a[:, k]·n[k] for an (m, d) array and one (d,) vector."""
     out = a[:, 0] * n[0]

@@ -26,7 +26,7 @@ import numpy as np
 
 from pbmsim.engine.backends.offset_runs import OffsetRuns, find_runs
 from pbmsim.engine.backends.spring_law import scale_into
-from pbmsim.engine.forces.base import row_dot, scatter_add
+from pbmsim.engine.forces.base import row_dot, scatter_add, squared_norms
 
 
 class Springs:
@@ -114,7 +114,7 @@ class Springs:
     def lengths(self, x, springs: slice = slice(None)) -> np.ndarray:
         """|x_a − x_b| [m] of the law's springs (or a slice of them)."""
         dx = np.take(x, self.spring_a[springs], axis=0) - np.take(x, self.spring_b[springs], axis=0)
-        return np.sqrt(row_dot(dx, dx))
+        return np.sqrt(squared_norms(dx))
 
     def potential_energy(self, t, x) -> float:
         """Σ ½ ks (l − r)² [J] (for r = 0: ½ ks l²), summed in blocks so that no temporary is the
@@ -123,10 +123,10 @@ class Springs:
         for start in range(0, len(self.spring_a), ENERGY_BLOCK):
             s = slice(start, start + ENERGY_BLOCK)
             stretch = self.lengths(x, s) - self.spring_rest[s]
-            energy += 0.5 * float(np.sum(self.spring_ks[s] * stretch * stretch))
+            energy += 0.5 * float(np.add.reduce(self.spring_ks[s] * stretch * stretch))
         if len(self.linear_a):
             dx = np.take(x, self.linear_a, axis=0) - np.take(x, self.linear_b, axis=0)
-            energy += 0.5 * float(np.sum(self.linear_ks[:, 0] * row_dot(dx, dx)))
+            energy += 0.5 * float(np.add.reduce(self.linear_ks[:, 0] * squared_norms(dx)))
         return energy
 
 
