@@ -1,7 +1,8 @@
 """How fast pbmsim steps, side by side in one run: the cloth at N = 32, 100, 316 on the numpy and
 compiled backends against a C -O3 reference, warp-lang's CPU backend and the seed's design as
-Python objects; the 10-particle chain; start-up; logging overhead; implicit Euler; cost against
-size; peak memory.
+Python objects; the compiled backend on one thread and on all; the 10-particle chain; what a frame
+costs on small scenes; adaptive runs against a plain solve_ivp script; start-up; logging overhead;
+implicit Euler; cost against size; peak memory. Each table ends with its targets.
 
     pip install -e ".[bench]"                          # numba and warp-lang (C needs a cc on PATH)
     python benchmarks/performance.py                   # prints Markdown tables (the two logging ones take 6 minutes)
@@ -37,7 +38,10 @@ from pbmsim.model.build import build  # noqa: E402
 from pbmsim.run.loop import RunSettings, run  # noqa: E402
 
 import doc_tables  # noqa: E402
+from perf_adaptive import adaptive_table  # noqa: E402
 from perf_frames import frames_table  # noqa: E402
+from perf_startup import startup_table  # noqa: E402
+from perf_threads import threads_table  # noqa: E402
 from perf_runs import (SCENES, CReference, best_of, built_cloth, cloth_text, derivatives,  # noqa: E402
                        interleaved_best, logged_run, naive_cost, numpy_positions, run_loop, run_loop_cost,
                        warp_steps)
@@ -48,7 +52,7 @@ DOC = doc_tables.doc_path("performance.md")
 #: The targets the tables are checked against (docs/performance.md, *Targets*).
 NUMPY_X_C, COMPILED_X_C = 3.5, 1.3
 CHAIN_NUMPY_US, CHAIN_COMPILED_US = 20.0, 1.0
-STARTUP_S, LOG_SHARE, IMPLICIT_MS, SLOPE_SPREAD, BYTES_PER_SPRING = 0.5, 0.05, 30.0, 0.1, 250
+LOG_SHARE, IMPLICIT_MS, SLOPE_SPREAD, BYTES_PER_SPRING = 0.05, 30.0, 0.1, 250
 
 
 def span(values: list[float], fmt: str) -> str:
@@ -134,29 +138,6 @@ def chain_table(folder: Path, quick: bool) -> list[str]:
     return lines + ["", doc_tables.verdict(
         f"symplectic Euler ≤ {CHAIN_NUMPY_US:g} µs per step on numpy, ≤ {CHAIN_COMPILED_US:g} µs compiled",
         numpy_us <= CHAIN_NUMPY_US and compiled_us <= CHAIN_COMPILED_US, f"{numpy_us:.2f} and {compiled_us:.2f} µs")]
-
-
-def startup(folder: Path, quick: bool) -> list[str]:
-    scene = SCENES / "chain_10.yaml"
-    out = folder / "chain.mcap"
-    command = [sys.executable, "-m", "pbmsim", "run", str(scene), "-o", str(out), "--force", "-q", "--duration", "0.1"]
-    wall = best_of(lambda: subprocess.run(command, check=True), 5)
-    imports = subprocess.run(
-        [sys.executable, "-c", "import sys, pbmsim.cli, pbmsim.run.loop; "
-         "print(','.join(m for m in ('scipy', 'scipy.sparse', 'matplotlib', 'numba') if m in sys.modules))"],
-        capture_output=True, text=True, check=True).stdout.strip()
-    return ["### Start-up", "", "| measurement | value |", "|---|---|",
-            "| `pbmsim run benchmarks/scenes/chain_10.yaml --duration 0.1` (1000 steps, 2 frames), whole process "
-            f"| {wall * 1e3:.0f} ms |",
-            f"| heavy modules imported by the CLI and run loop before a scene asks | {imports or 'none'} |", "",
-            doc_tables.verdict(f"start-up ≤ {STARTUP_S} s, no heavy module imported", wall <= STARTUP_S and not imports,
-                               f"{wall:.2f} s, {imports or 'none'}")]
-
-
-#: The logging tables' cloths: (N, simulated seconds, interleaved rounds).
-LOGGED_CLOTHS = ((100, 0.5, 11), (316, 0.1, 7))
-#: The logging table's compressions, the default first.
-LOG_CASES = ["lz4", "zstd", "none"]
 
 
 def logging_best(folder: Path, n: int, duration: float, rounds: int, cases: list) -> dict:
@@ -301,9 +282,11 @@ def memory_table(folder: Path, quick: bool) -> list[str]:
 #: The tables in the order they are printed and written, each called as (folder for scratch files, quick).
 TABLES = {
     "cloth": cloth_table,
+    "threads": threads_table,
     "chain": chain_table,
     "frames": frames_table,
-    "startup": startup,
+    "adaptive": adaptive_table,
+    "startup": startup_table,
     "logging": logging_overhead,
     "logging_ab": logging_ab,
     "implicit": implicit_table,
