@@ -36,6 +36,19 @@ def scene_text(body: str, *, dim: int = 2, duration: float = 1.0, method: str = 
     return head + textwrap.dedent(body)
 
 
+def hanging_cloth(n: int, **head) -> str:
+    """A scene of an n×n 3-D cloth (structural and shear springs, 10 g masses, ks = 200 N/m) nailed
+    at two corners under gravity, on symplectic Euler; ``head`` as for ``scene_text``."""
+    return scene_text(f"""
+        defaults: {{mass: 0.01, spring: {{ks: 200, kd: 0.02}}}}
+        generators:
+          - {{type: grid, name: cloth, nx: {n}, ny: {n}, origin: [0, 0, 0], along_i: [1, 0, 0], along_j: [0, 0, 1],
+             structural: true, shear: true, pin: ["cloth[0,0]", "cloth[-1,0]"]}}
+        forces:
+          - {{type: gravity}}
+        """, **{"dim": 3, "method": "symplectic_euler", "dt": 0.0005, **head})
+
+
 def simulate_text(body: str, *, solver: str | None = None, dt: float | None = None, **head):
     return pbmsim.simulate(build(pbmsim.loads(scene_text(body, **head))), solver=solver, dt=dt)
 

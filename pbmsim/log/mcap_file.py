@@ -46,6 +46,14 @@ def compressor(name: str):
     raise ValueError(f"unknown compression {name!r}; choose lz4, zstd or none")
 
 
+def _widened(start: int, end: int, t: int, *, first: bool) -> tuple[int, int]:
+    """The span of message times [start, end] [ns] grown to hold ``t`` (``first``: the span of
+    no message yet, which becomes [t, t])."""
+    if first:
+        return t, t
+    return min(start, t), max(end, t)
+
+
 def _record(record) -> bytes:
     builder = RecordBuilder()
     record.write(builder)
@@ -128,20 +136,12 @@ class McapFile:
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
         """One message into the open chunk; times in ns."""
         stats = self._stats
-        if stats.message_count == 0:
-            stats.message_start_time = log_time
-        elif log_time < stats.message_start_time:
-            stats.message_start_time = log_time
-        if log_time > stats.message_end_time:
-            stats.message_end_time = log_time
+        stats.message_start_time, stats.message_end_time = _widened(
+            stats.message_start_time, stats.message_end_time, log_time, first=stats.message_count == 0)
         stats.channel_message_counts[channel_id] += 1
         stats.message_count += 1
-        if self._chunk_messages == 0:
-            self._chunk_start = log_time
-        elif log_time < self._chunk_start:
-            self._chunk_start = log_time
-        if log_time > self._chunk_end:
-            self._chunk_end = log_time
+        self._chunk_start, self._chunk_end = _widened(self._chunk_start, self._chunk_end, log_time,
+                                                      first=self._chunk_messages == 0)
         chunk = self._chunk
         entries = self._index.get(channel_id)
         if entries is None:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import SWING, default_sigint, scene_text
+from helpers import SWING, default_sigint, hanging_cloth
 from pbmsim.log.reader import read_log
 
 SCENE = SWING
@@ -254,14 +254,7 @@ def test_limit_options_and_variables_change_what_validate_and_run_accept(scene: 
 
 
 #: A cloth of large frames (80×80 particles, 614 kB).
-LARGE_CLOTH = scene_text("""
-    defaults: {mass: 0.01, spring: {ks: 200, kd: 0.02}}
-    generators:
-      - {type: grid, name: cloth, nx: 80, ny: 80, origin: [0, 0, 0], along_i: [1, 0, 0], along_j: [0, 0, 1],
-         structural: true, shear: true, pin: ["cloth[0,0]", "cloth[-1,0]"]}
-    forces:
-      - {type: gravity}
-    """, name="large", dim=3, duration=0.002, method="symplectic_euler", dt=0.0005, interval=0.001)
+LARGE_CLOTH = hanging_cloth(80, name="large", duration=0.002, interval=0.001)
 
 
 def test_a_large_scene_logs_the_same_bytes_twice_with_the_frames_of_an_in_process_run(tmp_path: Path):

@@ -7,17 +7,10 @@ from pathlib import Path
 
 import pytest
 
-from helpers import scene_text
+from helpers import hanging_cloth
 from pbmsim.log.reader import read_log
 
-CLOTH = scene_text("""
-    defaults: {mass: 0.01, spring: {ks: 200, kd: 0.02}}
-    generators:
-      - {type: grid, name: cloth, nx: 24, ny: 24, origin: [0, 0, 0], along_i: [1, 0, 0], along_j: [0, 0, 1],
-         structural: true, shear: true, pin: ["cloth[0,0]", "cloth[-1,0]"]}
-    forces:
-      - {type: gravity}
-    """, name="cloth", dim=3, duration=0.02, method="symplectic_euler", dt=0.0005, interval=0.01)
+CLOTH = hanging_cloth(24, name="cloth", duration=0.02, interval=0.01)
 
 
 def pbmsim(*args: str, cwd: Path) -> subprocess.CompletedProcess:
