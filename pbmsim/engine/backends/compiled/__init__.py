@@ -45,11 +45,11 @@ FIRST_CALL_WORK = 1e6
 GROWTH = 4
 MAX_CALL_STEPS = 2**40
 #: Particles + springs from which a run uses all of numba's threads unless told otherwise. Each
-#: step of the threaded kernels joins its threads once (about 6 µs for an empty parallel loop on
-#: 2 cores; milliseconds when another process holds a core), so two threads only pay once a step's
-#: work is well above that. On the benchmark cloth's run loop (best of 9 interleaved rounds) two
-#: threads broke even near 1,500 (16×16: 0.95×, 20×20: 1.11×) and gained 1.3× from 5,000
-#: (32×32: 1.29×); below that the small gain is not worth a busy machine's stalls.
+#: step of the threaded kernels joins its threads twice (about 6 µs each for an empty parallel
+#: loop on 2 cores; milliseconds when another process holds a core), so two threads only pay
+#: once a step's work is well above that. On the benchmark cloth's run loop (best of 9
+#: interleaved rounds) two threads broke even near 2,000 (16×16: 0.86×, 20×20: 1.04×) and gained
+#: 1.2–1.4× at 5,000 (32×32); below that the small gain is not worth a busy machine's stalls.
 THREADS_WORK = 5_000
 
 

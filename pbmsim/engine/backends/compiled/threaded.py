@@ -12,11 +12,11 @@ forces, and so the states, are bit-identical for 1, 2 or more threads, to ``kern
 the numpy path. Fillers (slots of ks = kd = 0, force ±0) are walked like any slot: a ±0 can
 change the sign of a zero sum, so they keep their place.
 
-A step of ``symplectic_euler_steps`` is one parallel loop: each part sums its forces and then
-updates its own particles, reading the state from one buffer and writing it into another, so no
-thread waits for another within the step (one join a step). No atomics and no floating-point
-reduction: the only value combined across threads is the count of non-finite particles, an
-integer. No ``fastmath`` (no FMA, no reassociation); ``cache=True``.
+A step of ``symplectic_euler_steps`` is two parallel loops, the forces and then the update in
+place, each thread on its part's rows (two joins a step: writing the new state into a second
+buffer would need one, but its extra memory traffic cost more than the join on 2 cores). No
+atomics and no floating-point reduction: the only value combined across threads is the count of
+non-finite particles, an integer. No ``fastmath`` (no FMA, no reassociation); ``cache=True``.
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ def _start_part(lo, hi, v, f, weight, drag):
 def _springs_3d(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
     """``kernels._springs_3d`` on slots first..last−1, adding only into rows lo..hi−1 (``own``:
     every end of these slots is such a row, so no end needs the test)."""
-    for s in range(first, last):
+    for s in range(np.uint64(first), np.uint64(last)):  # unsigned: no wraparound test per index
         i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
         dx0 = x[i, 0] - x[j, 0]
         dx1 = x[i, 1] - x[j, 1]
@@ -72,7 +72,7 @@ def _springs(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, e
     """``kernels.add_springs`` (any dimension) on slots first..last−1, adding only into rows
     lo..hi−1 (``own``: as in ``_springs_3d``)."""
     d = x.shape[1]
-    for s in range(first, last):
+    for s in range(np.uint64(first), np.uint64(last)):  # unsigned: no wraparound test per index
         i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
         length2 = 0.0
         for c in range(d):
@@ -122,24 +122,20 @@ def accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, k
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def _step(x, v, x_new, v_new, h, fixed, inv_mass, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest,
-          damped, eps2):
-    """One symplectic Euler step from (x, v) into (x_new, v_new), each part on its thread: its
-    forces, then its particles' update (``kernels.symplectic_euler_steps``' operations). Writing
-    into other arrays than the threads read lets a part update as soon as its own forces are
-    summed: one join a step. Returns how many particles have a non-finite x or v after it."""
+def _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
+    """The symplectic Euler update of ``kernels.symplectic_euler_steps`` in place, each part's
+    rows on its thread; returns how many particles it left with a non-finite x or v."""
     d = x.shape[1]
     bad = 0
     for p in prange(bounds.shape[0] - 1):
-        _part_forces(p, x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
         for i in range(bounds[p], bounds[p + 1]):
             finite = True
             for c in range(d):
                 acc = 0.0 if fixed[i] else f[i, c] * inv_mass[i]
                 vel = v[i, c] + h * acc
                 pos = x[i, c] + h * vel
-                v_new[i, c] = vel
-                x_new[i, c] = pos
+                v[i, c] = vel
+                x[i, c] = pos
                 finite = finite and np.isfinite(pos) and np.isfinite(vel)
             bad += 0 if finite else 1  # an integer count: the same whatever the threads' order
     return bad
@@ -148,31 +144,25 @@ def _step(x, v, x_new, v_new, h, fixed, inv_mass, f, bounds, span_start, spans, 
 @njit(cache=True, nogil=True)
 def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_mass, f, bounds, span_start, spans,
                            weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
-    """``kernels.symplectic_euler_steps`` with each step on the parts' threads (``_step``): the
-    same steps, arguments (plus the parts) and result, ``y`` updated in place."""
+    """``kernels.symplectic_euler_steps`` with both halves of each step on the parts' threads
+    (``accumulate``, then ``_kick_drift``): the same steps, arguments (plus the parts) and result."""
     n, d = f.shape
-    states = (y, np.empty_like(y))  # each step reads one and writes the other
+    x = y[: n * d].reshape((n, d))
+    v = y[n * d:].reshape((n, d))
     steps = 0
-    ok = True
     while t0 + k * dt < target - slack * dt and steps != max_steps:
         t = t0 + k * dt
         whole = t0 + (k + 1) * dt <= target + slack * dt
         h = dt if whole else target - t
-        old, new = states[steps % 2], states[(steps + 1) % 2]
-        if _step(old[: n * d].reshape((n, d)), old[n * d:].reshape((n, d)), new[: n * d].reshape((n, d)),
-                 new[n * d:].reshape((n, d)), h, fixed, inv_mass, f, bounds, span_start, spans, weight, drag, a, b,
-                 ks, kd, ks_rest, damped, eps2):
-            ok = False  # the non-finite state is returned in y, the step not counted
-            y[:] = new
-            break
+        accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
+        if _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
+            return steps, t0, k, False
         if whole:
             k += 1
         else:
             t0, k = target, 0
         steps += 1
-    if ok and steps % 2:
-        y[:] = states[1]
-    return steps, t0, k, ok
+    return steps, t0, k, True
 
 
 def partition(a: np.ndarray, b: np.ndarray, n: int, parts: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
