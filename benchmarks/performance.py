@@ -140,6 +140,12 @@ def chain_table(folder: Path, quick: bool) -> list[str]:
         numpy_us <= CHAIN_NUMPY_US and compiled_us <= CHAIN_COMPILED_US, f"{numpy_us:.2f} and {compiled_us:.2f} µs")]
 
 
+#: The logging tables' cloths: (N, simulated seconds, interleaved rounds).
+LOGGED_CLOTHS = ((100, 0.5, 11), (316, 0.1, 7))
+#: The logging table's compressions, the default first.
+LOG_CASES = ["lz4", "zstd", "none"]
+
+
 def logging_best(folder: Path, n: int, duration: float, rounds: int, cases: list) -> dict:
     """The best (run, in sink, frames, bytes) of each case over ``rounds`` interleaved rounds, with
     "bare" (no log, no diagnostics) and "diagnosed" (no log) among the cases."""
