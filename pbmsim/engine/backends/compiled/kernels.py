@@ -30,64 +30,75 @@ def add_drag(k, v, f):
             f[i, c] -= k[i] * v[i, c]
 
 
-@njit(cache=True, nogil=True)
-def add_springs(x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
-    """The damped-spring law (see ``pbmsim.engine.forces.spring``) for springs with r > 0:
-    spring by spring, −F into the first end, then +F into the second."""
-    if x.shape[1] == 3:
-        _springs_3d(x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
-        return
-    d = x.shape[1]
-    dx = np.empty(d)
-    for s in range(a.shape[0]):
-        i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
-        length2 = 0.0
-        for c in range(d):
-            dx[c] = x[i, c] - x[j, c]
-            length2 = length2 + dx[c] * dx[c] if c > 0 else dx[c] * dx[c]
-        if length2 <= eps2:
-            scale = 0.0  # coincident ends: no direction, no force
-        else:
-            inv_length2 = 1.0 / length2
-            inv_length = np.sqrt(inv_length2)
-            scale = ks[s] - ks_rest[s] * inv_length
-            if damped:
-                dvdx = 0.0
-                for c in range(d):
-                    term = (v[i, c] - v[j, c]) * dx[c]
-                    dvdx = dvdx + term if c > 0 else term
-                scale = scale + (dvdx * inv_length2) * kd[s]
-        for c in range(d):
-            f[i, c] += -(dx[c] * scale)
-        for c in range(d):
-            f[j, c] += dx[c] * scale
+@njit(cache=True, nogil=True, inline="always")
+def _law_scale(length2, dvdx, ks, kd, ks_rest, damped, eps2):
+    """F/dx of one spring: ks − (ks·r)·l⁻¹ + ((dv·dx)·l⁻²)·kd, or 0 for coincident ends (no
+    direction, no force)."""
+    if length2 <= eps2:
+        return 0.0
+    inv_length2 = 1.0 / length2
+    scale = ks - ks_rest * np.sqrt(inv_length2)
+    if damped:
+        scale = scale + (dvdx * inv_length2) * kd
+    return scale
 
 
-@njit(cache=True, nogil=True)
-def _springs_3d(x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
-    """``add_springs`` written out for d = 3 (the same operations, in registers)."""
-    for s in range(a.shape[0]):
+@njit(cache=True, nogil=True, inline="always")
+def springs_3d(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
+    """The spring law for d = 3 on slots first..last−1, spring by spring, −F into the first end
+    and then +F into the second, adding only into rows lo..hi−1 (``own``: every end of these
+    slots is such a row, so no end needs the test); unsigned bounds."""
+    for s in range(np.uint64(first), np.uint64(last)):  # unsigned: no wraparound test per index
         i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
         dx0 = x[i, 0] - x[j, 0]
         dx1 = x[i, 1] - x[j, 1]
         dx2 = x[i, 2] - x[j, 2]
         length2 = (dx0 * dx0 + dx1 * dx1) + dx2 * dx2
-        if length2 <= eps2:
-            scale = 0.0
-        else:
-            inv_length2 = 1.0 / length2
-            inv_length = np.sqrt(inv_length2)
-            scale = ks[s] - ks_rest[s] * inv_length
-            if damped:
-                dvdx = ((v[i, 0] - v[j, 0]) * dx0 + (v[i, 1] - v[j, 1]) * dx1) + (v[i, 2] - v[j, 2]) * dx2
-                scale = scale + (dvdx * inv_length2) * kd[s]
+        dvdx = ((v[i, 0] - v[j, 0]) * dx0 + (v[i, 1] - v[j, 1]) * dx1) + (v[i, 2] - v[j, 2]) * dx2
+        scale = _law_scale(length2, dvdx, ks[s], kd[s], ks_rest[s], damped, eps2)
         f0, f1, f2 = dx0 * scale, dx1 * scale, dx2 * scale
-        f[i, 0] += -f0
-        f[i, 1] += -f1
-        f[i, 2] += -f2
-        f[j, 0] += f0
-        f[j, 1] += f1
-        f[j, 2] += f2
+        if own or lo <= i < hi:
+            f[i, 0] += -f0
+            f[i, 1] += -f1
+            f[i, 2] += -f2
+        if own or lo <= j < hi:
+            f[j, 0] += f0
+            f[j, 1] += f1
+            f[j, 2] += f2
+
+
+@njit(cache=True, nogil=True, inline="always")
+def springs_any_d(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
+    """``springs_3d`` in any dimension."""
+    d = x.shape[1]
+    for s in range(np.uint64(first), np.uint64(last)):  # unsigned: no wraparound test per index
+        i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
+        length2 = 0.0
+        for c in range(d):
+            dx = x[i, c] - x[j, c]
+            length2 = length2 + dx * dx if c > 0 else dx * dx
+        dvdx = 0.0
+        for c in range(d):
+            term = (v[i, c] - v[j, c]) * (x[i, c] - x[j, c])
+            dvdx = dvdx + term if c > 0 else term
+        scale = _law_scale(length2, dvdx, ks[s], kd[s], ks_rest[s], damped, eps2)
+        if own or lo <= i < hi:
+            for c in range(d):
+                f[i, c] += -((x[i, c] - x[j, c]) * scale)
+        if own or lo <= j < hi:
+            for c in range(d):
+                f[j, c] += (x[i, c] - x[j, c]) * scale
+
+
+@njit(cache=True, nogil=True)
+def add_springs(x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
+    """The damped-spring law (see ``pbmsim.engine.forces.spring``) for springs with r > 0:
+    spring by spring, −F into the first end, then +F into the second."""
+    n, m = np.uint64(x.shape[0]), np.uint64(a.shape[0])
+    if x.shape[1] == 3:  # written out for d = 3: the same operations, in registers
+        springs_3d(np.uint64(0), n, np.uint64(0), m, True, x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
+    else:
+        springs_any_d(np.uint64(0), n, np.uint64(0), m, True, x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
 
 
 @njit(cache=True, nogil=True)

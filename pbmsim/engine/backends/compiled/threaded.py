@@ -4,8 +4,8 @@ The sequential kernels (``kernels``) add each spring's force into both ends' acc
 spring by spring; on threads, two springs sharing a particle would race. Here the particles are
 cut into contiguous *parts* (``partition``), one a thread, and each part's thread walks the
 spring slots that touch its particles in the sequential loop's order (its *spans*: ranges of
-slots, ascending), computing each slot's force with the same operations as ``kernels`` and
-adding it only into the ends that are its own. A spring across two parts is computed by both
+slots, ascending), computing each slot's force with ``kernels``' own spring loops and adding
+it only into the ends that are its own. A spring across two parts is computed by both
 (the same bits twice). Every particle thus receives gravity, drag and then its springs' ±F in
 exactly the order of the sequential loop, whichever thread runs it and however many run: the
 forces, and so the states, are bit-identical for 1, 2 or more threads, to ``kernels`` and to
@@ -24,6 +24,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from pbmsim.engine.backends.compiled.kernels import springs_3d, springs_any_d
+
 
 @njit(cache=True, nogil=True, inline="always")
 def _start_part(lo, hi, v, f, weight, drag):
@@ -38,67 +40,6 @@ def _start_part(lo, hi, v, f, weight, drag):
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _springs_3d(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
-    """``kernels._springs_3d`` on slots first..last−1, adding only into rows lo..hi−1 (``own``:
-    every end of these slots is such a row, so no end needs the test)."""
-    for s in range(np.uint64(first), np.uint64(last)):  # unsigned: no wraparound test per index
-        i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
-        dx0 = x[i, 0] - x[j, 0]
-        dx1 = x[i, 1] - x[j, 1]
-        dx2 = x[i, 2] - x[j, 2]
-        length2 = (dx0 * dx0 + dx1 * dx1) + dx2 * dx2
-        if length2 <= eps2:
-            scale = 0.0
-        else:
-            inv_length2 = 1.0 / length2
-            inv_length = np.sqrt(inv_length2)
-            scale = ks[s] - ks_rest[s] * inv_length
-            if damped:
-                dvdx = ((v[i, 0] - v[j, 0]) * dx0 + (v[i, 1] - v[j, 1]) * dx1) + (v[i, 2] - v[j, 2]) * dx2
-                scale = scale + (dvdx * inv_length2) * kd[s]
-        f0, f1, f2 = dx0 * scale, dx1 * scale, dx2 * scale
-        if own or lo <= i < hi:
-            f[i, 0] += -f0
-            f[i, 1] += -f1
-            f[i, 2] += -f2
-        if own or lo <= j < hi:
-            f[j, 0] += f0
-            f[j, 1] += f1
-            f[j, 2] += f2
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _springs(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
-    """``kernels.add_springs`` (any dimension) on slots first..last−1, adding only into rows
-    lo..hi−1 (``own``: as in ``_springs_3d``)."""
-    d = x.shape[1]
-    for s in range(np.uint64(first), np.uint64(last)):  # unsigned: no wraparound test per index
-        i, j = np.uint64(a[s]), np.uint64(b[s])  # unsigned: no negative-index wraparound test
-        length2 = 0.0
-        for c in range(d):
-            dx = x[i, c] - x[j, c]
-            length2 = length2 + dx * dx if c > 0 else dx * dx
-        if length2 <= eps2:
-            scale = 0.0
-        else:
-            inv_length2 = 1.0 / length2
-            inv_length = np.sqrt(inv_length2)
-            scale = ks[s] - ks_rest[s] * inv_length
-            if damped:
-                dvdx = 0.0
-                for c in range(d):
-                    term = (v[i, c] - v[j, c]) * (x[i, c] - x[j, c])
-                    dvdx = dvdx + term if c > 0 else term
-                scale = scale + (dvdx * inv_length2) * kd[s]
-        if own or lo <= i < hi:
-            for c in range(d):
-                f[i, c] += -((x[i, c] - x[j, c]) * scale)
-        if own or lo <= j < hi:
-            for c in range(d):
-                f[j, c] += (x[i, c] - x[j, c]) * scale
-
-
-@njit(cache=True, nogil=True, inline="always")
 def _part_forces(p, x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
     """Part p's rows of f: gravity, drag and springs [N]. Part p owns rows bounds[p]..bounds[p+1]−1
     and walks the slot ranges spans[span_start[p]:span_start[p+1]], ascending: (first, last, ends
@@ -108,9 +49,9 @@ def _part_forces(p, x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, 
     for q in range(span_start[p], span_start[p + 1]):
         first, last, own = spans[q, 0], spans[q, 1], spans[q, 2] == 2
         if x.shape[1] == 3:
-            _springs_3d(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
+            springs_3d(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
         else:
-            _springs(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
+            springs_any_d(lo, hi, first, last, own, x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
 
 
 @njit(cache=True, nogil=True, parallel=True)
