@@ -108,3 +108,17 @@ def replace_tables(doc: Path, script: str, tables: dict[str, list[str]], *, whol
 def doc_path(name: str) -> Path:
     """docs/<name> of the repository this script is in."""
     return REPO / "docs" / name
+
+
+def table_main(table, description: str, quick: str, argv: list[str] | None = None) -> None:
+    """The command line of a module with one table: ``--quick`` (``quick`` says what it does), the
+    machine, then the table (``table(folder for scratch files, quick)``) as Markdown."""
+    import argparse
+    import tempfile
+
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--quick", action="store_true", help=quick)
+    args = parser.parse_args(argv)
+    print(f"machine: {machine()}\n", flush=True)
+    with tempfile.TemporaryDirectory() as folder:
+        print("\n".join(table(Path(folder), args.quick)))

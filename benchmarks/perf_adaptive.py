@@ -24,9 +24,7 @@ Nothing here is asserted by the test suite.
 
 from __future__ import annotations
 
-import argparse
 import sys
-import tempfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -185,12 +183,7 @@ def adaptive_table(folder: Path, quick: bool) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="6 networks instead of 24, 3 rounds instead of 5")
-    args = parser.parse_args(argv)
-    print(f"machine: {doc_tables.machine()}\n", flush=True)
-    with tempfile.TemporaryDirectory() as tmp:
-        print("\n".join(adaptive_table(Path(tmp), args.quick)))
+    doc_tables.table_main(adaptive_table, __doc__.splitlines()[0], "6 networks instead of 24, 3 rounds instead of 5", argv)
 
 
 if __name__ == "__main__":

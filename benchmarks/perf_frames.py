@@ -75,8 +75,9 @@ def frames_table(folder: Path, quick: bool) -> list[str]:
                                        max(ratios) <= EVERY_STEP_RATIO, " and ".join(f"{r:.2f}×" for r in ratios))]
 
 
-if __name__ == "__main__":
-    import tempfile
+def main(argv: list[str] | None = None) -> None:
+    doc_tables.table_main(frames_table, __doc__.splitlines()[0], "3 rounds instead of 9", argv)
 
-    with tempfile.TemporaryDirectory() as folder:
-        print("\n".join(frames_table(Path(folder), quick=True)))
+
+if __name__ == "__main__":
+    main()

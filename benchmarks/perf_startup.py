@@ -11,11 +11,9 @@ gives the times with every module compiled at each start (``PYTHONDONTWRITEBYTEC
 
 from __future__ import annotations
 
-import argparse
 import os
 import subprocess
 import sys
-import tempfile
 from collections import Counter
 from pathlib import Path
 
@@ -104,12 +102,8 @@ def startup_table(folder: Path, quick: bool) -> list[str]:
             doc_tables.verdict(f"`pbmsim --help` ≤ {HELP_S} s", help_s <= HELP_S, f"{help_s:.2f} s")]
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer repeats")
-    args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as folder:
-        print("\n".join(startup_table(Path(folder), args.quick)))
+def main(argv: list[str] | None = None) -> None:
+    doc_tables.table_main(startup_table, __doc__.splitlines()[0], "fewer repeats", argv)
 
 
 if __name__ == "__main__":

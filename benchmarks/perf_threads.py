@@ -12,10 +12,8 @@ the threaded loop at its joins.
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
-import tempfile
 from dataclasses import replace
 from pathlib import Path
 
@@ -92,12 +90,8 @@ def threads_table(folder: Path, quick: bool) -> list[str]:
     return lines
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer steps and rounds")
-    args = parser.parse_args()
-    with tempfile.TemporaryDirectory() as folder:
-        print("\n".join(threads_table(Path(folder), args.quick)))
+def main(argv: list[str] | None = None) -> None:
+    doc_tables.table_main(threads_table, __doc__.splitlines()[0], "fewer steps and rounds", argv)
 
 
 if __name__ == "__main__":

@@ -118,6 +118,21 @@ def accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
         add_springs(x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
 
 
+@njit(cache=True, nogil=True, inline="always")
+def kick_drift(i, h, x, v, f, fixed, inv_mass):
+    """One symplectic Euler step of particle i over h [s]: v += h·f/m, then x += h·v (a nail's
+    acceleration is exactly 0); whether its new x and v are finite."""
+    finite = True
+    for c in range(x.shape[1]):
+        acc = 0.0 if fixed[i] else f[i, c] * inv_mass[i]
+        vel = v[i, c] + h * acc
+        pos = x[i, c] + h * vel
+        v[i, c] = vel
+        x[i, c] = pos
+        finite = finite and np.isfinite(pos) and np.isfinite(vel)
+    return finite
+
+
 @njit(cache=True, nogil=True)
 def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_mass, f, weight, drag, a, b, ks, kd,
                            ks_rest, damped, eps2):
@@ -139,13 +154,7 @@ def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_ma
         accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
         finite = True
         for i in range(n):
-            for c in range(d):
-                acc = 0.0 if fixed[i] else f[i, c] * inv_mass[i]
-                vel = v[i, c] + h * acc
-                pos = x[i, c] + h * vel
-                v[i, c] = vel
-                x[i, c] = pos
-                finite = finite and np.isfinite(pos) and np.isfinite(vel)
+            finite = kick_drift(i, h, x, v, f, fixed, inv_mass) and finite
         if not finite:
             return steps, t0, k, False
         if whole:

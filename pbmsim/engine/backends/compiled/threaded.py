@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from pbmsim.engine.backends.compiled.kernels import springs_3d, springs_any_d
+from pbmsim.engine.backends.compiled.kernels import kick_drift, springs_3d, springs_any_d
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -66,19 +66,10 @@ def accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, k
 def _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
     """The symplectic Euler update of ``kernels.symplectic_euler_steps`` in place, each part's
     rows on its thread; returns how many particles it left with a non-finite x or v."""
-    d = x.shape[1]
     bad = 0
     for p in prange(bounds.shape[0] - 1):
         for i in range(bounds[p], bounds[p + 1]):
-            finite = True
-            for c in range(d):
-                acc = 0.0 if fixed[i] else f[i, c] * inv_mass[i]
-                vel = v[i, c] + h * acc
-                pos = x[i, c] + h * vel
-                v[i, c] = vel
-                x[i, c] = pos
-                finite = finite and np.isfinite(pos) and np.isfinite(vel)
-            bad += 0 if finite else 1  # an integer count: the same whatever the threads' order
+            bad += 0 if kick_drift(i, h, x, v, f, fixed, inv_mass) else 1  # an integer: any order gives it
     return bad
 
 
