@@ -119,6 +119,15 @@ def accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
 
 
 @njit(cache=True, nogil=True, inline="always")
+def grid_step(t0, k, dt, target, slack):
+    """(h [s], whether it is a whole dt) of the next step on the grid t0 + k·dt towards
+    ``target``, as ``pbmsim.solvers.base.grid_step`` takes it; the grid goes on at (t0, k + 1)
+    after a whole step and starts again at (target, 0) after a shortened one."""
+    whole = t0 + (k + 1) * dt <= target + slack * dt
+    return (dt if whole else target - (t0 + k * dt)), whole
+
+
+@njit(cache=True, nogil=True, inline="always")
 def kick_drift(i, h, x, v, f, fixed, inv_mass):
     """One symplectic Euler step of particle i over h [s]: v += h·f/m, then x += h·v (a nail's
     acceleration is exactly 0); whether its new x and v are finite."""
@@ -148,18 +157,13 @@ def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_ma
     v = y[half:].reshape((n, d))
     steps = 0
     while t0 + k * dt < target - slack * dt and steps != max_steps:
-        t = t0 + k * dt
-        whole = t0 + (k + 1) * dt <= target + slack * dt
-        h = dt if whole else target - t
+        h, whole = grid_step(t0, k, dt, target, slack)
         accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
         finite = True
         for i in range(n):
             finite = kick_drift(i, h, x, v, f, fixed, inv_mass) and finite
         if not finite:
             return steps, t0, k, False
-        if whole:
-            k += 1
-        else:
-            t0, k = target, 0
+        t0, k = (t0, k + 1) if whole else (target, 0)
         steps += 1
     return steps, t0, k, True

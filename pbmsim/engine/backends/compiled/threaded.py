@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from pbmsim.engine.backends.compiled.kernels import kick_drift, springs_3d, springs_any_d
+from pbmsim.engine.backends.compiled.kernels import grid_step, kick_drift, springs_3d, springs_any_d
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -83,16 +83,11 @@ def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_ma
     v = y[n * d:].reshape((n, d))
     steps = 0
     while t0 + k * dt < target - slack * dt and steps != max_steps:
-        t = t0 + k * dt
-        whole = t0 + (k + 1) * dt <= target + slack * dt
-        h = dt if whole else target - t
+        h, whole = grid_step(t0, k, dt, target, slack)
         accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
         if _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
             return steps, t0, k, False
-        if whole:
-            k += 1
-        else:
-            t0, k = target, 0
+        t0, k = (t0, k + 1) if whole else (target, 0)
         steps += 1
     return steps, t0, k, True
 
