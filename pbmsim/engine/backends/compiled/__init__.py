@@ -45,11 +45,8 @@ FIRST_CALL_WORK = 1e6
 GROWTH = 4
 MAX_CALL_STEPS = 2**40
 #: Particles + springs from which a run uses all of numba's threads unless told otherwise. Each
-#: step of the threaded kernels joins its threads twice (about 6 µs each for an empty parallel
-#: loop on 2 cores; milliseconds when another process holds a core), so two threads only pay
-#: once a step's work is well above that. On the benchmark cloth's run loop (best of 9
-#: interleaved rounds) two threads broke even near 2,000 (16×16: 0.86×, 20×20: 1.04×) and gained
-#: 1.2–1.4× at 5,000 (32×32); below that the small gain is not worth a busy machine's stalls.
+#: step of the threaded kernels joins its threads twice, so two threads pay only once a step's
+#: work is well above the cost of a join (benchmarks/perf_threads.py measures the gain by size).
 THREADS_WORK = 5_000
 
 
@@ -199,25 +196,24 @@ class CompiledForces:
 
 
 class _Threaded:
-    """The threaded kernels behind ``kernels``' calls: the same arguments, plus the particles'
+    """The threaded kernels behind ``kernels``' calls: the same arguments, then the particles'
     parts (``threaded.partition``), on ``threads`` threads of numba's pool."""
 
     def __init__(self, threaded, threads: int, n: int, springs):
+        import numba
+
         self.threaded, self.threads = threaded, threads
+        self._set_threads = numba.set_num_threads  # per calling thread: set on every call
         # As many parts as threads: each thread walks one part (the bits do not depend on it).
         self.parts = threaded.partition(springs[0], springs[1], n, threads)
 
-    def accumulate(self, x, v, f, *args):
-        import numba
-
-        numba.set_num_threads(self.threads)  # per calling thread: set on every call
-        self.threaded.accumulate(x, v, f, *self.parts, *args)
+    def accumulate(self, *args):
+        self._set_threads(self.threads)
+        self.threaded.accumulate(*args, *self.parts)
 
     def symplectic_euler_steps(self, *args):
-        import numba
-
-        numba.set_num_threads(self.threads)
-        return self.threaded.symplectic_euler_steps(*args[:10], *self.parts, *args[10:])
+        self._set_threads(self.threads)
+        return self.threaded.symplectic_euler_steps(*args, *self.parts)
 
 
 def attach(system, backend: str, threads: int | None = None) -> None:

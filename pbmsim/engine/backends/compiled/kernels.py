@@ -21,13 +21,17 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, nogil=True)
-def add_drag(k, v, f):
-    """f −= k·v [N]."""
-    n, d = f.shape
-    for i in range(n):
+@njit(cache=True, nogil=True, inline="always")
+def start_rows(lo, hi, v, f, weight, drag):
+    """Rows lo..hi−1 of f set to gravity, then drag subtracted: f = 0 + m·g − k·v [N] (an empty
+    ``weight``/``drag`` means the scene has no such force)."""
+    d = f.shape[1]
+    for i in range(lo, hi):
         for c in range(d):
-            f[i, c] -= k[i] * v[i, c]
+            f[i, c] = 0.0 + weight[i, c] if weight.shape[0] else 0.0  # 0.0 + (−0.0) is +0.0, as in numpy
+        if drag.shape[0]:
+            for c in range(d):
+                f[i, c] -= drag[i] * v[i, c]
 
 
 @njit(cache=True, nogil=True, inline="always")
@@ -105,15 +109,7 @@ def add_springs(x, v, f, a, b, ks, kd, ks_rest, damped, eps2):
 def accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
     """Clear f and add gravity, drag and springs, in the numpy path's order of force objects.
     An empty ``weight``/``drag``/``a`` means the scene has no such force."""
-    n, d = f.shape
-    if weight.shape[0]:
-        for i in range(n):
-            for c in range(d):
-                f[i, c] = 0.0 + weight[i, c]  # not weight itself: 0.0 + (−0.0) is +0.0, as in numpy
-    else:
-        f[:, :] = 0.0
-    if drag.shape[0]:
-        add_drag(drag, v, f)
+    start_rows(0, f.shape[0], v, f, weight, drag)
     if a.shape[0]:
         add_springs(x, v, f, a, b, ks, kd, ks_rest, damped, eps2)
 

@@ -24,28 +24,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from pbmsim.engine.backends.compiled.kernels import grid_step, kick_drift, springs_3d, springs_any_d
+from pbmsim.engine.backends.compiled.kernels import grid_step, kick_drift, springs_3d, springs_any_d, start_rows
 
 
 @njit(cache=True, nogil=True, inline="always")
-def _start_part(lo, hi, v, f, weight, drag):
-    """f = gravity, then −= drag, on rows lo..hi−1 (``kernels.accumulate``'s operations)."""
-    d = f.shape[1]
-    for i in range(lo, hi):
-        for c in range(d):
-            f[i, c] = 0.0 + weight[i, c] if weight.shape[0] else 0.0  # 0.0 + (−0.0) is +0.0, as in numpy
-        if drag.shape[0]:
-            for c in range(d):
-                f[i, c] -= drag[i] * v[i, c]
-
-
-@njit(cache=True, nogil=True, inline="always")
-def _part_forces(p, x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
+def _part_forces(p, x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2, bounds, span_start, spans):
     """Part p's rows of f: gravity, drag and springs [N]. Part p owns rows bounds[p]..bounds[p+1]−1
     and walks the slot ranges spans[span_start[p]:span_start[p+1]], ascending: (first, last, ends
     of each slot in the part, 1 or 2)."""
     lo, hi = np.uint64(bounds[p]), np.uint64(bounds[p + 1])  # unsigned, as the ends are
-    _start_part(lo, hi, v, f, weight, drag)
+    start_rows(lo, hi, v, f, weight, drag)
     for q in range(span_start[p], span_start[p + 1]):
         first, last, own = spans[q, 0], spans[q, 1], spans[q, 2] == 2
         if x.shape[1] == 3:
@@ -55,11 +43,11 @@ def _part_forces(p, x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, 
 
 
 @njit(cache=True, nogil=True, parallel=True)
-def accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
+def accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2, bounds, span_start, spans):
     """``kernels.accumulate`` with the parts on threads: clear f and add gravity, drag and
     springs [N] (``_part_forces``)."""
     for p in prange(bounds.shape[0] - 1):
-        _part_forces(p, x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
+        _part_forces(p, x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2, bounds, span_start, spans)
 
 
 @njit(cache=True, nogil=True, parallel=True)
@@ -74,17 +62,17 @@ def _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
 
 
 @njit(cache=True, nogil=True)
-def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_mass, f, bounds, span_start, spans,
-                           weight, drag, a, b, ks, kd, ks_rest, damped, eps2):
+def symplectic_euler_steps(y, t0, k, dt, target, slack, max_steps, fixed, inv_mass, f, weight, drag, a, b, ks, kd,
+                           ks_rest, damped, eps2, bounds, span_start, spans):
     """``kernels.symplectic_euler_steps`` with both halves of each step on the parts' threads
-    (``accumulate``, then ``_kick_drift``): the same steps, arguments (plus the parts) and result."""
+    (``accumulate``, then ``_kick_drift``): the same steps, arguments (then the parts) and result."""
     n, d = f.shape
     x = y[: n * d].reshape((n, d))
     v = y[n * d:].reshape((n, d))
     steps = 0
     while t0 + k * dt < target - slack * dt and steps != max_steps:
         h, whole = grid_step(t0, k, dt, target, slack)
-        accumulate(x, v, f, bounds, span_start, spans, weight, drag, a, b, ks, kd, ks_rest, damped, eps2)
+        accumulate(x, v, f, weight, drag, a, b, ks, kd, ks_rest, damped, eps2, bounds, span_start, spans)
         if _kick_drift(x, v, f, h, fixed, inv_mass, bounds):
             return steps, t0, k, False
         t0, k = (t0, k + 1) if whole else (target, 0)
