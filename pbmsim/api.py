@@ -97,8 +97,8 @@ def simulate(
     ``solver``, ``dt`` [s], ``duration`` [s], ``rtol``, ``atol`` and ``backend`` ("auto", "numpy"
     or "compiled") override the scene's ``solver`` and ``duration`` entries; ``threads`` are the
     compiled backend's (None: all cores for a large scene; the results do not depend on it).
-    With ``log``, the run is also written to that MCAP file (never over an existing one unless
-    ``force``; ``viz`` adds the Foxglove channels, None: as the scene's ``output.viz`` says). A run that becomes
+    ``log`` writes the run to that MCAP file too (never over one unless ``force``; ``viz`` adds
+    the Foxglove channels, None: as the scene's ``output.viz`` says). A run that becomes
     non-finite raises ``pbmsim.errors.SimulationFailure``; its log, if any, is kept, marked failed."""
     if isinstance(scene, (str, Path)):
         scene = load_scene(scene)

@@ -11,10 +11,7 @@ from __future__ import annotations
 
 import functools
 import json
-import os
 import platform
-import re
-import sys
 
 #: Fields in the order reports list them, with their names in words.
 FIELDS = {
@@ -31,70 +28,13 @@ FIELDS = {
 
 
 def package_version(package: str) -> str:
-    """The installed version of ``package``, or ``absent``: what ``importlib.metadata.version``
-    says, read from the head of the metadata file it would read (``_metadata_version``), and
-    asked of importlib.metadata itself only when that finds no plain answer."""
-    version = _metadata_version(package)
-    if version is not None:
-        return version
-    from importlib import metadata  # tens of ms to import
+    """The installed version of ``package``, or ``absent``."""
+    from importlib import metadata  # imported here: only a run's log and --version ask
 
     try:
         return metadata.version(package)
     except metadata.PackageNotFoundError:
         return "absent"
-
-
-def _metadata_version(package: str) -> str | None:
-    """The Version field of the first ``<name>-*.dist-info`` or ``<name>.egg-info`` directory of
-    ``package`` on ``sys.path``, found as importlib.metadata finds it (each entry in its listing's
-    order, names compared normalized); None when there is none, or when the entry, the file or the
-    field is anything but plain (a zip or egg on the path, a folded field): importlib.metadata
-    then answers. It stops at the field, where importlib.metadata parses the whole file (numpy's
-    and scipy's carry their licences) as an e-mail message."""
-    wanted = _normalized(package)
-    for entry in sys.path:
-        root = entry or "."
-        if root.endswith(".egg"):
-            return None
-        try:
-            children = os.listdir(root)
-        except NotADirectoryError:
-            return None  # a zip file: importlib.metadata reads inside it
-        except OSError:
-            continue
-        for child in children:
-            low = child.lower()
-            if low.endswith((".dist-info", ".egg-info")) and _normalized(low.rpartition(".")[0].partition("-")[0]) == wanted:
-                return _version_field(os.path.join(root, child))
-    return None
-
-
-def _normalized(name: str) -> str:
-    """A distribution name as importlib.metadata compares it (PEP 503, with "_" for "-")."""
-    return re.sub(r"[-_.]+", "-", name).lower().replace("-", "_")
-
-
-def _version_field(info: str) -> str | None:
-    """The Version field of the metadata (METADATA, else PKG-INFO) of the distribution directory
-    ``info``; None when it is not there in plain form."""
-    for name in ("METADATA", "PKG-INFO"):
-        try:
-            with open(os.path.join(info, name), encoding="utf-8") as text:
-                lines = iter(text)
-                for line in lines:
-                    if not line.strip():
-                        return None  # the end of the fields
-                    key, colon, value = line.partition(":")
-                    if colon and key.lower() == "version":
-                        folded = next(lines, "")[:1] in (" ", "\t")
-                        return None if folded else value.lstrip(" \t").rstrip("\r\n")
-            return None
-        except FileNotFoundError:
-            continue
-        except (OSError, UnicodeDecodeError):
-            return None
-    return None
 
 
 def cpu_model() -> str:

@@ -1,7 +1,8 @@
 """The ``pbmsim`` command line: ``app`` is the typer application, ``main`` the console script.
 
-``OPENBLAS_NUM_THREADS`` defaults to 1 (see below). SIGINT and SIGTERM are taken over first (``pbmsim.cli.signals``), before typer and the commands
-are imported, so that a Ctrl-C during start-up too ends in one line and exit 130, not a traceback.
+``OPENBLAS_NUM_THREADS`` defaults to 1 (see below). SIGINT and SIGTERM are taken over first
+(``pbmsim.cli.signals``), before typer and the commands are imported, so that a Ctrl-C during
+start-up too ends in one line and exit 130, not a traceback.
 
 The modules of commands take their annotations as objects, not ``from __future__ import
 annotations`` strings: typer reads the signature of every command whenever the command line is

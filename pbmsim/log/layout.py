@@ -52,8 +52,8 @@ def package_version() -> str:
 
 
 def write_header(m, run: dict[str, str], scene_name: str, scene_bytes: bytes) -> dict[str, int]:
-    """Start the MCAP writer ``m`` (a ``pbmsim.log.mcap_file.McapFile``): header, ``pbmsim.run`` metadata, the scene attachment, the
-    schemas and channels; returns the channels' ids by topic."""
+    """Start the MCAP writer ``m`` (a ``pbmsim.log.mcap_file.McapFile``): header, ``pbmsim.run``
+    metadata, the scene attachment, the schemas and channels; returns the channels' ids by topic."""
     m.start(profile=PROFILE, library=f"pbmsim {package_version()}")
     m.add_metadata(RUN_METADATA, run)
     # Times 0: the bytes must not depend on when the scene file was made or read.

@@ -31,8 +31,12 @@ _INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel id, entri
 _FOOTER_HEAD = struct.Struct("<BQQQ")  # what the summary CRC covers of the footer
 
 
+#: Chunk compressions by name: ``lz4`` (the default of a log), ``zstd``, ``none``.
+COMPRESSIONS = ("lz4", "zstd", "none")
+
+
 def compressor(name: str):
-    """The chunk compression ``lz4``, ``zstd`` or ``none``: (its name in a chunk, a function)."""
+    """The chunk compression ``name`` (one of ``COMPRESSIONS``): (its name in a chunk, a function)."""
     if name == "lz4":
         import lz4.frame
 
@@ -43,7 +47,7 @@ def compressor(name: str):
         return "zstd", zstandard.compress
     if name == "none":
         return "", bytes
-    raise ValueError(f"unknown compression {name!r}; choose lz4, zstd or none")
+    raise ValueError(f"unknown compression {name!r}; choose one of {', '.join(COMPRESSIONS)}")
 
 
 def _widened(start: int, end: int, t: int, *, first: bool) -> tuple[int, int]:

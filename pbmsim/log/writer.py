@@ -28,7 +28,7 @@ from pbmsim import destination
 from pbmsim.errors import LogError, Position
 from pbmsim.interrupts import critical
 from pbmsim.log.cdr import state_parts
-from pbmsim.log.mcap_file import McapFile
+from pbmsim.log.mcap_file import COMPRESSIONS, McapFile
 from pbmsim.log.layout import (
     DIAGNOSTICS_TOPIC, EVENTS_TOPIC, RUN_END_METADATA, STATE_TOPIC, check_uint, encode, str_dict, time_ns,
     with_time, write_header)
@@ -37,8 +37,6 @@ from pbmsim.log.layout import (
 #: largest file). The partial log ends in a torn write, so it is removed (which frees the room).
 _DISK_FULL = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC), errno.EFBIG}
 
-#: Chunk compressions by name: ``lz4`` (the default), ``zstd``, ``none``.
-COMPRESSIONS = ("lz4", "zstd", "none")
 
 
 def partial_path(path: Path) -> Path:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import subprocess
 import sys
-from importlib import metadata
 from pathlib import Path
 
 import pytest
@@ -52,12 +51,6 @@ def test_the_help_renderers_markdown_is_rich_markdown_once_it_is_used():
     from typer import rich_utils
 
     assert isinstance(rich_utils.Markdown("**bold**"), Markdown)
-
-
-def test_package_versions_are_what_importlib_metadata_says_for_every_installed_distribution():
-    names = sorted({dist.metadata["Name"] for dist in metadata.distributions() if dist.metadata["Name"]})
-    assert "numpy" in names
-    assert {name: package_version(name) for name in names} == {name: metadata.version(name) for name in names}
 
 
 def test_a_package_not_installed_has_version_absent():
