@@ -221,14 +221,17 @@ class CollidingStepper:
         ``v0``: friction's clamp, releases, and resting particles put back on their plane (those
         more than ``drift`` times ε off it), in ``y1`` in place. Returns the changes to commit
         (release, stick) and whether ``y1`` or a contact changed."""
-        x1, v1 = self.system.split(y1)
         walls = self.walls
+        resting = np.flatnonzero(walls.contact.any(axis=1))
+        if not len(resting):  # nothing rests on a wall (a ball in flight): nothing to settle
+            return [], False
+        x1, v1 = self.system.split(y1)
         # What the contacts did in the step's last evaluation (None: there were none then).
         done = self.system.contact_forces or walls.no_contact_forces()
         d = walls.distances(x1)
         pending: list = []
         changed = False
-        for w in np.flatnonzero(walls.contact.any(axis=1)):
+        for w in resting:
             index = np.flatnonzero(walls.contact[w])
             n = walls.normal[w]
             vt0 = v0[index] - rows_dot(v0[index], n)[:, None] * n

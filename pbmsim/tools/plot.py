@@ -28,10 +28,6 @@ _NOT_STATS = {"step", "resting_contacts"}
 _SIZE = (8.0, 5.0)  # [in] at 100 dpi: 800 × 500 pixels
 
 
-#: matplotlib's ten "tab" colours, in its order.
-PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
-           "#17becf"]
-
 
 def default_output(source: Path, quantity: str | None) -> Path:
     """``LOG-QUANTITY.png`` next to the log (``BENCH.png`` next to a bench CSV)."""
@@ -100,6 +96,8 @@ def energy_figure(data):
 def trajectory_figure(data, names: list[str], axes: str = "xy"):
     """The paths of particles ``names`` (default: all, up to ``MAX_TRAJECTORIES``) projected
     on two axes [m], each from a dot at its first frame."""
+    from pbmsim.tools.bench.plot import PALETTE
+
     dims = "xyz"[: data.dim]
     if len(axes) != 2 or axes[0] == axes[1] or not set(axes) <= set(dims):
         pairs = ", ".join(a + b for a in dims for b in dims if a != b)

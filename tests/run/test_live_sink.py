@@ -57,7 +57,7 @@ def _messages(ws, sub: int, count: int) -> list[tuple[int, dict]]:
     return out
 
 
-def test_a_client_on_loopback_gets_the_particles_and_diagnostics_paced_to_simulated_time():
+def test_a_client_on_loopback_gets_the_particles_paced_to_simulated_time():
     from pbmsim.run.live_sink import LiveSink
 
     built = build(pbmsim.loads(SWING))

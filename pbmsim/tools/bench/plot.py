@@ -29,6 +29,11 @@ ZERO_ERROR = 1e-17
 COLUMNS = 3
 
 
+#: matplotlib's ten "tab" colours, in its order: the lines of every pbmsim plot.
+PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22",
+           "#17becf"]
+
+
 class PlotUnavailable(RuntimeError):
     """matplotlib cannot be imported; ``str()`` is ``MISSING``."""
 
@@ -100,15 +105,13 @@ def figure(rows: Iterable[Row], *, title: str | None = None, footer: str | None 
     if not problems:
         raise ValueError("no rows to plot")
 
-    palette = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
-               "#7f7f7f", "#bcbd22", "#17becf"]
     shapes = "os^vDP<>XpH*"
     # By the solver's place in the method table, not in these rows: a solver has its colour and
     # marker in every plot, whichever solvers it is plotted with.
     from pbmsim.solvers import METHOD_NAMES
 
     place = {s: (METHOD_NAMES.index(s) if s in METHOD_NAMES else len(METHOD_NAMES) + i) for i, s in enumerate(solvers)}
-    color = {s: palette[place[s] % len(palette)] for s in solvers}
+    color = {s: PALETTE[place[s] % len(PALETTE)] for s in solvers}
     shape = {s: shapes[place[s] % len(shapes)] for s in solvers}
     adaptive = {s: any(r.knob == "rtol" for r in rows if r.solver == s) for s in solvers}
 
