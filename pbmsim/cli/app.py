@@ -99,11 +99,11 @@ def main() -> None:
 
 def _option_meant(name: str, options: list[str]) -> str:
     """`` (did you mean --x?)`` for an option close to ``name`` by its letters, else ""."""
-    from pbmsim.errors import did_you_mean
+    from pbmsim.errors import closest
 
     words = {option.lstrip("-"): option for option in options}
-    close = did_you_mean(name.lstrip("-"), list(words))
-    return f" (did you mean {words[close.split(chr(39))[1]]}?)" if close else ""
+    close = closest(name.lstrip("-"), words)
+    return f" (did you mean {words[close]}?)" if close is not None else ""
 
 
 def _command_code(args: list[str]) -> int:

@@ -9,8 +9,8 @@ from pbmsim.errors import CommandError, Position
 from pbmsim.scene.selectors import Group, Names, SelectorError, resolve
 
 
-def select_particles(names: list[str], groups: dict[str, dict], texts: list[str], *, where: str = "--particle") -> list[str]:
-    """The particle names ``texts`` select, in order, each once; CommandError at ``where``."""
+def select_particles(names: list[str], groups: dict[str, dict], texts: list[str]) -> list[str]:
+    """The particle names ``texts`` select, in order, each once; CommandError at --particle."""
     table = Names(index={name: row for row, name in enumerate(names)},
                   groups={g: Group(int(v["start"]), tuple(int(s) for s in v["shape"])) for g, v in groups.items()})
     chosen: dict[str, None] = {}
@@ -26,6 +26,6 @@ def select_particles(names: list[str], groups: dict[str, dict], texts: list[str]
                 from pbmsim.log.untrusted import plain
 
                 message += "; it has: " + ", ".join(plain(n) for n in names[:12]) + (", …" if len(names) > 12 else "")
-            raise CommandError.at(Position(where), message) from None
+            raise CommandError.at(Position("--particle"), message) from None
         chosen.update(dict.fromkeys(names[int(r)] for r in rows))
     return list(chosen)
