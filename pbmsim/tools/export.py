@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import csv
 import io
+import re
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -55,10 +57,6 @@ def to_rerun(data, springs=None) -> bytes:
     labels) and, given ``springs`` ((a, b) rows per frame), the springs (``springs``), at the
     frame's simulated time on the timeline ``sim_time``."""
     rr = load("rerun", what="export --to rerun", extra="rerun")
-    import tempfile
-
-    import re
-
     name = re.sub(r"[^A-Za-z0-9_-]", "_", data.run.get("scene_name") or Path(data.scene_name).stem) or "scene"
     recording = rr.RecordingStream(application_id=f"pbmsim_{name}")
     with tempfile.TemporaryDirectory() as folder:

@@ -27,7 +27,7 @@ def _packed(values: np.ndarray) -> str:
 
 
 def _energies(log, times: list[float]) -> dict[str, list]:
-    """The total, kinetic and potential energy [J] at every logged frame (null where missing)."""
+    """The total and kinetic energy [J] at every logged frame (null where missing)."""
     out: dict[str, list] = {"t": times}
     by_time = {d.get("t"): d for d in log.diagnostics}
     for key in ("total", "kinetic"):

@@ -394,4 +394,3 @@ def test_a_broken_scene_is_reported_at_its_position(tmp_path):
     result = bench(scene, "--quick")
     assert result.exit_code == 2
     assert f"{scene}:" in result.output and "Traceback" not in result.output
-
